@@ -1,0 +1,1 @@
+"""Working-memory schema, the parameter space, and the persistent store."""

@@ -1,0 +1,59 @@
+"""The one place TEACHER imports experta.
+
+experta 1.9.4 is the only release of the rule engine the user chose.  It pins
+frozendict 1.2, whose class statement still refers to ``collections.Mapping``,
+an alias Python 3.10 removed, so ``import experta`` fails on a current Python.
+We put the alias back before the first import.  experta also calls
+``logging.basicConfig()`` when imported, which would silently disable the
+application's own logging configuration; we undo that right after.
+
+Everything else in TEACHER imports experta's names from here, never from
+experta itself (see ../shared/EXPERTA.md).
+"""
+
+from __future__ import annotations
+
+import collections
+import collections.abc
+import logging
+
+# frozendict 1.2 (pinned by experta 1.9.4) subclasses collections.Mapping.
+collections.Mapping = collections.abc.Mapping  # type: ignore[attr-defined]
+
+_root = logging.getLogger()
+_handlers_before = list(_root.handlers)
+
+import experta  # noqa: E402
+from experta import (  # noqa: E402
+    AND,
+    AS,
+    EXISTS,
+    FORALL,
+    L,
+    MATCH,
+    NOT,
+    OR,
+    P,
+    TEST,
+    W,
+    DefFacts,
+    Fact,
+    Field,
+    KnowledgeEngine,
+    Rule,
+)
+from experta.activation import Activation  # noqa: E402
+from experta.strategies import Strategy  # noqa: E402
+
+# Undo experta's import-time logging.basicConfig().
+for _handler in list(_root.handlers):
+    if _handler not in _handlers_before:
+        _root.removeHandler(_handler)
+
+VERSION = getattr(experta, "__version__", "1.9.4")
+
+__all__ = [
+    "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
+    "Activation", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
+    "VERSION",
+]

@@ -1,0 +1,377 @@
+"""The parameter space an algorithm is tuned in, independent of the algorithm.
+
+An algorithm describes its own space: parameters repeated once per channel
+(for the edgel stereo matcher: blur width, low and high hysteresis thresholds,
+table 5.1), how many channels a candidate may have, and parameters that occur
+once per candidate.  Everything TEACHER does with candidates — read and write
+the candidate string, measure distance, find neighbourhoods, build and apply
+transforms, ask whether a region is still unexplored — is defined here on any
+such description, which is what lets a user tune an algorithm of their own.
+
+A point in the space is a :class:`Params`: a tuple of channels (each a tuple of
+floats in the order of ``ParameterSpace.channel``) and a tuple of shared values.
+The text form is the thesis's: values of a channel joined by ``-``, channels by
+``/`` (``2.4-2.0-5.0/1.7-2.0-5.0``), shared values after ``:`` as
+``name=value`` pairs (``1.3-2.0-5.0:window=60``).  A shared parameter left out
+of the text takes its default.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from knowledge_base.errors import UsageError
+
+
+class SpaceError(UsageError, ValueError):
+    """A candidate or parameter value that does not belong to the space."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One tunable parameter.
+
+    ``resolution`` is the smallest change that matters; values are rounded to
+    it, so two candidates closer than that are the same candidate.
+    """
+
+    name: str
+    low: float
+    high: float
+    unit: str = ""
+    integer: bool = False
+    resolution: float = 0.1
+    default: float | None = None
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", self.name):
+            raise SpaceError(f"parameter name {self.name!r} must be an identifier")
+        if not (math.isfinite(self.low) and math.isfinite(self.high)) or self.low >= self.high:
+            raise SpaceError(f"parameter {self.name}: range {self.low}..{self.high} is empty")
+        if self.resolution <= 0:
+            raise SpaceError(f"parameter {self.name}: resolution must be positive")
+        if self.integer and self.resolution < 1:
+            object.__setattr__(self, "resolution", 1.0)
+
+    @property
+    def span(self) -> float:
+        return self.high - self.low
+
+    @property
+    def decimals(self) -> int:
+        if self.integer:
+            return 0
+        return max(0, -math.floor(math.log10(self.resolution) + 1e-9))
+
+    def quantise(self, value: float) -> float:
+        """Round ``value`` to the parameter's resolution (no clipping)."""
+        q = round(value / self.resolution) * self.resolution
+        return float(round(q, self.decimals))
+
+    def clip(self, value: float) -> float:
+        return min(self.high, max(self.low, value))
+
+    def check(self, value: float, where: str = "") -> float:
+        if not math.isfinite(value):
+            raise SpaceError(f"{where}{self.name} = {value} is not a number")
+        if value < self.low - 1e-9 or value > self.high + 1e-9:
+            unit = f" {self.unit}" if self.unit else ""
+            raise SpaceError(
+                f"{where}{self.name} = {value:g} is outside {self.low:g}..{self.high:g}{unit}"
+            )
+        return self.quantise(value)
+
+    def text(self, value: float) -> str:
+        return f"{value:.{self.decimals}f}"
+
+
+@dataclass(frozen=True, order=True)
+class Params:
+    """A point of a parameter space: channel values and shared values."""
+
+    channels: tuple[tuple[float, ...], ...]
+    shared: tuple[float, ...] = ()
+
+    @property
+    def n_channels(self) -> int:
+        return len(self.channels)
+
+
+@dataclass(frozen=True)
+class Transform:
+    """A change between two parameter sets of the same channel count.
+
+    ``channels[k][j]`` is the change of the j-th channel parameter of channel k;
+    ``shared[j]`` the change of the j-th shared parameter.
+    """
+
+    channels: tuple[tuple[float, ...], ...]
+    shared: tuple[float, ...] = ()
+
+    def scaled(self, factor: float) -> Transform:
+        return Transform(
+            tuple(tuple(v * factor for v in ch) for ch in self.channels),
+            tuple(v * factor for v in self.shared),
+        )
+
+    def compose(self, other: Transform) -> Transform:
+        if len(self.channels) != len(other.channels):
+            raise SpaceError("cannot compose transforms of different channel counts")
+        return Transform(
+            tuple(tuple(a + b for a, b in zip(x, y)) for x, y in zip(self.channels, other.channels)),
+            tuple(a + b for a, b in zip(self.shared, other.shared)),
+        )
+
+    def with_channel(self, k: int, values: Sequence[float]) -> Transform:
+        chans = list(self.channels)
+        chans[k] = tuple(values)
+        return Transform(tuple(chans), self.shared)
+
+    def is_zero(self) -> bool:
+        return all(v == 0 for ch in self.channels for v in ch) and all(v == 0 for v in self.shared)
+
+    def text(self) -> str:
+        body = "/".join(",".join(f"{v:+g}" for v in ch) for ch in self.channels)
+        if any(self.shared):
+            body += ":" + ",".join(f"{v:+g}" for v in self.shared)
+        return "T(" + body + ")"
+
+
+@dataclass(frozen=True)
+class ParameterSpace:
+    """An algorithm's description of what can be tuned.
+
+    ``ordered`` lists pairs of channel-parameter names (a, b) that must hold
+    a <= b within every channel (the low threshold may not exceed the high one).
+    ``named`` maps names such as ``seed5`` to candidate strings.
+    """
+
+    name: str
+    channel: tuple[Parameter, ...]
+    min_channels: int = 1
+    max_channels: int = 1
+    shared: tuple[Parameter, ...] = ()
+    ordered: tuple[tuple[str, str], ...] = ()
+    named: Mapping[str, str] = field(default_factory=dict)
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.channel and not self.shared:
+            raise SpaceError(f"space {self.name!r} has no parameters")
+        if self.channel and not (1 <= self.min_channels <= self.max_channels):
+            raise SpaceError(f"space {self.name!r}: channel counts must satisfy 1 <= min <= max")
+        if not self.channel:
+            object.__setattr__(self, "min_channels", 0)
+            object.__setattr__(self, "max_channels", 0)
+        names = [p.name for p in self.channel] + [p.name for p in self.shared]
+        if len(set(names)) != len(names):
+            raise SpaceError(f"space {self.name!r}: parameter names repeat")
+        for a, b in self.ordered:
+            if a not in self._channel_index or b not in self._channel_index:
+                raise SpaceError(f"space {self.name!r}: ordered pair ({a}, {b}) names no parameter")
+
+    # ----------------------------------------------------------------- text
+
+    @property
+    def _channel_index(self) -> dict[str, int]:
+        return {p.name: i for i, p in enumerate(self.channel)}
+
+    def parse(self, text: str) -> Params:
+        """Read a candidate string (or a name from ``named``) into a point.
+
+        Raises SpaceError with a message that names the offending part.
+        """
+        raw = text.strip()
+        if raw in self.named:
+            return self.parse(self.named[raw])
+        if not raw:
+            raise SpaceError("empty candidate string")
+        body, _, suffix = raw.partition(":")
+        channels: list[tuple[float, ...]] = []
+        if self.channel:
+            if not body.strip():
+                raise SpaceError(f"candidate {raw!r} has no channels")
+            parts = body.split("/")
+            for k, part in enumerate(parts, 1):
+                fields = part.strip().split("-") if part.strip() else []
+                if len(fields) != len(self.channel):
+                    want = "-".join(p.name for p in self.channel)
+                    raise SpaceError(
+                        f"candidate {raw!r}: channel {k} is {part.strip()!r}, expected {want}"
+                    )
+                try:
+                    values = [float(f) for f in fields]
+                except ValueError:
+                    raise SpaceError(
+                        f"candidate {raw!r}: channel {k} ({part.strip()!r}) holds a non-number"
+                    ) from None
+                channels.append(tuple(values))
+        elif body.strip():
+            raise SpaceError(f"candidate {raw!r}: space {self.name} has no channels")
+        shared = self._parse_shared(raw, suffix) if self.shared else ()
+        if suffix.strip() and not self.shared:
+            raise SpaceError(f"candidate {raw!r}: space {self.name} has no shared parameters")
+        return self.check(Params(tuple(channels), shared))
+
+    def _parse_shared(self, raw: str, suffix: str) -> tuple[float, ...]:
+        given: dict[str, float] = {}
+        for item in filter(None, (s.strip() for s in suffix.split(","))):
+            key, eq, value = item.partition("=")
+            if not eq or key.strip() not in {p.name for p in self.shared}:
+                names = ", ".join(p.name for p in self.shared)
+                raise SpaceError(f"candidate {raw!r}: {item!r} is not name=value with name in {names}")
+            try:
+                given[key.strip()] = float(value)
+            except ValueError:
+                raise SpaceError(f"candidate {raw!r}: {item!r} holds a non-number") from None
+        values = []
+        for p in self.shared:
+            if p.name in given:
+                values.append(given[p.name])
+            elif p.default is not None:
+                values.append(p.default)
+            else:
+                raise SpaceError(f"candidate {raw!r}: shared parameter {p.name} is missing")
+        return tuple(values)
+
+    def format(self, params: Params) -> str:
+        """The candidate string of ``params``; ``parse(format(p)) == p``."""
+        body = "/".join(
+            "-".join(p.text(v) for p, v in zip(self.channel, ch)) for ch in params.channels
+        )
+        extra = [
+            f"{p.name}={p.text(v)}"
+            for p, v in zip(self.shared, params.shared)
+            if p.default is None or p.quantise(v) != p.quantise(p.default)
+        ]
+        return body + (":" + ",".join(extra) if extra else "")
+
+    # ------------------------------------------------------------ validity
+
+    def check(self, params: Params) -> Params:
+        """Validate and quantise ``params``; raise SpaceError naming the problem."""
+        n = len(params.channels)
+        if self.channel and not (self.min_channels <= n <= self.max_channels):
+            raise SpaceError(
+                f"{n} channels: a candidate of {self.name} has "
+                f"{self.min_channels}..{self.max_channels} channels"
+            )
+        chans = []
+        for k, ch in enumerate(params.channels, 1):
+            if len(ch) != len(self.channel):
+                raise SpaceError(f"channel {k} has {len(ch)} values, expected {len(self.channel)}")
+            vals = tuple(p.check(v, f"channel {k}: ") for p, v in zip(self.channel, ch))
+            for a, b in self.ordered:
+                ia, ib = self._channel_index[a], self._channel_index[b]
+                if vals[ia] > vals[ib]:
+                    raise SpaceError(f"channel {k}: {a} {vals[ia]:g} is above {b} {vals[ib]:g}")
+            chans.append(vals)
+        if len(params.shared) != len(self.shared):
+            raise SpaceError(f"expected {len(self.shared)} shared values, got {len(params.shared)}")
+        shared = tuple(p.check(v, "") for p, v in zip(self.shared, params.shared))
+        return Params(tuple(chans), shared)
+
+    def repair(self, params: Params) -> Params:
+        """Clip and quantise into the space, restoring the ordered pairs."""
+        chans = []
+        for ch in params.channels:
+            vals = [p.quantise(p.clip(v)) for p, v in zip(self.channel, ch)]
+            for a, b in self.ordered:
+                ia, ib = self._channel_index[a], self._channel_index[b]
+                if vals[ia] > vals[ib]:
+                    mid = (vals[ia] + vals[ib]) / 2
+                    vals[ia] = self.channel[ia].quantise(mid)
+                    vals[ib] = self.channel[ib].quantise(max(mid, vals[ia]))
+            chans.append(tuple(vals))
+        shared = tuple(p.quantise(p.clip(v)) for p, v in zip(self.shared, params.shared))
+        return Params(tuple(chans), shared)
+
+    # ------------------------------------------------------------ geometry
+
+    def vector(self, params: Params) -> list[float]:
+        """Normalised coordinates: every parameter divided by its span."""
+        out = [v / p.span for ch in params.channels for p, v in zip(self.channel, ch)]
+        out += [v / p.span for p, v in zip(self.shared, params.shared)]
+        return out
+
+    def distance(self, a: Params, b: Params) -> float:
+        """Normalised Euclidean distance; infinite across channel counts."""
+        if a.n_channels != b.n_channels:
+            return math.inf
+        va, vb = self.vector(a), self.vector(b)
+        return math.sqrt(sum((x - y) ** 2 for x, y in zip(va, vb)))
+
+    def transform(self, a: Params, b: Params) -> Transform:
+        """The transform that takes ``a`` to ``b`` (same channel count)."""
+        if a.n_channels != b.n_channels:
+            raise SpaceError("a transform joins candidates of the same channel count")
+        return Transform(
+            tuple(tuple(y - x for x, y in zip(ca, cb)) for ca, cb in zip(a.channels, b.channels)),
+            tuple(y - x for x, y in zip(a.shared, b.shared)),
+        )
+
+    def apply(self, params: Params, t: Transform) -> Params | None:
+        """``params`` moved by ``t``, repaired into the space; None if nothing moved."""
+        if len(t.channels) != params.n_channels:
+            raise SpaceError("transform and candidate differ in channel count")
+        moved = Params(
+            tuple(tuple(v + d for v, d in zip(ch, dt)) for ch, dt in zip(params.channels, t.channels)),
+            tuple(v + d for v, d in zip(params.shared, t.shared)) if t.shared else params.shared,
+        )
+        moved = self.repair(moved)
+        return None if moved == params else moved
+
+    def magnitude(self, t: Transform) -> float:
+        vals = [d / p.span for ch in t.channels for p, d in zip(self.channel, ch)]
+        vals += [d / p.span for p, d in zip(self.shared, t.shared)]
+        return math.sqrt(sum(v * v for v in vals))
+
+    def channel_magnitude(self, deltas: Sequence[float]) -> float:
+        return math.sqrt(sum((d / p.span) ** 2 for p, d in zip(self.channel, deltas)))
+
+    def neighbours(self, centre: Params, others: Iterable[Params], radius: float) -> list[Params]:
+        """Points of ``others`` with the same channel count within ``radius``."""
+        return [
+            o for o in others if o != centre and self.distance(centre, o) <= radius
+        ]
+
+    def in_direction(
+        self, origin: Params, t: Transform, others: Iterable[Params], *, reach: float = 1.5,
+        cone: float = 0.9,
+    ) -> list[Params]:
+        """Candidates lying along ``t`` from ``origin``.
+
+        A candidate is in the direction when the cosine between ``t`` and the
+        step to it is at least ``cone`` and it lies no further than ``reach``
+        times the transform's length.
+        """
+        tv = self._tvector(t)
+        tlen = math.sqrt(sum(v * v for v in tv))
+        if tlen == 0:
+            return []
+        hits = []
+        ov = self.vector(origin)
+        for o in others:
+            if o.n_channels != origin.n_channels or o == origin:
+                continue
+            step = [b - a for a, b in zip(ov, self.vector(o))]
+            slen = math.sqrt(sum(v * v for v in step))
+            if slen == 0 or slen > reach * tlen:
+                continue
+            cos = sum(a * b for a, b in zip(step, tv)) / (slen * tlen)
+            if cos >= cone:
+                hits.append(o)
+        return hits
+
+    def unexplored(self, point: Params, others: Iterable[Params], radius: float) -> bool:
+        """True when no candidate of ``others`` lies within ``radius`` of ``point``."""
+        return all(self.distance(point, o) > radius for o in others)
+
+    def _tvector(self, t: Transform) -> list[float]:
+        out = [d / p.span for ch in t.channels for p, d in zip(self.channel, ch)]
+        out += [d / p.span for p, d in zip(self.shared, t.shared)]
+        return out

@@ -1,0 +1,1 @@
+"""TEACHER's rule files: one concern per file, plain experta rule mixins."""
