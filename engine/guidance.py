@@ -1,0 +1,358 @@
+"""Guidance strategies: which candidate of a stage to test next (thesis 4.3.3, 4.3.4).
+
+A strategy is a pure function of a stage's pool statistics, given as arrays in
+stage order: ``n`` (tests so far), ``mean`` (sample mean) and ``var`` (unbiased
+sample variance, nan or 0 where ``n < 2``).  The live engine calls
+``choose`` once per quantum; the simulator calls ``choose_many`` once per
+quantum for thousands of replications at a time.  Both run the same code: a
+strategy implements ``choose_many`` over arrays with a leading replication axis
+and ``choose`` is that call on one replication.
+
+Strategies
+----------
+round-robin
+    The candidate with the fewest tests, ties to the lowest index (static).
+greedy
+    The candidate with the highest sample mean, once every candidate has one
+    test (thesis 4.3.4).
+minimum-risk
+    One-step look-ahead on the risk of Eq 4.16: the loss of Eq 4.15 with its
+    Student t expectation (Eq 4.17), weighted by the probability of being best
+    (Eq 4.18); test the candidate whose extra test lowers the risk most
+    (Eq 4.19).  Needs four tests per candidate; below that, round-robin.
+screening
+    Ours (beyond the thesis): see ``Screening``.
+
+A strategy below its ``min_samples`` on some candidate falls back to
+round-robin, so every strategy can run a stage from scratch.  A strategy may
+define ``select(n, mean, var) -> int`` to replace the goodness function at the
+end of its stage; the multistage framework uses it when present.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from scipy import special
+
+from knowledge_base.errors import UsageError
+
+__all__ = [
+    "Guidance",
+    "RoundRobin",
+    "Greedy",
+    "MinimumRisk",
+    "STRATEGIES",
+    "get_guidance",
+    "probability_best",
+    "goodness",
+    "expected_loss",
+]
+
+
+@runtime_checkable
+class Guidance(Protocol):
+    """Decides which candidate of a stage to test next.
+
+    Attributes
+    ----------
+    name : str
+        The key under which the strategy is registered in ``STRATEGIES``.
+    min_samples : int
+        Tests every candidate needs before the strategy applies; below it the
+        strategy behaves as round-robin.
+    """
+
+    name: str
+    min_samples: int
+
+    def choose(self, n: np.ndarray, mean: np.ndarray, var: np.ndarray, *,
+               rng: np.random.Generator, remaining: int) -> int:
+        """Index of the candidate to test next.
+
+        ``n`` = tests so far (int), ``mean``/``var`` = sample mean and unbiased
+        sample variance (``var`` is nan/0 where ``n < 2``), ``remaining`` =
+        tests left in this stage.
+        """
+        ...
+
+    def choose_many(self, n: np.ndarray, mean: np.ndarray, var: np.ndarray, *,
+                    rng: np.random.Generator, remaining: int) -> np.ndarray:
+        """``choose`` for a batch: arrays of shape (replications, candidates) -> indices."""
+        ...
+
+
+class _Batched:
+    """Derives ``choose`` from ``choose_many`` so one code path serves both."""
+
+    name = ""
+    min_samples = 1
+
+    def choose(self, n: np.ndarray, mean: np.ndarray, var: np.ndarray, *,
+               rng: np.random.Generator, remaining: int) -> int:
+        n, mean, var = _as_pool(n, mean, var)
+        if n.shape[-1] == 0:
+            raise ValueError("choose needs at least one candidate")
+        return int(self.choose_many(n[None], mean[None], var[None],
+                                    rng=rng, remaining=remaining)[0])
+
+    def choose_many(self, n: np.ndarray, mean: np.ndarray, var: np.ndarray, *,
+                    rng: np.random.Generator, remaining: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+def _as_pool(n, mean, var) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = np.asarray(n, dtype=np.int64)
+    mean = np.asarray(mean, dtype=float)
+    var = np.asarray(var, dtype=float)
+    if not n.shape == mean.shape == var.shape:
+        raise ValueError(f"pool arrays differ in shape: n {n.shape}, mean {mean.shape}, "
+                         f"var {var.shape}")
+    return n, mean, var
+
+
+def _fewest_tested(n: np.ndarray) -> np.ndarray:
+    # argmin returns the first minimum: ties go to the lowest index
+    return np.argmin(n, axis=-1)
+
+
+class RoundRobin(_Batched):
+    """Static round-robin: the candidate with the fewest tests, ties to the lowest index."""
+
+    name = "round-robin"
+    min_samples = 0
+
+    def choose_many(self, n, mean, var, *, rng, remaining):
+        return _fewest_tested(np.asarray(n))
+
+
+class Greedy(_Batched):
+    """The candidate with the highest sample mean (thesis 4.3.4), after one test each."""
+
+    name = "greedy"
+    min_samples = 1
+
+    def choose_many(self, n, mean, var, *, rng, remaining):
+        n = np.asarray(n)
+        pick = np.argmax(np.where(n > 0, mean, -np.inf), axis=-1)
+        short = n.min(axis=-1) < self.min_samples
+        return np.where(short, _fewest_tested(n), pick)
+
+
+# ---------------------------------------------------------------------------
+# Student t c.d.f. by table look-up: scipy's stdtr costs ~0.2 us a value, too
+# slow for a 1 ms decision over 200 candidates x a quadrature grid.
+
+_T_Z = 30.0          # |z| beyond which the c.d.f. is taken as its end value
+_T_STEP = 0.02       # linear interpolation error < 2e-5
+_T_DOF_MAX = 120     # dof above this use the normal c.d.f. (difference < 1e-3)
+
+
+@lru_cache(maxsize=1)
+def _t_table() -> np.ndarray:
+    z = np.arange(-_T_Z, _T_Z + _T_STEP / 2, _T_STEP)
+    dof = np.arange(1, _T_DOF_MAX + 1, dtype=float)[:, None]
+    table = np.vstack([special.stdtr(dof, z[None, :]), special.ndtr(z)[None, :]])
+    return np.ascontiguousarray(table)
+
+
+def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
+    """F_t(dof, z) for arrays broadcast together (dof >= 1; float dof are floored)."""
+    table = _t_table()
+    width = table.shape[1]
+    pos = (np.clip(z, -_T_Z, _T_Z) + _T_Z) * (1.0 / _T_STEP)
+    col = np.minimum(pos.astype(np.int64), width - 2)
+    frac = pos - col
+    row = np.minimum(np.asarray(dof, dtype=np.int64), _T_DOF_MAX + 1) - 1
+    flat = table.ravel()
+    base = row * width + col
+    lo = flat[base]
+    return lo + frac * (flat[base + 1] - lo)
+
+
+# ---------------------------------------------------------------------------
+# Eq 4.18 on a shared quadrature grid.
+#
+# P_i = P(mu_i > mu_j for all j != i) with mu_j ~ xbar_j + t_{n_j-1} s_j/sqrt(n_j).
+# All candidates share one grid of points e_0 < ... < e_{G-1} in quality units.
+# Candidate i's mass is spread on the grid points with weights W_i (differences
+# of its c.d.f., tails lumped at the ends, so each W_i sums to exactly 1), and
+# P_i = sum_e W_i(e) prod_{j != i} F_j(e).  The leave-one-out product is done
+# in the log domain, so a c.d.f. that underflows costs no division by zero.
+# Cost O(m G); the look-ahead of Eq 4.19 for all m candidates at once is one
+# (m x G) @ (G x m) product.
+
+_GRID = 40            # quadrature points
+_GRID_WIDTH = 5.0     # grid reaches this many standard errors beyond the extremes
+_LOG_FLOOR = -700.0   # log of a c.d.f. value that underflowed
+
+
+def _standard_errors(n: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """s_i / sqrt(n_i), with the pooled variance where a candidate has none of its own."""
+    usable = (n >= 2) & np.isfinite(var) & (var > 0)
+    weight = np.where(usable, n - 1, 0)
+    total = weight.sum(axis=-1, keepdims=True)
+    pooled = np.where(total > 0,
+                      (np.where(usable, var, 0.0) * weight).sum(axis=-1, keepdims=True)
+                      / np.maximum(total, 1), 1.0)
+    pooled = np.where(pooled > 0, pooled, 1.0)
+    s2 = np.where(usable, var, pooled)
+    # a candidate whose tests all agree still has some uncertainty
+    s2 = np.maximum(s2, 1e-12 * pooled)
+    return np.sqrt(s2 / np.maximum(n, 1))
+
+
+def _grid(mean: np.ndarray, se: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """Quadrature points (..., G) spanning where the best population mean can lie."""
+    lo = np.where(live, mean - _GRID_WIDTH * se, -np.inf).max(axis=-1)
+    hi = np.where(live, mean + _GRID_WIDTH * se, -np.inf).max(axis=-1)
+    hi = np.maximum(hi, lo + 1e-12 * (1 + np.abs(lo)))
+    steps = np.linspace(0.0, 1.0, _GRID)
+    return lo[..., None] + (hi - lo)[..., None] * steps
+
+
+def _cdf_on_grid(grid, mean, se, dof):
+    z = (grid[..., None, :] - mean[..., :, None]) / se[..., :, None]
+    return _t_cdf(z, dof[..., :, None])
+
+
+def _grid_weights(cdf: np.ndarray) -> np.ndarray:
+    """Mass of each candidate at each grid point: c.d.f. differences split between
+    neighbouring points, the tails lumped at the ends (rows sum to 1)."""
+    cell = np.diff(cdf, axis=-1) * 0.5
+    w = np.zeros_like(cdf)
+    w[..., :-1] += cell
+    w[..., 1:] += cell
+    w[..., 0] += cdf[..., 0]
+    w[..., -1] += 1.0 - cdf[..., -1]
+    return w
+
+
+def _log_cdf(cdf: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.maximum(np.log(cdf), _LOG_FLOOR)
+
+
+def _best_terms(n, mean, var):
+    """Grid, per-candidate c.d.f./weights and leave-one-out products for Eq 4.18."""
+    live = n > 0
+    se = _standard_errors(n, var)
+    dof = np.maximum(n - 1, 1)
+    grid = _grid(mean, se, live)
+    cdf = _cdf_on_grid(grid, mean, se, dof)
+    # an untested candidate is not in the running: c.d.f. 1 everywhere, weight 0
+    cdf = np.where(live[..., None], cdf, 1.0)
+    log_cdf = _log_cdf(cdf)
+    others = np.exp(log_cdf.sum(axis=-2, keepdims=True) - log_cdf)  # prod_{j != i} F_j
+    weights = np.where(live[..., None], _grid_weights(cdf), 0.0)
+    return grid, se, dof, cdf, log_cdf, weights, others
+
+
+def probability_best(n, mean, var) -> np.ndarray:
+    """P_i of Eq 4.18: the probability that candidate i has the highest population mean.
+
+    Parameters
+    ----------
+    n, mean, var : array_like, shape (m,) or (replications, m)
+        Tests so far, sample means and unbiased sample variances.  A candidate
+        with fewer than 2 tests is given the pool's variance; one with no test
+        gets probability 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        Probabilities, same shape as ``mean``, summing to 1 along the last axis
+        (uniform if no candidate has been tested).
+    """
+    n, mean, var = _as_pool(n, mean, var)
+    *_, weights, others = _best_terms(n, mean, var)
+    p = (weights * others).sum(axis=-1)
+    total = p.sum(axis=-1, keepdims=True)
+    m = max(n.shape[-1], 1)
+    return np.where(total > 0, p / np.where(total > 0, total, 1.0), 1.0 / m)
+
+
+def expected_loss(n, var) -> np.ndarray:
+    """E[L_i] = E[(mu_i - xbar_i)^2] of Eq 4.17, with s_i^2 for E[s_i^2]; needs n > 3."""
+    n = np.asarray(n, dtype=float)
+    return (1.0 + 2.0 / (n - 3.0)) * np.asarray(var, dtype=float) / n  # Eq 4.17
+
+
+def goodness(n, mean, var) -> int:
+    """The candidate selected at the end of the last stage: the highest sample mean.
+
+    Untested candidates are never selected; ties go to the lowest index.
+    """
+    n, mean, var = _as_pool(n, mean, var)
+    if not (n > 0).any():
+        raise ValueError("goodness needs at least one tested candidate")
+    return int(np.argmax(np.where(n > 0, mean, -np.inf)))
+
+
+class MinimumRisk(_Batched):
+    """One-step look-ahead minimum-risk guidance (Eq 4.15-4.19).
+
+    The risk after test k is R^k = sum_i P_i^k E[L_i] (Eq 4.16).  For each
+    candidate j the risk after one more test of j is evaluated with j's sample
+    mean and variance held and n_j + 1 (Eq 4.19); the candidate giving the
+    smallest risk is tested, ties to the lowest index.
+    """
+
+    name = "minimum-risk"
+    min_samples = 4
+
+    def choose_many(self, n, mean, var, *, rng, remaining):
+        n, mean, var = _as_pool(n, mean, var)
+        short = n.min(axis=-1) < self.min_samples
+        if short.all():
+            return _fewest_tested(n)
+        pick = self._look_ahead(n, mean, var)
+        return np.where(short, _fewest_tested(n), pick)
+
+    @staticmethod
+    def risk_after(n: np.ndarray, mean: np.ndarray, var: np.ndarray) -> np.ndarray:
+        """R^{k+1} given one more test of each candidate j (Eq 4.19), shape like ``mean``."""
+        n, mean, var = _as_pool(n, mean, var)
+        n = np.maximum(n, 4)  # Eq 4.17 needs n > 3
+        grid, se, dof, cdf, log_cdf, weights, others = _best_terms(n, mean, var)
+        s2 = se**2 * n
+        # candidate j after one more test: narrower, one more degree of freedom
+        se_next = np.sqrt(s2 / (n + 1))
+        cdf_next = _cdf_on_grid(grid, mean, se_next, dof + 1)
+        ratio = np.exp(_log_cdf(cdf_next) - log_cdf)          # F'_j / F_j
+        base = weights * others                                 # terms of P_i (Eq 4.18)
+        p_with = base @ np.swapaxes(ratio, -1, -2)              # [i, j]: P_i if j is tested
+        p_self = (_grid_weights(cdf_next) * others).sum(axis=-1)  # P_j if j is tested
+        loss = expected_loss(n, s2)                             # Eq 4.17
+        loss_next = expected_loss(n + 1, s2)
+        diag_with = np.diagonal(p_with, axis1=-2, axis2=-1)
+        total = p_with.sum(axis=-2) - diag_with + p_self
+        weighted = (p_with * loss[..., :, None]).sum(axis=-2) - diag_with * loss + \
+            p_self * loss_next                                  # Eq 4.16
+        return weighted / np.where(total > 0, total, 1.0)
+
+    def _look_ahead(self, n, mean, var):
+        return np.argmin(self.risk_after(n, mean, var), axis=-1)
+
+
+STRATEGIES: dict[str, Callable[[], Guidance]] = {
+    RoundRobin.name: RoundRobin,
+    Greedy.name: Greedy,
+    MinimumRisk.name: MinimumRisk,
+}
+
+
+def get_guidance(name: str) -> Guidance:
+    """The strategy registered as ``name``; UsageError naming the known ones otherwise."""
+    try:
+        factory = STRATEGIES[name]
+    except KeyError:
+        known = ", ".join(sorted(STRATEGIES))
+        raise UsageError(f"unknown guidance strategy {name!r}; known: {known}") from None
+    return factory()
