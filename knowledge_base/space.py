@@ -35,7 +35,10 @@ class Parameter:
     """One tunable parameter.
 
     ``resolution`` is the smallest change that matters; values are rounded to
-    it, so two candidates closer than that are the same candidate.
+    it, so two candidates closer than that are the same candidate.  ``scale``
+    is the size of a meaningful step (default a tenth of the range): distances
+    and transform magnitudes are measured in scales, so that a blur width and
+    a threshold weigh alike.
     """
 
     name: str
@@ -46,6 +49,7 @@ class Parameter:
     resolution: float = 0.1
     default: float | None = None
     doc: str = ""
+    scale: float | None = None
 
     def __post_init__(self) -> None:
         if not self.name or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", self.name):
@@ -56,6 +60,10 @@ class Parameter:
             raise SpaceError(f"parameter {self.name}: resolution must be positive")
         if self.integer and self.resolution < 1:
             object.__setattr__(self, "resolution", 1.0)
+        if self.scale is None:
+            object.__setattr__(self, "scale", self.span / 10)
+        elif self.scale <= 0:
+            raise SpaceError(f"parameter {self.name}: scale must be positive")
 
     @property
     def span(self) -> float:
@@ -293,9 +301,9 @@ class ParameterSpace:
     # ------------------------------------------------------------ geometry
 
     def vector(self, params: Params) -> list[float]:
-        """Normalised coordinates: every parameter divided by its span."""
-        out = [v / p.span for ch in params.channels for p, v in zip(self.channel, ch)]
-        out += [v / p.span for p, v in zip(self.shared, params.shared)]
+        """Normalised coordinates: every parameter divided by its scale."""
+        out = [v / p.scale for ch in params.channels for p, v in zip(self.channel, ch)]
+        out += [v / p.scale for p, v in zip(self.shared, params.shared)]
         return out
 
     def distance(self, a: Params, b: Params) -> float:
@@ -326,12 +334,10 @@ class ParameterSpace:
         return None if moved == params else moved
 
     def magnitude(self, t: Transform) -> float:
-        vals = [d / p.span for ch in t.channels for p, d in zip(self.channel, ch)]
-        vals += [d / p.span for p, d in zip(self.shared, t.shared)]
-        return math.sqrt(sum(v * v for v in vals))
+        return math.sqrt(sum(v * v for v in self._tvector(t)))
 
     def channel_magnitude(self, deltas: Sequence[float]) -> float:
-        return math.sqrt(sum((d / p.span) ** 2 for p, d in zip(self.channel, deltas)))
+        return math.sqrt(sum((d / p.scale) ** 2 for p, d in zip(self.channel, deltas)))
 
     def neighbours(self, centre: Params, others: Iterable[Params], radius: float) -> list[Params]:
         """Points of ``others`` with the same channel count within ``radius``."""
@@ -372,6 +378,6 @@ class ParameterSpace:
         return all(self.distance(point, o) > radius for o in others)
 
     def _tvector(self, t: Transform) -> list[float]:
-        out = [d / p.span for ch in t.channels for p, d in zip(self.channel, ch)]
-        out += [d / p.span for p, d in zip(self.shared, t.shared)]
+        out = [d / p.scale for ch in t.channels for p, d in zip(self.channel, ch)]
+        out += [d / p.scale for p, d in zip(self.shared, t.shared)]
         return out

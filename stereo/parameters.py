@@ -8,11 +8,11 @@ from __future__ import annotations
 
 # Per-channel parameters, table 5.1: name, low, high, unit, resolution, doc.
 CHANNEL_PARAMETERS: tuple[dict, ...] = (
-    dict(name="sigma", low=0.1, high=5.0, unit="px", resolution=0.1,
+    dict(name="sigma", low=0.1, high=5.0, unit="px", resolution=0.1, scale=0.4,
          doc="width of the Gaussian blurring kernel"),
-    dict(name="low", low=0.0, high=255.0, unit="intensity/px", resolution=0.1,
+    dict(name="low", low=0.0, high=255.0, unit="intensity/px", resolution=0.1, scale=1.5,
          doc="low hysteresis threshold on gradient magnitude"),
-    dict(name="high", low=1.0, high=255.0, unit="intensity/px", resolution=0.1,
+    dict(name="high", low=1.0, high=255.0, unit="intensity/px", resolution=0.1, scale=2.5,
          doc="high hysteresis threshold on gradient magnitude"),
 )
 
