@@ -1,0 +1,188 @@
+"""Edgel extraction for one channel: the enhanced Canny detector of thesis 5.1.
+
+Per channel the image is blurred with a Gaussian of width sigma, differentiated,
+thinned by non-maximum suppression along the gradient, and thresholded with
+hysteresis between a low and a high gradient magnitude.  Every surviving pixel
+is an *edgel* that keeps what the matcher needs: a sub-pixel position, its x and
+y gradient, and the chain (8-connected contour) it belongs to.  Everything is
+whole-array numpy/OpenCV; there is no loop over edgels or rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from stereo.errors import StereoInputError
+
+# tan(22.5 deg): splits gradient directions into the four NMS neighbour axes.
+_TAN_22_5 = 0.41421356
+
+
+@dataclass(frozen=True)
+class Edgels:
+    """The edgels of one image in one channel, as parallel arrays (one entry per edgel).
+
+    Attributes
+    ----------
+    x : ndarray of float32, shape (n,)
+        Sub-pixel column (pixels) where the contour crosses the edgel's row: the
+        peak of the gradient magnitude along the row.  This is the coordinate a
+        disparity is measured in.
+    y : ndarray of int32, shape (n,)
+        Row (pixels).
+    col : ndarray of int32, shape (n,)
+        Integer column of the edgel's pixel.
+    y_sub : ndarray of float32, shape (n,)
+        Sub-pixel row: the magnitude peak along the column (pixels).
+    gx, gy : ndarray of float32, shape (n,)
+        Gradient of the blurred image (intensity/pixel).
+    magnitude : ndarray of float32, shape (n,)
+        Gradient magnitude (intensity/pixel).
+    orientation : ndarray of float32, shape (n,)
+        Gradient direction in degrees, in (-180, 180]; 0 points along +x,
+        90 along +y (down).  Opposite contrast gives opposite directions.
+    chain : ndarray of int32, shape (n,)
+        Id of the connected contour (8-connectivity) the edgel belongs to.
+    shape : tuple of int
+        (rows, columns) of the image the edgels come from.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    col: np.ndarray
+    y_sub: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    magnitude: np.ndarray
+    orientation: np.ndarray
+    chain: np.ndarray
+    shape: tuple[int, int]
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def select(self, keep: np.ndarray) -> Edgels:
+        """The edgels where boolean (or index) array ``keep`` selects them."""
+        return Edgels(
+            self.x[keep], self.y[keep], self.col[keep], self.y_sub[keep], self.gx[keep],
+            self.gy[keep], self.magnitude[keep], self.orientation[keep], self.chain[keep],
+            self.shape,
+        )
+
+
+def as_gray(image: np.ndarray) -> np.ndarray:
+    """A float32 single-channel copy of ``image`` (RGB is converted by luminance)."""
+    arr = np.asarray(image)
+    if arr.ndim == 3 and arr.shape[2] in (3, 4):
+        arr = cv2.cvtColor(np.ascontiguousarray(arr[..., :3]), cv2.COLOR_RGB2GRAY)
+    if arr.ndim != 2:
+        raise StereoInputError(
+            f"image of shape {arr.shape} is neither gray (H, W) nor colour (H, W, 3)"
+        )
+    return np.ascontiguousarray(arr, dtype=np.float32)
+
+
+# Gradients are handed to OpenCV's Canny as int16 in units of 1/16 intensity/pixel.
+_FIXED = 16.0
+
+
+def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Blur ``image`` with a Gaussian of width ``sigma`` (pixels) and differentiate it.
+
+    Returns int16 gx, gy in 1/16 intensity/pixel (the 3x3 Sobel kernel has a
+    gain of 8, so a ramp of slope s reads 16 s).
+    """
+    gray = as_gray(image)
+    blurred = cv2.GaussianBlur(gray, (0, 0), sigmaX=float(sigma), borderType=cv2.BORDER_REPLICATE)
+    scale = _FIXED / 8.0
+    gx = cv2.Sobel(blurred, cv2.CV_16S, 1, 0, ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(blurred, cv2.CV_16S, 0, 1, ksize=3, scale=scale,
+                   borderType=cv2.BORDER_REPLICATE)
+    return gx, gy
+
+
+def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -> Edgels:
+    """Find the edgels of ``image`` for one channel.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, 3)
+        Gray (or RGB) image, intensities 0-255.
+    sigma : float
+        Width of the Gaussian blurring kernel (pixels), table 5.1: 0.1-5.0.
+    low : float
+        Low hysteresis threshold on gradient magnitude (intensity/pixel), 0-255:
+        a thinned pixel at least this strong is an edgel if its contour holds a
+        pixel at least ``high`` strong.
+    high : float
+        High hysteresis threshold (intensity/pixel), 1-255, ``high >= low``.
+
+    Returns
+    -------
+    Edgels
+        Sorted by row, then column.
+
+    Notes
+    -----
+    Non-maximum suppression and hysteresis are OpenCV's Canny run on our own
+    blurred gradients (L2 magnitude); the sub-pixel position is the peak of a
+    parabola through the magnitudes along the gradient, moved along the
+    contour back to the edgel's row.
+    """
+    if not sigma > 0:
+        raise StereoInputError(f"sigma = {sigma} px: the blur width must be positive")
+    if low > high:
+        raise StereoInputError(f"low threshold {low} is above high threshold {high}")
+    dx, dy = gradients(image, sigma)
+    h, w = dx.shape
+    edges = cv2.Canny(dx, dy, max(low, 1e-3) * _FIXED, high * _FIXED, L2gradient=True)
+    edges[0, :] = edges[-1, :] = 0
+    edges[:, 0] = edges[:, -1] = 0
+    _, labels = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
+    ys, xs = np.nonzero(edges)
+    gx = dx[ys, xs].astype(np.float32)
+    gy = dy[ys, xs].astype(np.float32)
+    mag = np.sqrt(gx * gx + gy * gy)
+    # The NMS axis of each edgel: step (sx, sy) towards the neighbour after it.
+    ax, ay = np.abs(gx), np.abs(gy)
+    horizontal = ay <= ax * _TAN_22_5
+    vertical = ax <= ay * _TAN_22_5
+    falling = (gx * gy) > 0
+    sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
+    sy = np.where(horizontal, 0, 1)
+    before = _magnitude_at(dx, dy, ys - sy, xs - sx)
+    after = _magnitude_at(dx, dy, ys + sy, xs + sx)
+    s = _parabola_peak(before, mag, after)
+    # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
+    slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
+    dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
+    return Edgels(
+        x=(xs + dxrow).astype(np.float32),
+        y=ys.astype(np.int32),
+        col=xs.astype(np.int32),
+        y_sub=(ys + s * sy).astype(np.float32),
+        gx=gx / _FIXED,
+        gy=gy / _FIXED,
+        magnitude=mag / _FIXED,
+        orientation=np.degrees(np.arctan2(gy, gx)).astype(np.float32),
+        chain=labels[ys, xs],
+        shape=(h, w),
+    )
+
+
+def _magnitude_at(dx: np.ndarray, dy: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    gx = dx[ys, xs].astype(np.float32)
+    gy = dy[ys, xs].astype(np.float32)
+    return np.sqrt(gx * gx + gy * gy)
+
+
+def _parabola_peak(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Offset (pixels, within +-0.5) of the peak of the parabola through (-1,a), (0,b), (1,c)."""
+    denom = a - 2.0 * b + c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
+    return np.clip(off, -0.5, 0.5)

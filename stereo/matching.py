@@ -1,0 +1,402 @@
+"""Coarse-to-fine edgel matching along epipolar lines (thesis 5.1, figure 5.1, table 2.2).
+
+The images are rectified: a left edgel at (x, y) corresponds to a right edgel
+at (x - d, y) with disparity d >= 0, give or take a vertical tolerance.  Each
+channel (sigma, low, high), coarsest first, extracts edgels in both views and
+matches every left edgel of the region of interest against the right edgels
+in its search window:
+
+* similarity (table 2.2): gradient magnitudes within ``gradient`` of each other
+  and gradient directions within ``orientation`` degrees (so contrast polarity
+  must agree);
+* uniqueness: a left edgel whose acceptable partners lie at different
+  disparities is *ambiguous* and left unmatched; one with none is *dissimilar*;
+  and a right edgel claimed by two left edgels of the same channel is given to
+  neither (counted as ambiguous);
+* figural continuity: an ambiguous edgel whose chain (connected contour) has
+  unambiguous matches takes the partner that agrees with the chain's median
+  disparity, if exactly one does;
+* coarse to fine: the disparities found so far, filled to a dense map by
+  nearest neighbour and median-filtered, predict the disparity of the next
+  channel's edgels, whose window shrinks to ``prediction +- refine``.  Edgels
+  far from any earlier match keep the initial window.
+
+The result keeps every channel's matches; the disparity at a pixel matched in
+several channels is the finest channel's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import cv2
+import numpy as np
+
+from stereo.edgels import Edgels, as_gray, detect_edgels
+from stereo.errors import StereoInputError
+
+# Work-count weights (see MatchResult.work): nominal seconds per elementary
+# operation, fitted once to CPU time on the 2-vCPU development machine so that a
+# work count reads like a CPU time but does not depend on the clock.
+WORK_PER_PIXEL = 2.5e-8   # one channel's filtering + thinning, per pixel per view
+WORK_PER_EDGEL = 1.5e-7   # per edgel found (both views): chain labelling, sub-pixel fit
+WORK_PER_PAIR = 6.0e-8    # per candidate pair compared
+
+# Two partners closer than this in disparity (pixels) are the same feature seen
+# on adjacent rows, not an ambiguity.
+SAME_FEATURE_PX = 1.0
+
+
+@dataclass(frozen=True)
+class ChannelDiagnostics:
+    """What happened in one channel.
+
+    edgels       left edgels offered for matching (inside the region of interest)
+    right_edgels right edgels found
+    matched      left edgels given a disparity
+    ambiguous    left edgels with acceptable partners at different disparities
+                 (or whose partner was claimed twice), left unmatched
+    dissimilar   left edgels with no acceptable partner in their window
+    resolved     ambiguous edgels rescued by figural continuity (included in matched)
+    predicted    left edgels whose window a coarser channel narrowed
+    pairs        candidate pairs compared
+    seconds      wall time of the channel (seconds)
+    """
+
+    sigma: float
+    low: float
+    high: float
+    edgels: int
+    right_edgels: int
+    matched: int
+    ambiguous: int
+    dissimilar: int
+    resolved: int
+    predicted: int
+    pairs: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class Matches:
+    """Matched left edgels of all channels, as parallel arrays.
+
+    x (sub-pixel column, px), y (row), col (pixel column), disparity (px,
+    ``x_right = x - disparity``), channel (0 = coarsest).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    col: np.ndarray
+    disparity: np.ndarray
+    channel: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """The outcome of :func:`match_pair`.
+
+    Attributes
+    ----------
+    matches : Matches
+        Every matched left edgel of every channel.
+    disparity : ndarray of float32, shape (H, W)
+        Sparse disparity map (px) of the left view, NaN where nothing matched;
+        where several channels matched a pixel, the finest one's value.
+    channels : tuple of ChannelDiagnostics
+        One per channel, coarsest first.
+    roi : tuple of int
+        (x0, y0, x1, y1): the left-image box whose edgels were matched.
+    work : float
+        Deterministic work count in nominal seconds: pixels filtered, edgels
+        found and candidate pairs compared, weighted by the WORK_PER_* constants.
+    seconds : float
+        Wall time of the whole match (seconds).
+    """
+
+    matches: Matches
+    disparity: np.ndarray
+    channels: tuple[ChannelDiagnostics, ...]
+    roi: tuple[int, int, int, int]
+    work: float
+    seconds: float
+
+    @property
+    def matched_pixels(self) -> int:
+        """Pixels of the region of interest that received a disparity."""
+        x0, y0, x1, y1 = self.roi
+        return int(np.count_nonzero(np.isfinite(self.disparity[y0:y1, x0:x1])))
+
+    @property
+    def density(self) -> float:
+        """Matched pixels per pixel of the region of interest (Eq 5.2's d)."""
+        x0, y0, x1, y1 = self.roi
+        return self.matched_pixels / max(1, (x1 - x0) * (y1 - y0))
+
+    @cached_property
+    def dense(self) -> np.ndarray:
+        """Nearest-neighbour fill of :attr:`disparity` (for pictures and probe points).
+
+        All NaN when nothing matched.
+        """
+        return nearest_fill(self.disparity)
+
+
+def nearest_fill(sparse: np.ndarray) -> np.ndarray:
+    """Fill the NaNs of ``sparse`` with the value of the nearest finite pixel."""
+    known = np.isfinite(sparse)
+    if not known.any():
+        return np.full(sparse.shape, np.nan, dtype=np.float32)
+    _, labels = cv2.distanceTransformWithLabels(
+        (~known).view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    # With DIST_LABEL_PIXEL the zero pixels are labelled 1..n in raster order.
+    values = sparse[known].astype(np.float32)
+    return values[labels - 1]
+
+
+def match_pair(
+    left: np.ndarray,
+    right: np.ndarray,
+    *,
+    channels: Sequence[Sequence[float]],
+    search: float = 64.0,
+    min_disparity: float = 0.0,
+    vertical: int = 1,
+    gradient: float = 12.0,
+    orientation: float = 20.0,
+    refine: float = 2.0,
+    reach: float = 12.0,
+    continuity: bool = True,
+    roi: tuple[int, int, int, int] | None = None,
+) -> MatchResult:
+    """Match the edgels of a rectified stereo pair, coarse to fine.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W) or (H, W, 3)
+        Rectified views, intensities 0-255; RGB is converted to gray.
+    channels : sequence of (sigma, low, high)
+        Edge-detection parameters per channel, coarsest first (thesis table
+        5.1): sigma in pixels (0.1-5.0), low and high hysteresis thresholds in
+        intensity/pixel (0-255, low <= high).
+    search : float
+        Initial search window (pixels, table 5.1: 1-200): the largest disparity
+        considered.
+    min_disparity : float
+        Smallest disparity considered (pixels).
+    vertical : int
+        Vertical position tolerance (pixels, table 5.1: 1-3; 0 = same row only).
+    gradient : float
+        Gradient similarity threshold: largest difference of gradient
+        magnitudes (intensity/pixel, table 5.1: 1-50).
+    orientation : float
+        Orientation similarity threshold: largest difference of gradient
+        directions (degrees, table 5.1: <= 30).
+    refine : float
+        Half-width (pixels) of the window around a coarser channel's predicted
+        disparity.
+    reach : float
+        A prediction counts only within this distance (pixels) of a coarser
+        match; farther edgels search the initial window.
+    continuity : bool
+        Resolve ambiguities by figural continuity along chains.
+    roi : (x0, y0, x1, y1), optional
+        Box of the left image whose edgels are matched (the rest is context,
+        e.g. the left margin a tile needs); default the whole image.
+
+    Returns
+    -------
+    MatchResult
+    """
+    start = time.perf_counter()
+    lg, rg = as_gray(left), as_gray(right)
+    if lg.shape != rg.shape:
+        raise StereoInputError(f"left view is {lg.shape}, right view is {rg.shape}: sizes differ")
+    if not channels:
+        raise StereoInputError("no channels: give at least one (sigma, low, high)")
+    if not (search > min_disparity >= 0):
+        raise StereoInputError(
+            f"search window {search} px must exceed min_disparity {min_disparity} >= 0"
+        )
+    if vertical < 0 or gradient <= 0 or orientation <= 0 or refine < 0:
+        raise StereoInputError("vertical >= 0, gradient > 0, orientation > 0, refine >= 0")
+    h, w = lg.shape
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, w, h)
+    if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
+        raise StereoInputError(f"roi {roi} is not inside the {w}x{h} image")
+
+    sparse = np.full((h, w), np.nan, dtype=np.float32)
+    parts: list[tuple[np.ndarray, ...]] = []
+    diags: list[ChannelDiagnostics] = []
+    work = 0.0
+    for k, channel in enumerate(channels):
+        sigma, low, high = (float(v) for v in channel)
+        t0 = time.perf_counter()
+        le = detect_edgels(lg, sigma=sigma, low=low, high=high)
+        re = detect_edgels(rg, sigma=sigma, low=low, high=high)
+        inside = (le.col >= x0) & (le.col < x1) & (le.y >= y0) & (le.y < y1)
+        le = le.select(inside)
+        n = len(le)
+        lo = np.full(n, min_disparity, dtype=np.float32)
+        hi = np.full(n, search, dtype=np.float32)
+        predicted = 0
+        if k > 0 and np.isfinite(sparse).any():
+            pred, near = _prediction(sparse, le, reach)
+            predicted = int(near.sum())
+            lo[near] = np.maximum(min_disparity, pred[near] - refine)
+            hi[near] = np.minimum(search, pred[near] + refine)
+        d, status, pairs, resolved = _match_channel(
+            le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
+            width=w, continuity=continuity,
+        )
+        ok = status == _MATCHED
+        sparse[le.y[ok], le.col[ok]] = d[ok]
+        parts.append((le.x[ok], le.y[ok], le.col[ok], d[ok], np.full(int(ok.sum()), k, np.int16)))
+        work += 2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL + pairs * WORK_PER_PAIR
+        diags.append(ChannelDiagnostics(
+            sigma=sigma, low=low, high=high, edgels=n, right_edgels=len(re),
+            matched=int(ok.sum()), ambiguous=int((status == _AMBIGUOUS).sum()),
+            dissimilar=int((status == _DISSIMILAR).sum()), resolved=resolved,
+            predicted=predicted, pairs=pairs, seconds=time.perf_counter() - t0,
+        ))
+    cols = [np.concatenate(c) for c in zip(*parts)]
+    matches = Matches(*cols)
+    return MatchResult(
+        matches=matches, disparity=sparse, channels=tuple(diags), roi=(x0, y0, x1, y1),
+        work=work, seconds=time.perf_counter() - start,
+    )
+
+
+_DISSIMILAR, _MATCHED, _AMBIGUOUS = 0, 1, 2
+
+
+def _prediction(sparse: np.ndarray, le: Edgels, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted disparity at each left edgel, and whether a coarser match is within reach."""
+    known = np.isfinite(sparse)
+    dist, labels = cv2.distanceTransformWithLabels(
+        (~known).view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    filled = sparse[known].astype(np.float32)[labels - 1]
+    # A 5x5 median keeps one wrong coarse match from steering its neighbours.
+    smooth = cv2.medianBlur(filled, 5)
+    return smooth[le.y, le.col], dist[le.y, le.col] <= reach
+
+
+def _match_channel(
+    le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
+    orientation: float, width: int, continuity: bool,
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Disparity and status of every left edgel; number of pairs compared and resolved."""
+    n = len(le)
+    disp = np.full(n, np.nan, dtype=np.float32)
+    status = np.full(n, _DISSIMILAR, dtype=np.int8)
+    if n == 0 or len(re) == 0:
+        return disp, status, 0, 0
+    # Right edgels are sorted by (row, x): one key orders them along the rows.
+    stride = 4.0 * (width + 2.0 * float(hi.max()) + 4.0)
+    keys = re.y.astype(np.float64) * stride + re.x
+    lx = le.x.astype(np.float64)
+    ly = le.y.astype(np.float64)
+    starts, counts, offsets = [], [], []
+    for dv in range(-vertical, vertical + 1):
+        row = (ly + dv) * stride + lx
+        s = np.searchsorted(keys, row - hi, side="left")
+        e = np.searchsorted(keys, row - lo, side="right")
+        starts.append(s)
+        counts.append(np.maximum(e - s, 0))
+        offsets.append(np.full(n, dv, dtype=np.int8))
+    s_all = np.concatenate(starts)
+    c_all = np.concatenate(counts)
+    total = int(c_all.sum())
+    if total == 0:
+        return disp, status, 0, 0
+    li = np.repeat(np.tile(np.arange(n), 2 * vertical + 1), c_all)
+    first = np.repeat(np.cumsum(c_all) - c_all, c_all)
+    ri = np.repeat(s_all, c_all) + (np.arange(total) - first)
+    dv = np.repeat(np.concatenate(offsets), c_all).astype(np.float32)
+
+    dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
+    dang = np.abs((le.orientation[li] - re.orientation[ri] + 180.0) % 360.0 - 180.0)
+    ok = (dmag <= gradient) & (dang <= orientation)
+    li, ri, dv = li[ok], ri[ok], dv[ok]
+    if li.size == 0:
+        return disp, status, total, 0
+    # A partner on another row is moved along its contour back to the left row,
+    # so that one slanted contour seen on three rows gives one disparity.
+    gxr, gyr = re.gx[ri], re.gy[ri]
+    slope = np.clip(gyr / np.where(np.abs(gxr) > 1e-6, gxr, 1e-6), -2.0, 2.0)
+    d = (le.x[li] - (re.x[ri] + slope * dv)).astype(np.float32)
+    cost = dmag[ok] / gradient + dang[ok] / orientation + 0.5 * np.abs(dv)
+
+    order = np.lexsort((cost, li))
+    li, ri, d = li[order], ri[order], d[order]
+    heads = np.flatnonzero(np.r_[True, li[1:] != li[:-1]])
+    owners = li[heads]
+    spread = np.maximum.reduceat(d, heads) - np.minimum.reduceat(d, heads)
+    unique = spread <= SAME_FEATURE_PX
+    disp[owners[unique]] = d[heads[unique]]
+    status[owners] = np.where(unique, _MATCHED, _AMBIGUOUS)
+    partner = np.full(n, -1, dtype=np.int64)
+    partner[owners] = ri[heads]
+
+    resolved = 0
+    if continuity:
+        resolved = _continuity(le, li, ri, d, disp, status, partner)
+    _enforce_one_to_one(le, disp, status, partner)
+    return disp, status, total, resolved
+
+
+def _continuity(
+    le: Edgels, li: np.ndarray, ri: np.ndarray, d: np.ndarray, disp: np.ndarray,
+    status: np.ndarray, partner: np.ndarray,
+) -> int:
+    """Figural continuity: settle ambiguous edgels by their chain's median disparity."""
+    matched = np.flatnonzero(status == _MATCHED)
+    if matched.size == 0 or not (status == _AMBIGUOUS).any():
+        return 0
+    chains = le.chain[matched]
+    order = np.lexsort((disp[matched], chains))
+    cs, ds = chains[order], disp[matched][order]
+    heads = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
+    sizes = np.diff(np.r_[heads, cs.size])
+    medians = ds[heads + sizes // 2]
+    chain_ids = cs[heads]
+    # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
+    amb_pair = status[li] == _AMBIGUOUS
+    pl, pr, pd = li[amb_pair], ri[amb_pair], d[amb_pair]
+    pos = np.searchsorted(chain_ids, le.chain[pl])
+    pos = np.minimum(pos, chain_ids.size - 1)
+    has = chain_ids[pos] == le.chain[pl]
+    near = has & (np.abs(pd - medians[pos]) <= SAME_FEATURE_PX)
+    pl, pr, pd = pl[near], pr[near], pd[near]
+    if pl.size == 0:
+        return 0
+    heads = np.flatnonzero(np.r_[True, pl[1:] != pl[:-1]])  # still sorted by (li, cost)
+    spread = np.maximum.reduceat(pd, heads) - np.minimum.reduceat(pd, heads)
+    good = spread <= SAME_FEATURE_PX
+    owners = pl[heads[good]]
+    disp[owners] = pd[heads[good]]
+    status[owners] = _MATCHED
+    partner[owners] = pr[heads[good]]
+    return int(good.sum())
+
+
+def _enforce_one_to_one(
+    le: Edgels, disp: np.ndarray, status: np.ndarray, partner: np.ndarray
+) -> None:
+    """A right edgel claimed by two left edgels of one row goes to neither (uniqueness)."""
+    matched = np.flatnonzero(status == _MATCHED)
+    if matched.size < 2:
+        return
+    key = partner[matched] * 65536 + le.y[matched].astype(np.int64)
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    clash = matched[counts[inverse] > 1]
+    status[clash] = _AMBIGUOUS
+    disp[clash] = np.nan
