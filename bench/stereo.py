@@ -32,8 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from stereo import Database, match_pair  # noqa: E402
-from stereo.parameters import SEEDS  # noqa: E402
+from stereo import Database, match_pair
+from stereo.parameters import SEEDS
 
 
 def channels_of(text: str) -> list[tuple[float, ...]]:
@@ -87,8 +87,8 @@ def bench_scene(db: Database, channels, repeats: int) -> dict:
         ours_bad += int((np.abs(mine[at] - gt[at]) > 2).sum())
         sgbm_bad += int(((np.abs(theirs[at] - gt[at]) > 2) | ~valid).sum())
         sgbm_missing += int((~valid).sum())
-    return dict(tiles=len(db.ids()), ours_s=ours_t, sgbm_s=sgbm_t, pixels=pixels,
-                ours_bad=ours_bad, sgbm_bad=sgbm_bad, sgbm_missing=sgbm_missing)
+    return {"tiles": len(db.ids()), "ours_s": ours_t, "sgbm_s": sgbm_t, "pixels": pixels,
+                "ours_bad": ours_bad, "sgbm_bad": sgbm_bad, "sgbm_missing": sgbm_missing}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,8 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     head = (f"{'scene':<22}{'tiles':>6}{'search':>7}{'ours ms/tile':>13}{'sgbm ms/tile':>13}"
             f"{'ratio':>7}{'our px':>8}{'bad2 ours':>10}{'bad2 sgbm':>10}{'sgbm none':>10}")
     print(head)
-    total = dict(tiles=0, ours_s=0.0, sgbm_s=0.0, pixels=0, ours_bad=0, sgbm_bad=0,
-                 sgbm_missing=0)
+    total = {"tiles": 0, "ours_s": 0.0, "sgbm_s": 0.0, "pixels": 0, "ours_bad": 0,
+             "sgbm_bad": 0, "sgbm_missing": 0}
     for name, db in dbs:
         r = bench_scene(db, channels, args.repeats)
         for k in total:
