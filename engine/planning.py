@@ -192,16 +192,20 @@ def single_stage_rr_value(T: float, n: int, *, mu0: float = 0.0, sigma0_sq: floa
 
 def _top_k_weight(cdf: np.ndarray, n: int, k: int) -> np.ndarray:
     """f_(k:n)(x) / f(x) of Eq 4.2: (n/k) P(at most k-1 of the other n-1 lie above x)."""
-    return (n / k) * stats.binom.cdf(k - 1, n - 1, 1.0 - cdf)
+    return (n / k) * special.bdtr(k - 1, n - 1, np.clip(1.0 - cdf, 0.0, 1.0))
 
 
 def _normal_grid(sd: float, points: int, low: float = -7.0, high: float = 8.0):
     return np.linspace(low * sd, high * sd, points)
 
 
+def _gauss(z: np.ndarray) -> np.ndarray:
+    return np.exp(-0.5 * z * z) * (1.0 / np.sqrt(2.0 * np.pi))
+
+
 def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0,
                        sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
-                       points: int = 241) -> float:
+                       points: int = 161) -> float:
     """E[mu(selected)] for {G1(RR, rT, n1), G2(RR, (1-r)T, n2)} by Eq 4.14.
 
     The thesis's approximation: the n2 survivors' population means follow
@@ -213,22 +217,24 @@ def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0
     mu = _normal_grid(1.0, points)
     dmu = mu[1] - mu[0]
     # stage 1: xbar1 | mu ~ N(mu, tau^2/s1); marginal N(0, 1 + tau^2/s1)
-    sd1 = tau / np.sqrt(s1)
-    x = _normal_grid(np.sqrt(1 + sd1**2), points)
-    dx = x[1] - x[0]
-    weight = _top_k_weight(stats.norm.cdf(x / np.sqrt(1 + sd1**2)), n1, n2)
-    like = stats.norm.pdf(x[None, :], mu[:, None], max(sd1, 1e-12))
-    g = stats.norm.pdf(mu) * (like * weight[None, :]).sum(axis=1) * dx  # Eq 4.14
+    sd1 = max(tau / np.sqrt(s1), 1e-9)
+    spread = np.sqrt(1 + sd1**2)
+    x = _normal_grid(spread, points)
+    weight = _top_k_weight(special.ndtr(x / spread), n1, n2)
+    # P(xbar1 in cell | mu) by c.d.f. differences, so a tiny sd1 is no trouble
+    edges = np.concatenate([[-np.inf], (x[:-1] + x[1:]) / 2, [np.inf]])
+    like = np.diff(special.ndtr((edges[None, :] - mu[:, None]) / sd1), axis=1)
+    g = _gauss(mu) * (like @ weight)  # Eq 4.14
     g /= g.sum() * dmu
     if n2 == 1:
         return mu0 + np.sqrt(sigma0_sq) * float((mu * g).sum() * dmu)
     # stage 2: best of n2 drawn from g with s1 + s2 tests each (Eq 4.9 with g for f_mu)
-    sd = max(tau / np.sqrt(s1 + s2), 1e-12)
-    xs = np.linspace(mu[0] - 6 * sd, mu[-1] + 6 * sd, points)
+    sd = max(tau / np.sqrt(s1 + s2), 1e-9)
+    xs = np.linspace(mu[0] - 6 * sd, mu[-1] + 6 * sd, 2 * points)
     dxs = xs[1] - xs[0]
-    cdf = (stats.norm.cdf((xs[:, None] - mu[None, :]) / sd) * g[None, :]).sum(axis=1) * dmu
-    pdf_x_given_mu = stats.norm.pdf(xs[None, :], mu[:, None], sd)
-    inner = (pdf_x_given_mu * np.clip(cdf, 0, 1)[None, :] ** (n2 - 1)).sum(axis=1) * dxs
+    z = (xs[None, :] - mu[:, None]) / sd
+    cdf = np.clip((special.ndtr(z) * g[:, None]).sum(axis=0) * dmu, 0.0, 1.0)
+    inner = (_gauss(z) / sd) @ (cdf ** (n2 - 1)) * dxs
     f_sel = n2 * g * inner
     f_sel /= f_sel.sum() * dmu
     return mu0 + np.sqrt(sigma0_sq) * float((mu * f_sel).sum() * dmu)
