@@ -289,6 +289,50 @@ def _prediction(sparse: np.ndarray, le: Edgels, reach: float) -> tuple[np.ndarra
     return smooth[le.y, le.col], dist[le.y, le.col] <= reach
 
 
+def _candidate_pairs(
+    keys: np.ndarray, lx: np.ndarray, ly: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+    stride: float, rows: Sequence[int], subset: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(left index, right index, row offset) of every right edgel in the windows of ``subset``."""
+    starts, counts, lefts, offsets = [], [], [], []
+    x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
+    for dv in rows:
+        row = (y + dv) * stride + x
+        s = np.searchsorted(keys, row - b, side="left")
+        e = np.searchsorted(keys, row - a, side="right")
+        starts.append(s)
+        counts.append(np.maximum(e - s, 0))
+        lefts.append(subset)
+        offsets.append(np.full(subset.size, dv, dtype=np.int8))
+    c_all = np.concatenate(counts)
+    total = int(c_all.sum())
+    li = np.repeat(np.concatenate(lefts), c_all)
+    first = np.repeat(np.cumsum(c_all) - c_all, c_all)
+    ri = np.repeat(np.concatenate(starts), c_all) + (np.arange(total) - first)
+    dv = np.repeat(np.concatenate(offsets), c_all)
+    return li, ri, dv
+
+
+def _similar(
+    le: Edgels, re: Edgels, li: np.ndarray, ri: np.ndarray, dv: np.ndarray, gradient: float,
+    orientation: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs passing both similarity thresholds, their disparity and cost."""
+    dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
+    dang = np.abs((le.orientation[li] - re.orientation[ri] + 180.0) % 360.0 - 180.0)
+    ok = (dmag <= gradient) & (dang <= orientation)
+    li, ri, dv = li[ok], ri[ok], dv[ok].astype(np.float32)
+    d = le.x[li] - re.x[ri]
+    if (dv != 0).any():
+        # A partner on another row is moved along its contour back to the left
+        # row, so one slanted contour seen on three rows gives one disparity.
+        gxr = re.gx[ri]
+        slope = np.clip(re.gy[ri] / np.where(np.abs(gxr) > 1e-6, gxr, 1e-6), -2.0, 2.0)
+        d = d - slope * dv
+    cost = dmag[ok] / gradient + dang[ok] / orientation + 0.5 * np.abs(dv)
+    return li, ri, d.astype(np.float32), cost
+
+
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
     orientation: float, width: int, continuity: bool,
@@ -304,65 +348,77 @@ def _match_channel(
     keys = re.y.astype(np.float64) * stride + re.x
     lx = le.x.astype(np.float64)
     ly = le.y.astype(np.float64)
-    starts, counts, offsets = [], [], []
-    for dv in range(-vertical, vertical + 1):
-        row = (ly + dv) * stride + lx
-        s = np.searchsorted(keys, row - hi, side="left")
-        e = np.searchsorted(keys, row - lo, side="right")
-        starts.append(s)
-        counts.append(np.maximum(e - s, 0))
-        offsets.append(np.full(n, dv, dtype=np.int8))
-    s_all = np.concatenate(starts)
-    c_all = np.concatenate(counts)
-    total = int(c_all.sum())
-    if total == 0:
-        return disp, status, 0, 0
-    li = np.repeat(np.tile(np.arange(n), 2 * vertical + 1), c_all)
-    first = np.repeat(np.cumsum(c_all) - c_all, c_all)
-    ri = np.repeat(s_all, c_all) + (np.arange(total) - first)
-    dv = np.repeat(np.concatenate(offsets), c_all).astype(np.float32)
-
-    dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
-    dang = np.abs((le.orientation[li] - re.orientation[ri] + 180.0) % 360.0 - 180.0)
-    ok = (dmag <= gradient) & (dang <= orientation)
-    li, ri, dv = li[ok], ri[ok], dv[ok]
+    # The edgel's own row first; the vertical tolerance is spent only on edgels
+    # that find no similar partner there.
+    li, ri, dv = _candidate_pairs(keys, lx, ly, lo, hi, stride, (0,), np.arange(n))
+    total = li.size
+    li, ri, d, cost = _similar(le, re, li, ri, dv, gradient, orientation)
+    if vertical:
+        found = np.zeros(n, dtype=bool)
+        found[li] = True
+        rest = np.flatnonzero(~found)
+        rows = [v for v in range(-vertical, vertical + 1) if v]
+        li2, ri2, dv2 = _candidate_pairs(keys, lx, ly, lo, hi, stride, rows, rest)
+        total += li2.size
+        li2, ri2, d2, cost2 = _similar(le, re, li2, ri2, dv2, gradient, orientation)
+        li, ri = np.concatenate([li, li2]), np.concatenate([ri, ri2])
+        d, cost = np.concatenate([d, d2]), np.concatenate([cost, cost2])
     if li.size == 0:
         return disp, status, total, 0
-    # A partner on another row is moved along its contour back to the left row,
-    # so that one slanted contour seen on three rows gives one disparity.
-    gxr, gyr = re.gx[ri], re.gy[ri]
-    slope = np.clip(gyr / np.where(np.abs(gxr) > 1e-6, gxr, 1e-6), -2.0, 2.0)
-    d = (le.x[li] - (re.x[ri] + slope * dv)).astype(np.float32)
-    cost = dmag[ok] / gradient + dang[ok] / orientation + 0.5 * np.abs(dv)
 
-    order = np.lexsort((cost, li))
-    li, ri, d = li[order], ri[order], d[order]
-    heads = np.flatnonzero(np.r_[True, li[1:] != li[:-1]])
+    if vertical:
+        order = np.argsort(li, kind="stable")  # radix sort: group the pairs by left edgel
+        li, ri, d, cost = li[order], ri[order], d[order], cost[order]
+    heads, best = _groups(li, cost)
     owners = li[heads]
     spread = np.maximum.reduceat(d, heads) - np.minimum.reduceat(d, heads)
     unique = spread <= SAME_FEATURE_PX
-    disp[owners[unique]] = d[heads[unique]]
+    if TWO_SIDED:
+        # Uniqueness from the right view too: a right edgel acceptable to left
+        # edgels at different disparities cannot vouch for any of them.
+        r_order = np.argsort(ri, kind="stable")
+        rs, rd = ri[r_order], d[r_order]
+        rheads = np.flatnonzero(np.r_[True, rs[1:] != rs[:-1]])
+        rspread = np.maximum.reduceat(rd, rheads) - np.minimum.reduceat(rd, rheads)
+        r_amb = np.zeros(len(re), dtype=bool)
+        r_amb[rs[rheads[rspread > SAME_FEATURE_PX]]] = True
+        unique &= ~r_amb[ri[best]]
+    disp[owners[unique]] = d[best[unique]]
     status[owners] = np.where(unique, _MATCHED, _AMBIGUOUS)
     partner = np.full(n, -1, dtype=np.int64)
-    partner[owners] = ri[heads]
+    partner[owners] = ri[best]
 
     resolved = 0
     if continuity:
-        resolved = _continuity(le, li, ri, d, disp, status, partner)
+        resolved = _continuity(le, li, ri, d, cost, disp, status, partner)
     _enforce_one_to_one(le, disp, status, partner)
     return disp, status, total, resolved
 
 
+TWO_SIDED = True
+
+
+def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start index and cheapest member of each run of equal ``owner`` values."""
+    heads = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    sizes = np.diff(np.r_[heads, owner.size])
+    cheapest = np.repeat(np.minimum.reduceat(cost, heads), sizes)
+    idx = np.flatnonzero(cost <= cheapest)
+    firsts = np.r_[True, owner[idx[1:]] != owner[idx[:-1]]]
+    return heads, idx[firsts]
+
+
 def _continuity(
-    le: Edgels, li: np.ndarray, ri: np.ndarray, d: np.ndarray, disp: np.ndarray,
-    status: np.ndarray, partner: np.ndarray,
+    le: Edgels, li: np.ndarray, ri: np.ndarray, d: np.ndarray, cost: np.ndarray,
+    disp: np.ndarray, status: np.ndarray, partner: np.ndarray,
 ) -> int:
     """Figural continuity: settle ambiguous edgels by their chain's median disparity."""
     matched = np.flatnonzero(status == _MATCHED)
     if matched.size == 0 or not (status == _AMBIGUOUS).any():
         return 0
     chains = le.chain[matched]
-    order = np.lexsort((disp[matched], chains))
+    # Disparities lie in 0..search (< 1024 px): one float key sorts by chain, then disparity.
+    order = np.argsort(chains * 1024.0 + disp[matched])
     cs, ds = chains[order], disp[matched][order]
     heads = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
     sizes = np.diff(np.r_[heads, cs.size])
@@ -370,21 +426,21 @@ def _continuity(
     chain_ids = cs[heads]
     # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
     amb_pair = status[li] == _AMBIGUOUS
-    pl, pr, pd = li[amb_pair], ri[amb_pair], d[amb_pair]
+    pl, pr, pd, pc = li[amb_pair], ri[amb_pair], d[amb_pair], cost[amb_pair]
     pos = np.searchsorted(chain_ids, le.chain[pl])
     pos = np.minimum(pos, chain_ids.size - 1)
     has = chain_ids[pos] == le.chain[pl]
     near = has & (np.abs(pd - medians[pos]) <= SAME_FEATURE_PX)
-    pl, pr, pd = pl[near], pr[near], pd[near]
+    pl, pr, pd, pc = pl[near], pr[near], pd[near], pc[near]
     if pl.size == 0:
         return 0
-    heads = np.flatnonzero(np.r_[True, pl[1:] != pl[:-1]])  # still sorted by (li, cost)
+    heads, best = _groups(pl, pc)  # still grouped by left edgel
     spread = np.maximum.reduceat(pd, heads) - np.minimum.reduceat(pd, heads)
     good = spread <= SAME_FEATURE_PX
     owners = pl[heads[good]]
-    disp[owners] = pd[heads[good]]
+    disp[owners] = pd[best[good]]
     status[owners] = _MATCHED
-    partner[owners] = pr[heads[good]]
+    partner[owners] = pr[best[good]]
     return int(good.sum())
 
 
