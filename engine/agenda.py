@@ -1,0 +1,77 @@
+"""The conflict-resolution strategy TEACHER's engine uses instead of experta's.
+
+experta 1.9.4's DepthStrategy orders activations by (salience, fact ids) and,
+removing one, probes only three neighbours of its bisect position: with three
+or more activations of equal key a cancelled activation can stay on the agenda
+and later fire on retracted facts (../shared/EXPERTA.md, defect 1).  Here,
+as in CLIPS, every activation gets a unique timetag, so the order is total,
+and removal is exact: by the activation's identity (rule, facts, bindings),
+looked up in a dictionary, not by probing.
+
+Order (the agenda pops its last element, so the largest key fires first):
+salience, then recency of the activating facts (depth-first, as in CLIPS),
+then the newest activation.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+
+from knowledge_base.expert import Strategy
+
+
+def _identity(act) -> tuple:
+    facts = tuple(sorted(f["__factid__"] for f in act.facts))
+    try:
+        ctx = frozenset((k, v) for k, v in act.context.items())
+        hash(ctx)
+    except TypeError:
+        ctx = repr(sorted(act.context.items(), key=lambda kv: kv[0]))
+    return (id(act.rule), facts, ctx)
+
+
+class TotalOrderStrategy(Strategy):
+    """Depth-first, total, exact: what the engine's agenda must be."""
+
+    def __init__(self) -> None:
+        self._tags = itertools.count(1)
+        self._keys: list[tuple] = []        # parallel to agenda.activations, ascending
+        self._by_identity: dict[tuple, tuple] = {}
+        self._agenda = None
+
+    def _update_agenda(self, agenda, added, removed):
+        if agenda is not self._agenda:  # engine.reset() made a fresh agenda
+            self._agenda = agenda
+            self._keys = []
+            self._by_identity = {}
+        acts = agenda.activations
+        for act in removed:
+            key = self._by_identity.pop(_identity(act), None)
+            if key is None:
+                continue
+            i = bisect.bisect_left(self._keys, key)
+            if i < len(self._keys) and self._keys[i] == key:
+                del self._keys[i]
+                del acts[i]
+        for act in added:
+            ident = _identity(act)
+            if ident in self._by_identity:
+                continue
+            recency = tuple(sorted((f["__factid__"] for f in act.facts), reverse=True))
+            key = (act.rule.salience, recency, next(self._tags))
+            act.key = key
+            self._by_identity[ident] = key
+            i = bisect.bisect_right(self._keys, key)
+            self._keys.insert(i, key)
+            acts.insert(i, act)
+
+    def popped(self, act) -> None:
+        """Forget an activation the engine took off the agenda to fire."""
+        key = self._by_identity.pop(_identity(act), None)
+        if key is not None and self._keys and self._keys[-1] == key:
+            self._keys.pop()
+        elif key is not None:
+            i = bisect.bisect_left(self._keys, key)
+            if i < len(self._keys) and self._keys[i] == key:
+                del self._keys[i]

@@ -1,0 +1,339 @@
+"""Working memory: the facts TEACHER's rules reason about.
+
+Facts hold summaries, not raw data.  The store keeps every raw test result;
+working memory holds what the rules need to decide: the deadline, the stage,
+each candidate's running statistics, pending actions, the result of the test
+just finished (consumed as soon as it is folded into its candidate), the
+neighbourhood relation among well-tested candidates, and the working facts of
+a generation episode (Table 5.2).
+
+Every fact class declares its fields; a value of the wrong type is refused
+when the fact is built (FactError names the fact, the field and the value).
+Patterns in rules build the same classes with constraints instead of values,
+and those are not checked.  Missing mandatory fields are refused when the
+fact is declared.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+from knowledge_base.errors import TeacherError
+from knowledge_base.expert import Fact, Field
+from knowledge_base.space import Params, Transform
+
+try:  # experta's own marker for constraints inside patterns
+    from experta.conditionalelement import ConditionalElement as _CE  # noqa: F401
+except ImportError:  # pragma: no cover
+    _CE = tuple
+
+
+class FactError(TeacherError):
+    """A fact built with a value its field does not accept."""
+
+
+_NUMBER = Real
+
+
+def _is_constraint(value: object) -> bool:
+    return isinstance(value, _CE)
+
+
+class Checked(Fact):
+    """A fact whose field types are checked when it is built.
+
+    Subclasses list ``_types``: field name -> accepted type(s), and optional
+    ``_checks``: field name -> (predicate, what it must be).
+    """
+
+    _types: dict[str, type | tuple[type, ...]] = {}
+    _checks: dict[str, tuple] = {}
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for name, value in kwargs.items():
+            if name.startswith("_"):
+                continue
+            want = self._types.get(name)
+            if want is None:
+                if self._types:
+                    raise FactError(
+                        f"{type(self).__name__} has no field {name!r} "
+                        f"(fields: {', '.join(sorted(self._types))})"
+                    )
+                continue
+            if _is_constraint(value):
+                continue
+            if isinstance(value, bool) and bool not in _as_tuple(want):
+                raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
+            if not isinstance(value, want):
+                raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
+            check = self._checks.get(name)
+            if check is not None and not check[0](value):
+                raise FactError(f"{type(self).__name__}.{name} = {value!r}: must be {check[1]}")
+
+
+def _as_tuple(t) -> tuple:
+    return t if isinstance(t, tuple) else (t,)
+
+
+def _name(t) -> str:
+    return " or ".join(x.__name__ for x in _as_tuple(t))
+
+
+def _finite(v) -> bool:
+    return math.isfinite(v)
+
+
+def _nonneg(v) -> bool:
+    return v >= 0
+
+
+class Deadline(Checked):
+    """The testing resource: ``budget`` and ``used`` in ``unit`` (tests or seconds).
+
+    ``issued`` counts tests issued so far (pending ones included); for a
+    budget in tests it equals ``used``.  ``free`` is the number of evaluator
+    slots free for a new test (the executor's ``width`` minus pending tests):
+    it lives here because it changes with every test, as the budget does,
+    and one fact changing is cheaper to match than two.
+    """
+
+    budget = Field(_NUMBER, mandatory=True)
+    used = Field(_NUMBER, mandatory=True)
+    unit = Field(str, mandatory=True)
+    issued = Field(int, default=0)
+    free = Field(int, default=1)
+    width = Field(int, default=1)
+    _types = {"budget": _NUMBER, "used": _NUMBER, "unit": str, "issued": int, "free": int,
+              "width": int}
+    _checks = {
+        "budget": (lambda v: v > 0, "positive"),
+        "used": (_nonneg, ">= 0"),
+        "unit": (lambda v: v in ("tests", "seconds"), "'tests' or 'seconds'"),
+    }
+
+
+class Stage(Checked):
+    """A stage G_i(g_i, t_i, n_i) of multistage testing (thesis 4.2).
+
+    ``index`` 0 is the presample; ``tests`` is the stage's share of the budget
+    (t_i), ``n`` the candidates it works with (n_i), ``spent`` the tests issued
+    in it so far, ``start_pool`` the candidates it began with.
+    """
+
+    index = Field(int, mandatory=True)
+    name = Field(str, mandatory=True)
+    guidance = Field(str, mandatory=True)
+    tests = Field(int, mandatory=True)
+    n = Field(int, mandatory=True)
+    spent = Field(int, default=0)
+    start_pool = Field(int, default=0)
+    last = Field(bool, default=False)
+    _types = {
+        "index": int, "name": str, "guidance": str, "tests": int, "n": int,
+        "spent": int, "start_pool": int, "last": bool,
+    }
+    _checks = {"tests": (_nonneg, ">= 0"), "n": (lambda v: v >= 1, ">= 1")}
+
+
+class Candidate(Checked):
+    """One parameter set in the pool and its running statistics.
+
+    ``mean`` and ``m2`` are Welford's running mean and sum of squared
+    deviations of the qualities seen; ``var`` = m2 / (n - 1).  ``alive`` is
+    False once a stage boundary or a rule has dropped it; ``failures`` counts
+    failed subtests (quality 0 in the statistics).  ``diagnostics`` maps the
+    evaluator's internal numbers (``edgels``, ``ambiguous``, ``ch1.matched``
+    ...) to their running means over the candidate's successful tests; domain
+    rules read it.
+    """
+
+    cid = Field(int, mandatory=True)
+    params = Field(Params, mandatory=True)
+    text = Field(str, mandatory=True)
+    origin = Field(str, mandatory=True)
+    parent = Field(int, default=0)
+    n = Field(int, default=0)
+    mean = Field(_NUMBER, default=0.0)
+    m2 = Field(_NUMBER, default=0.0)
+    var = Field(_NUMBER, default=math.nan)
+    failures = Field(int, default=0)
+    well_tested = Field(bool, default=False)
+    alive = Field(bool, default=True)
+    diagnostics = Field(object, default=None)
+    _types = {
+        "cid": int, "params": Params, "text": str, "origin": str, "parent": int, "n": int,
+        "mean": _NUMBER, "m2": _NUMBER, "var": _NUMBER, "failures": int,
+        "well_tested": bool, "alive": bool, "diagnostics": object,
+    }
+    _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
+               "mean": (_finite, "finite")}
+
+
+class Action(Checked):
+    """A scheduler decision waiting to be carried out.
+
+    kind: ``test`` (run ``cid`` on ``image``, the ``seq``-th test of the run),
+    ``generate`` (start a generation episode), ``advance`` (close the stage),
+    ``terminate`` (select and halt).  ``reason`` says why, in words.
+    """
+
+    kind = Field(str, mandatory=True)
+    cid = Field(int, default=0)
+    image = Field(str, default="")
+    seq = Field(int, default=0)
+    reason = Field(str, default="")
+    _types = {"kind": str, "cid": int, "image": str, "seq": int, "reason": str}
+    _checks = {"kind": (lambda v: v in ("test", "generate", "advance", "terminate"),
+                        "one of test, generate, advance, terminate")}
+
+
+class Pending(Checked):
+    """A test issued to the evaluator whose result has not come back."""
+
+    cid = Field(int, mandatory=True)
+    image = Field(str, mandatory=True)
+    seq = Field(int, mandatory=True)
+    _types = {"cid": int, "image": str, "seq": int}
+
+
+class Result(Checked):
+    """One finished subtest, already committed to the store.
+
+    Consumed by the rule that folds it into its Candidate.
+    """
+
+    cid = Field(int, mandatory=True)
+    image = Field(str, mandatory=True)
+    seq = Field(int, mandatory=True)
+    quality = Field(_NUMBER, mandatory=True)
+    seconds = Field(_NUMBER, default=0.0)
+    failure = Field(str, default="")
+    _types = {"cid": int, "image": str, "seq": int, "quality": _NUMBER, "seconds": _NUMBER,
+              "failure": str}
+    _checks = {"quality": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")}
+
+
+class Neighbor(Checked):
+    """``a`` and ``b`` are well-tested candidates of one neighbourhood.
+
+    ``distance`` is their normalised distance; ``delta`` the quality change
+    from a to b (mean(b) - mean(a)) when the fact was made.
+    """
+
+    a = Field(int, mandatory=True)
+    b = Field(int, mandatory=True)
+    distance = Field(_NUMBER, mandatory=True)
+    _types = {"a": int, "b": int, "distance": _NUMBER}
+
+
+EPISODE_STEPS = ("select", "prefer", "fallback", "widest", "basis", "apply", "random", "barren")
+
+
+class Episode(Checked):
+    """One generation episode of Table 5.2, stepping through its rules.
+
+    ``step`` names whose turn it is: select, prefer (rule 2), fallback
+    (rule 3), widest (rule 4), basis (rule 5), apply (rule 6 or 7), random
+    (rule 7 straight away), barren (no candidate could be made).  ``ref`` is
+    C_ref once chosen; ``cmax`` and ``delta`` are rule 4's C_max and quality
+    change; ``basis`` is rule 5's transform and ``basis_clear`` whether no
+    candidate lies in its direction.
+    """
+
+    eid = Field(int, mandatory=True)
+    step = Field(str, mandatory=True)
+    ref = Field(int, default=0)
+    cmax = Field(int, default=0)
+    delta = Field(_NUMBER, default=0.0)
+    basis = Field(object, default=None)
+    basis_clear = Field(bool, default=False)
+    _types = {"eid": int, "step": str, "ref": int, "cmax": int, "delta": _NUMBER,
+              "basis": (Transform, type(None)), "basis_clear": bool}
+    _checks = {"step": (lambda v: v in EPISODE_STEPS, "one of " + ", ".join(EPISODE_STEPS))}
+
+
+class Survey(Checked):
+    """What generation knows about C_ref's neighbourhood in episode ``eid``.
+
+    ``members`` holds (cid, mean) of the well-tested neighbours of ``ref``;
+    ``ref_mean`` is C_ref's sample mean; ``two_thirds`` the sample mean above
+    which a well-tested candidate is in the top two thirds; ``incumbent`` the
+    best well-tested candidate C_inc.
+    """
+
+    eid = Field(int, mandatory=True)
+    ref = Field(int, mandatory=True)
+    ref_mean = Field(_NUMBER, mandatory=True)
+    members = Field(tuple, mandatory=True)
+    two_thirds = Field(_NUMBER, mandatory=True)
+    incumbent = Field(int, mandatory=True)
+    _types = {"eid": int, "ref": int, "ref_mean": _NUMBER, "members": tuple,
+              "two_thirds": _NUMBER, "incumbent": int}
+
+    def __init__(self, *args, **kwargs):
+        # experta freezes lists into its own frozenlist; hand it tuples.
+        if "members" in kwargs and not _is_constraint(kwargs["members"]):
+            kwargs["members"] = tuple(tuple(m) for m in kwargs["members"])
+        super().__init__(*args, **kwargs)
+
+
+class Proposal(Checked):
+    """A generation episode's outcome before it becomes a Candidate."""
+
+    eid = Field(int, mandatory=True)
+    params = Field(Params, mandatory=True)
+    parent = Field(int, mandatory=True)
+    rule = Field(str, mandatory=True)
+    because = Field(str, mandatory=True)
+    _types = {"eid": int, "params": Params, "parent": int, "rule": str, "because": str}
+
+
+class Selected(Checked):
+    """The candidate the goodness function picked at the deadline."""
+
+    cid = Field(int, mandatory=True)
+    reason = Field(str, mandatory=True)
+    _types = {"cid": int, "reason": str}
+
+
+class Policy(Checked):
+    """The run's settings that rules consult.
+
+    ``delta`` and ``gamma``: a candidate is well-tested when the probability
+    that its sample mean lies within delta * |mean| of its population mean is
+    at least gamma (thesis 5.5).  ``radius``: the normalised distance that
+    makes two candidates of the same channel count neighbours.
+    """
+
+    delta = Field(_NUMBER, mandatory=True)
+    gamma = Field(_NUMBER, mandatory=True)
+    radius = Field(_NUMBER, mandatory=True)
+    _types = {"delta": _NUMBER, "gamma": _NUMBER, "radius": _NUMBER}
+    _checks = {"delta": (lambda v: v > 0, "positive"),
+               "gamma": (lambda v: 0 < v < 1, "between 0 and 1"),
+               "radius": (lambda v: v > 0, "positive")}
+
+
+class Pool(Checked):
+    """How many candidates the current stage holds (alive), and how many
+    generation episodes in a row ended without a new candidate (barren)."""
+
+    size = Field(int, mandatory=True)
+    barren = Field(int, default=0)
+    _types = {"size": int, "barren": int}
+
+
+class NewlyWellTested(Checked):
+    """``cid`` has just become well-tested; its neighbourhood is to be linked."""
+
+    cid = Field(int, mandatory=True)
+    _types = {"cid": int}
+
+
+FACT_CLASSES = (
+    Deadline, Stage, Candidate, Action, Pending, Result, Neighbor, Episode,
+    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey,
+)

@@ -1,0 +1,429 @@
+"""The persistent store: one SQLite file that is the user's knowledge base.
+
+It holds runs (configuration, seed, status), candidates (parameters, origin,
+parent), every test result (candidate, image, quality and its components,
+time, diagnostics, failure) and every rule firing that shaped a candidate's
+fate (rule, activating facts, bindings, note).  A result is committed before
+working memory sees it, so a crash loses nothing that was measured.
+
+Records read back are plain frozen dataclasses; the store knows no engine,
+no screen and no particular algorithm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from knowledge_base.errors import TeacherError, UsageError
+
+SCHEMA_VERSION = 1
+APPLICATION_ID = 0x54454348  # "TECH": marks a TEACHER store
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (
+    run INTEGER PRIMARY KEY,
+    started REAL NOT NULL,
+    finished REAL,
+    status TEXT NOT NULL,             -- running | finished | failed | interrupted
+    seed INTEGER NOT NULL,
+    algorithm TEXT NOT NULL,
+    config TEXT NOT NULL,             -- JSON
+    selected INTEGER,                 -- cid
+    summary TEXT                      -- JSON, written at the end
+);
+CREATE TABLE IF NOT EXISTS candidates (
+    run INTEGER NOT NULL REFERENCES runs(run),
+    cid INTEGER NOT NULL,
+    text TEXT NOT NULL,
+    channels INTEGER NOT NULL,
+    origin TEXT NOT NULL,             -- 'seed', 'seed:<name>', 'from:<run>:<cid>' or a rule name
+    parent INTEGER NOT NULL DEFAULT 0,
+    episode INTEGER NOT NULL DEFAULT 0,
+    created_seq INTEGER NOT NULL DEFAULT 0,
+    PRIMARY KEY (run, cid)
+);
+CREATE TABLE IF NOT EXISTS results (
+    id INTEGER PRIMARY KEY,
+    run INTEGER NOT NULL REFERENCES runs(run),
+    seq INTEGER NOT NULL,             -- the test's number in the run, from 1
+    cid INTEGER NOT NULL,
+    image TEXT NOT NULL,
+    stage INTEGER NOT NULL,
+    quality REAL NOT NULL,
+    seconds REAL NOT NULL,
+    components TEXT NOT NULL,         -- JSON
+    diagnostics TEXT NOT NULL,        -- JSON
+    failure TEXT,
+    UNIQUE (run, seq)
+);
+CREATE INDEX IF NOT EXISTS results_by_candidate ON results(run, cid);
+CREATE TABLE IF NOT EXISTS firings (
+    id INTEGER PRIMARY KEY,
+    run INTEGER NOT NULL REFERENCES runs(run),
+    fire INTEGER NOT NULL,            -- firing number in the run
+    tests INTEGER NOT NULL,           -- tests issued when it fired
+    rule TEXT NOT NULL,
+    cids TEXT NOT NULL,               -- ',1,5,' : candidates it concerns
+    episode INTEGER NOT NULL DEFAULT 0,
+    facts TEXT NOT NULL,              -- JSON: activating facts
+    bindings TEXT NOT NULL,           -- JSON
+    note TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX IF NOT EXISTS firings_by_run ON firings(run, fire);
+CREATE TABLE IF NOT EXISTS stages (
+    run INTEGER NOT NULL REFERENCES runs(run),
+    idx INTEGER NOT NULL,
+    name TEXT NOT NULL,
+    guidance TEXT NOT NULL,
+    tests INTEGER NOT NULL,
+    n INTEGER NOT NULL,
+    started_at INTEGER NOT NULL,      -- tests issued when it began
+    PRIMARY KEY (run, idx)
+);
+"""
+
+
+class StoreError(TeacherError):
+    """The store file cannot be used as it is."""
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    run: int
+    started: float
+    finished: float | None
+    status: str
+    seed: int
+    algorithm: str
+    config: dict
+    selected: int | None
+    summary: dict | None
+
+
+@dataclass(frozen=True)
+class CandidateRecord:
+    run: int
+    cid: int
+    text: str
+    channels: int
+    origin: str
+    parent: int
+    episode: int
+    created_seq: int
+
+
+@dataclass(frozen=True)
+class ResultRecord:
+    run: int
+    seq: int
+    cid: int
+    image: str
+    stage: int
+    quality: float
+    seconds: float
+    components: dict
+    diagnostics: dict
+    failure: str | None
+
+
+@dataclass(frozen=True)
+class FiringRecord:
+    run: int
+    fire: int
+    tests: int
+    rule: str
+    cids: tuple[int, ...]
+    episode: int
+    facts: list
+    bindings: dict
+    note: str
+
+
+def _json(value) -> str:
+    return json.dumps(value, sort_keys=True, default=_jsonable)
+
+
+def _jsonable(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "items"):
+        return dict(value.items())
+    if isinstance(value, (set, frozenset, tuple)):
+        return list(value)
+    return repr(value)
+
+
+class Store:
+    """One TEACHER store file.
+
+    Open with :meth:`open`; every write method commits before returning, except
+    :meth:`add_firings`, whose rows ride along with the next commit.
+    """
+
+    def __init__(self, path: Path, conn: sqlite3.Connection):
+        self.path = path
+        self.conn = conn
+        self._pending_firings: list[tuple] = []
+
+    # ------------------------------------------------------------- opening
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, *, create: bool = True) -> Store:
+        p = Path(path)
+        if p.is_dir():
+            raise UsageError(f"store {p} is a directory; give a file path such as {p}/teacher.db")
+        if not p.parent.exists():
+            raise UsageError(f"store {p}: directory {p.parent} does not exist; create it first")
+        exists = p.exists() and p.stat().st_size > 0
+        if not exists and not create:
+            raise UsageError(f"store {p} does not exist; run `teacher tune --store {p}` first")
+        if exists:
+            cls._check_header(p)
+        elif not os.access(p.parent, os.W_OK):
+            raise UsageError(f"store {p}: directory {p.parent} is not writable; choose another --store")
+        try:
+            conn = sqlite3.connect(str(p), timeout=5.0, isolation_level=None)
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=NORMAL")
+            conn.execute("PRAGMA foreign_keys=ON")
+        except sqlite3.OperationalError as exc:
+            raise UsageError(f"store {p} cannot be opened ({exc}); check the path and permissions") from None
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"store {p} is not a TEACHER store or is damaged ({exc})") from None
+        store = cls(p, conn)
+        store._ensure_schema(exists)
+        return store
+
+    @staticmethod
+    def _check_header(p: Path) -> None:
+        try:
+            with open(p, "rb") as fh:
+                head = fh.read(100)
+        except OSError as exc:
+            raise UsageError(f"store {p} cannot be read ({exc.strerror}); check permissions") from None
+        if not head.startswith(b"SQLite format 3\x00"):
+            raise StoreError(f"store {p} is not a TEACHER store (not an SQLite file); give another --store")
+        if len(head) < 100:
+            raise StoreError(f"store {p} is truncated; restore it from a backup or use a new --store")
+        app_id = int.from_bytes(head[68:72], "big")
+        if app_id not in (0, APPLICATION_ID):
+            raise StoreError(f"store {p} is an SQLite file of another application; give another --store")
+        page_size = int.from_bytes(head[16:18], "big") or 65536
+        if page_size == 1:
+            page_size = 65536
+        pages = int.from_bytes(head[28:32], "big")
+        if pages and p.stat().st_size < pages * page_size:
+            raise StoreError(f"store {p} is truncated; restore it from a backup or use a new --store")
+
+    def _ensure_schema(self, existed: bool) -> None:
+        c = self.conn
+        try:
+            if existed:
+                app_id = c.execute("PRAGMA application_id").fetchone()[0]
+                tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                if app_id != APPLICATION_ID or "meta" not in tables:
+                    raise StoreError(
+                        f"store {self.path} is not a TEACHER store; give another --store"
+                    )
+                row = c.execute("SELECT value FROM meta WHERE key='schema'").fetchone()
+                version = int(row[0]) if row else 0
+                if version > SCHEMA_VERSION:
+                    raise StoreError(
+                        f"store {self.path} has schema {version}, newer than this TEACHER "
+                        f"({SCHEMA_VERSION}); upgrade TEACHER"
+                    )
+                if version < SCHEMA_VERSION:
+                    self._migrate(version)
+            else:
+                c.execute("BEGIN")
+                for stmt in _SCHEMA.split(";"):
+                    if stmt.strip():
+                        c.execute(stmt)
+                c.execute(f"PRAGMA application_id={APPLICATION_ID}")
+                c.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+                c.execute("INSERT OR REPLACE INTO meta VALUES ('created', ?)", (str(time.time()),))
+                c.execute("COMMIT")
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"store {self.path} is damaged ({exc}); use a new --store") from None
+
+    def _migrate(self, version: int) -> None:
+        """Bring an older schema up to date (none exist yet before version 1)."""
+        raise StoreError(f"store {self.path} has unknown schema {version}; use a new --store")
+
+    def close(self) -> None:
+        self.flush()
+        self.conn.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -------------------------------------------------------------- writes
+
+    def _tx(self, statements: Iterable[tuple[str, Sequence]]) -> None:
+        c = self.conn
+        c.execute("BEGIN IMMEDIATE")
+        try:
+            for sql, args in statements:
+                c.execute(sql, args)
+            for row in self._pending_firings:
+                c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, facts, "
+                          "bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
+            c.execute("COMMIT")
+        except BaseException:
+            c.execute("ROLLBACK")
+            raise
+        self._pending_firings.clear()
+
+    def flush(self) -> None:
+        if self._pending_firings:
+            self._tx(())
+
+    def new_run(self, *, seed: int, algorithm: str, config: dict) -> int:
+        c = self.conn
+        c.execute("BEGIN IMMEDIATE")
+        cur = c.execute(
+            "INSERT INTO runs (started, status, seed, algorithm, config) VALUES (?,?,?,?,?)",
+            (time.time(), "running", seed, algorithm, _json(config)),
+        )
+        c.execute("COMMIT")
+        return int(cur.lastrowid)
+
+    def add_candidate(self, run: int, cid: int, text: str, channels: int, origin: str,
+                      parent: int = 0, episode: int = 0, created_seq: int = 0) -> None:
+        self._tx([(
+            "INSERT INTO candidates VALUES (?,?,?,?,?,?,?,?)",
+            (run, cid, text, channels, origin, parent, episode, created_seq),
+        )])
+
+    def add_result(self, run: int, *, seq: int, cid: int, image: str, stage: int,
+                   quality: float, seconds: float, components: dict, diagnostics: dict,
+                   failure: str | None) -> None:
+        self._tx([(
+            "INSERT INTO results (run, seq, cid, image, stage, quality, seconds, components, "
+            "diagnostics, failure) VALUES (?,?,?,?,?,?,?,?,?,?)",
+            (run, seq, cid, image, stage, float(quality), float(seconds), _json(components),
+             _json(diagnostics), failure),
+        )])
+
+    def add_firing(self, run: int, *, fire: int, tests: int, rule: str, cids: Iterable[int],
+                   episode: int, facts: list, bindings: dict, note: str) -> None:
+        ids = sorted({int(c) for c in cids if c})
+        self._pending_firings.append((
+            run, fire, tests, rule, "," + ",".join(map(str, ids)) + "," if ids else "",
+            episode, _json(facts), _json(bindings), note,
+        ))
+
+    def add_stage(self, run: int, idx: int, name: str, guidance: str, tests: int, n: int,
+                  started_at: int) -> None:
+        self._tx([(
+            "INSERT OR REPLACE INTO stages VALUES (?,?,?,?,?,?,?)",
+            (run, idx, name, guidance, tests, n, started_at),
+        )])
+
+    def finish_run(self, run: int, *, status: str, selected: int | None, summary: dict) -> None:
+        self._tx([(
+            "UPDATE runs SET finished=?, status=?, selected=?, summary=? WHERE run=?",
+            (time.time(), status, selected, _json(summary), run),
+        )])
+
+    # --------------------------------------------------------------- reads
+
+    def runs(self) -> list[RunRecord]:
+        rows = self.conn.execute("SELECT * FROM runs ORDER BY run").fetchall()
+        return [self._run(r) for r in rows]
+
+    def run(self, run: int) -> RunRecord:
+        row = self.conn.execute("SELECT * FROM runs WHERE run=?", (run,)).fetchone()
+        if row is None:
+            known = ", ".join(str(r.run) for r in self.runs()) or "none"
+            raise UsageError(f"run {run} is not in store {self.path} (runs: {known}); see `teacher runs`")
+        return self._run(row)
+
+    def latest_run(self) -> RunRecord:
+        runs = self.runs()
+        if not runs:
+            raise UsageError(f"store {self.path} holds no runs; run `teacher tune` first")
+        return runs[-1]
+
+    @staticmethod
+    def _run(r) -> RunRecord:
+        return RunRecord(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6]), r[7],
+                         json.loads(r[8]) if r[8] else None)
+
+    def candidates(self, run: int) -> list[CandidateRecord]:
+        rows = self.conn.execute(
+            "SELECT * FROM candidates WHERE run=? ORDER BY cid", (run,)
+        ).fetchall()
+        return [CandidateRecord(*r) for r in rows]
+
+    def candidate(self, run: int, cid: int) -> CandidateRecord:
+        row = self.conn.execute(
+            "SELECT * FROM candidates WHERE run=? AND cid=?", (run, cid)
+        ).fetchone()
+        if row is None:
+            raise UsageError(f"candidate C{cid} is not in run {run}; see `teacher show {run}`")
+        return CandidateRecord(*row)
+
+    def results(self, run: int, cid: int | None = None) -> list[ResultRecord]:
+        if cid is None:
+            rows = self.conn.execute(
+                "SELECT run, seq, cid, image, stage, quality, seconds, components, diagnostics, "
+                "failure FROM results WHERE run=? ORDER BY seq", (run,)
+            ).fetchall()
+        else:
+            rows = self.conn.execute(
+                "SELECT run, seq, cid, image, stage, quality, seconds, components, diagnostics, "
+                "failure FROM results WHERE run=? AND cid=? ORDER BY seq", (run, cid)
+            ).fetchall()
+        return [ResultRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]),
+                             json.loads(r[8]), r[9]) for r in rows]
+
+    def qualities(self, run: int) -> dict[int, list[float]]:
+        """Each candidate's recorded qualities, in test order (for replay)."""
+        out: dict[int, list[float]] = {}
+        for cid, q in self.conn.execute(
+            "SELECT cid, quality FROM results WHERE run=? ORDER BY seq", (run,)
+        ):
+            out.setdefault(cid, []).append(q)
+        return out
+
+    def firings(self, run: int, *, cid: int | None = None, episode: int | None = None,
+                rule_prefix: str | None = None) -> list[FiringRecord]:
+        sql = ("SELECT run, fire, tests, rule, cids, episode, facts, bindings, note FROM firings "
+               "WHERE run=?")
+        args: list = [run]
+        if cid is not None:
+            sql += " AND cids LIKE ?"
+            args.append(f"%,{cid},%")
+        if episode is not None:
+            sql += " AND episode=?"
+            args.append(episode)
+        if rule_prefix is not None:
+            sql += " AND rule LIKE ?"
+            args.append(rule_prefix + "%")
+        sql += " ORDER BY fire"
+        self.flush()
+        rows = self.conn.execute(sql, args).fetchall()
+        return [FiringRecord(r[0], r[1], r[2], r[3],
+                             tuple(int(x) for x in r[4].strip(",").split(",") if x),
+                             r[5], json.loads(r[6]), json.loads(r[7]), r[8]) for r in rows]
+
+    def stages(self, run: int) -> list[tuple]:
+        return self.conn.execute(
+            "SELECT idx, name, guidance, tests, n, started_at FROM stages WHERE run=? ORDER BY idx",
+            (run,),
+        ).fetchall()
+
+    def count_results(self, run: int) -> int:
+        return self.conn.execute("SELECT COUNT(*) FROM results WHERE run=?", (run,)).fetchone()[0]

@@ -1,0 +1,59 @@
+"""Evaluation: running a subtest and folding its result into the candidate.
+
+Knowledge held here: a decided test is carried out by handing the candidate
+and its next image to the evaluator (the stereo matcher, or the user's
+algorithm); the result comes back as a Result fact only after the store has
+committed it, and is folded at once into the candidate's running statistics
+(Welford's mean and variance) and its diagnostics, then retracted, so working
+memory holds summaries, never raw results.  A failed subtest counts as
+quality 0, and the candidate's failure count goes up.
+"""
+
+from __future__ import annotations
+
+import math
+
+from knowledge_base.expert import AS, MATCH, Rule
+from knowledge_base.facts import Action, Candidate, Deadline, Pending, Result
+from knowledge_base.ranks import rank
+
+
+class Evaluation:
+    @Rule(
+        AS.action << Action(kind="test", cid=MATCH.cid, image=MATCH.image, seq=MATCH.seq),
+        Candidate(cid=MATCH.cid, params=MATCH.params),
+        salience=rank("run_test"),
+    )
+    def run_test(self, action, cid, image, seq, params):
+        """Hand the candidate and its next image to the evaluator; the test is now pending."""
+        self.retract(action)
+        self.assert_fact(Pending(cid=cid, image=image, seq=seq))
+        self.tests.submit(cid=cid, params=params, image=image, seq=seq)
+
+    @Rule(
+        AS.result << Result(cid=MATCH.cid, quality=MATCH.q, seq=MATCH.seq, failure=MATCH.failure),
+        AS.cand << Candidate(cid=MATCH.cid),
+        AS.pending << Pending(cid=MATCH.cid, seq=MATCH.seq),
+        AS.deadline << Deadline(free=MATCH.free),
+        salience=rank("fold_result"),
+    )
+    def fold_result(self, result, cand, pending, deadline, cid, q, seq, failure, free):
+        """Fold a committed result into its candidate's running mean and variance."""
+        n = cand["n"] + 1
+        d = q - cand["mean"]
+        mean = cand["mean"] + d / n
+        m2 = cand["m2"] + d * (q - mean)
+        var = m2 / (n - 1) if n >= 2 else math.nan
+        self.retract(result)
+        self.retract(pending)
+        self.change(deadline, free=free + 1)
+        diag = self.last_diagnostics.pop(seq, None)
+        values = dict(cand["diagnostics"] or {})
+        if diag and not failure:
+            k = n - cand["failures"]
+            for key, v in diag.items():
+                old = values.get(key, v)
+                values[key] = old + (v - old) / k
+        self.change(cand, n=n, mean=mean, m2=m2, var=var,
+                    failures=cand["failures"] + (1 if failure else 0),
+                    diagnostics=values or None)

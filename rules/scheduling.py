@@ -1,0 +1,194 @@
+"""Scheduling: what the tuner does next, decided and carried out as rules.
+
+Knowledge held here: at the end of every quantum the scheduler chooses one of
+test, generate, advance and terminate (thesis 3.2, 4.2).  Deciding rules
+assert an Action fact; carrying-out rules act on it.  The order of decisions
+is the order of their ranks: terminate at the deadline before anything else,
+close a stage whose share of the budget is spent, generate while the stage
+wants more candidates than the pool holds, and otherwise test the candidate
+the stage's guidance strategy picks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from knowledge_base.expert import AS, MATCH, NOT, TEST, Rule
+from knowledge_base.facts import (
+    Action,
+    Candidate,
+    Deadline,
+    Episode,
+    Pending,
+    Pool,
+    Proposal,
+    Result,
+    Selected,
+    Stage,
+)
+from knowledge_base.ranks import rank
+
+# Generation is spread over the first part of a stage, so that every new
+# candidate is made from what the tests so far have shown.
+GROWTH_SHARE = 0.5
+# Consecutive generation episodes without a new candidate before a stage stops asking.
+BARREN_LIMIT = 3
+
+
+def wanted_pool(n: int, start_pool: int, spent: int, tests: int) -> int:
+    """How many candidates the stage wants once ``spent`` of its ``tests`` are issued."""
+    if n <= start_pool:
+        return n
+    share = 1.0 if tests <= 0 else min(1.0, (spent + 1) / max(1.0, GROWTH_SHARE * tests))
+    return start_pool + math.ceil((n - start_pool) * share)
+
+
+def _out_of_budget(used, budget) -> bool:
+    return used >= budget
+
+
+class Scheduling:
+    # ------------------------------------------------------------ decide
+
+    @Rule(
+        Deadline(used=MATCH.used, budget=MATCH.budget),
+        NOT(Action()), NOT(Pending()), NOT(Selected()), NOT(Episode()), NOT(Proposal()),
+        NOT(Result()),
+        TEST(_out_of_budget),
+        salience=rank("decide_terminate"),
+    )
+    def decide_terminate(self, used, budget):
+        """At the deadline, with no test in flight, decide to terminate and select."""
+        self.assert_fact(Action(kind="terminate", reason=f"deadline reached ({used:g} of {budget:g})"))
+
+    @Rule(
+        Stage(index=MATCH.index, spent=MATCH.spent, tests=MATCH.tests, last=False),
+        NOT(Action()), NOT(Pending()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        TEST(lambda spent, tests: spent >= tests),
+        salience=rank("decide_advance"),
+    )
+    def decide_advance(self, index, spent, tests):
+        """When a stage has spent its share of the budget and its tests are back, close it."""
+        self.assert_fact(Action(kind="advance", reason=f"stage {index} spent {spent} of {tests} tests"))
+
+    @Rule(
+        Stage(n=MATCH.n, start_pool=MATCH.start, spent=MATCH.spent, tests=MATCH.tests),
+        Pool(size=MATCH.size, barren=MATCH.barren),
+        Deadline(used=MATCH.used, budget=MATCH.budget),
+        NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        TEST(lambda used, budget: used < budget),
+        TEST(lambda size, n, start, spent, tests, barren:
+             barren < BARREN_LIMIT and size < wanted_pool(n, start, spent, tests)),
+        salience=rank("decide_generate"),
+    )
+    def decide_generate(self, n, size, start, spent, tests):
+        """While the stage wants more candidates than the pool holds, generate one."""
+        want = wanted_pool(n, start, spent, tests)
+        self.assert_fact(Action(kind="generate",
+                                reason=f"stage wants {want} of its n={n}, pool holds {size}"))
+
+    @Rule(
+        AS.stage << Stage(index=MATCH.index, guidance=MATCH.guidance, spent=MATCH.spent,
+                          tests=MATCH.tests),
+        AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free),
+        NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        TEST(lambda free: free > 0),
+        TEST(lambda spent, tests, used, budget: spent < tests and used < budget),
+        salience=rank("decide_test"),
+    )
+    def decide_test(self, stage, deadline, index, guidance, spent, tests):
+        """Test the candidate the stage's guidance strategy picks (thesis 4.2)."""
+        pool = self.candidates(alive=True)
+        if not pool:
+            self.change(stage, spent=tests)
+            self.note(f"stage {index} has no candidates left; closing it")
+            return
+        pending = {}
+        for p in self.all_facts(Pending):
+            pending[p["cid"]] = pending.get(p["cid"], 0) + 1
+        # Pending tests count as taken, so parallel decisions spread out.
+        n = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
+        mean = np.array([c["mean"] for c in pool], dtype=float)
+        var = np.array([c["var"] if c["n"] >= 2 else np.nan for c in pool], dtype=float)
+        strategy = self.guidance_for(guidance)
+        i = int(strategy.choose(n, mean, var, rng=self.rng, remaining=tests - spent))
+        chosen = pool[i]
+        image = self.image_for(chosen)
+        self.tests_issued += 1
+        seq = self.tests_issued
+        self.current.cids.add(chosen["cid"])
+        self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image, seq=seq,
+                                reason=f"{guidance} in stage {index}"))
+        self.change(stage, spent=spent + 1)
+        used = deadline["used"] + 1 if deadline["unit"] == "tests" else deadline["used"]
+        self.change(deadline, used=used, issued=deadline["issued"] + 1,
+                    free=deadline["free"] - 1)
+
+    # ---------------------------------------------------------- carry out
+
+    @Rule(
+        AS.action << Action(kind="generate"),
+        salience=rank("carry_out_generate"),
+    )
+    def carry_out_generate(self, action):
+        """Open a generation episode: Table 5.2's rules take it from here."""
+        self.retract(action)
+        eid = self.next_episode
+        self.next_episode += 1
+        self.assert_fact(Episode(eid=eid, step="select"))
+        self.note(f"generation episode {eid}: {action['reason']}", episode=eid)
+
+    @Rule(
+        AS.action << Action(kind="advance"),
+        AS.stage << Stage(index=MATCH.index),
+        salience=rank("carry_out_advance"),
+    )
+    def carry_out_advance(self, action, stage, index):
+        """Close the stage: keep the top n of the next stage by sample mean (thesis 4.2).
+
+        After the presample, plan the remaining stages from its estimates.
+        """
+        self.retract(action)
+        nxt = self.next_stage(index)
+        pool = self.candidates(alive=True)
+        ranked = sorted(pool, key=lambda c: (-c["mean"], c["cid"]))
+        keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked
+        for c in ranked[len(keep):]:
+            self.retire(c, f"not in the top {nxt.n} by sample mean at the end of stage {index}")
+        self.retract(stage)
+        self.assert_fact(Stage(index=index + 1, name=nxt.name, guidance=nxt.guidance,
+                               tests=nxt.tests, n=nxt.n, start_pool=len(keep),
+                               last=nxt.last))
+        if self.store is not None:
+            self.store.add_stage(self.run_id, index + 1, nxt.name, nxt.guidance, nxt.tests,
+                                 nxt.n, self.tests_issued)
+        self.note(f"{nxt.name}: kept {len(keep)} of {len(pool)}; {nxt.guidance}, "
+                  f"{nxt.tests} tests, n={nxt.n}", cids=[c["cid"] for c in keep])
+        self.on_event("stage", {"index": index + 1, "name": nxt.name, "kept": len(keep),
+                                "of": len(pool), "n": nxt.n, "tests": nxt.tests,
+                                "guidance": nxt.guidance})
+
+    @Rule(
+        AS.action << Action(kind="terminate"),
+        salience=rank("carry_out_terminate"),
+    )
+    def carry_out_terminate(self, action):
+        """Select the best candidate by the goodness function and halt."""
+        self.retract(action)
+        pool = [c for c in self.candidates() if c["n"] > 0]
+        alive = [c for c in pool if c["alive"]] or pool
+        if not alive:
+            self.note("no candidate was tested; nothing to select")
+            self.halt()
+            return
+        n = np.array([c["n"] for c in alive], dtype=int)
+        mean = np.array([c["mean"] for c in alive], dtype=float)
+        var = np.array([c["var"] if c["n"] >= 2 else np.nan for c in alive], dtype=float)
+        best = alive[int(self.goodness(n, mean, var))]
+        reason = (f"best by the goodness function among the {len(alive)} candidates of the "
+                  f"last stage: mean {best['mean']:.5g} over {best['n']} tests")
+        self.assert_fact(Selected(cid=best["cid"], reason=reason))
+        self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]])
+        self.halt()
