@@ -16,6 +16,7 @@ from knowledge_base.errors import TeacherError
 
 # Subcommand modules, in the order `teacher --help` lists them.
 COMMAND_MODULES = (
+    "engine.cli_tune",
     "engine.cli_evaluate",
 )
 

@@ -1,0 +1,208 @@
+"""Run reports: what a finished (or stopped) run found, read back from the store.
+
+``run_report`` gathers the numbers as a plain dict (the ``--json`` form);
+``print_report`` lays them out with rich; ``why_tree`` traces one candidate's
+chain of rule firings back to the seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from rich.tree import Tree
+
+from knowledge_base.confidence import interval, is_well_tested
+from knowledge_base.store import Store
+
+
+def _stats(values: list[float]) -> tuple[int, float, float]:
+    n = len(values)
+    mean = float(np.mean(values)) if n else math.nan
+    var = float(np.var(values, ddof=1)) if n >= 2 else math.nan
+    return n, mean, var
+
+
+def run_report(store: Store, run: int, *, top: int = 10) -> dict:
+    rec = store.run(run)
+    cfg = rec.config
+    cands = {c.cid: c for c in store.candidates(run)}
+    per: dict[int, list[float]] = defaultdict(list)
+    failures: Counter = Counter()
+    comps: dict[int, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in store.results(run):
+        per[r.cid].append(r.quality)
+        if r.failure:
+            failures[r.cid] += 1
+        for k, v in r.components.items():
+            if isinstance(v, (int, float)) and v is not None and math.isfinite(v):
+                comps[r.cid][k].append(float(v))
+    rows = []
+    for cid, c in cands.items():
+        n, mean, var = _stats(per.get(cid, []))
+        rows.append({
+            "cid": cid, "text": c.text, "origin": c.origin, "parent": c.parent, "n": n,
+            "mean": mean, "ci95": interval(n, mean, var) if n >= 2 else math.nan,
+            "well_tested": bool(n >= 2 and is_well_tested(n, mean, var, cfg.get("delta", 0.25),
+                                                          cfg.get("gamma", 0.8))),
+            "failures": failures.get(cid, 0),
+            "components": {k: float(np.mean(v)) for k, v in comps[cid].items()},
+        })
+    tested = [r for r in rows if r["n"] > 0]
+    tested.sort(key=lambda r: (-r["mean"], r["cid"]))
+    seeds = [r for r in tested if r["origin"].startswith(("seed", "from:"))]
+    best_seed = max(seeds, key=lambda r: (r["mean"], r["n"])) if seeds else None
+    selected = next((r for r in rows if r["cid"] == rec.selected), None)
+    summary = rec.summary or {}
+    generated = Counter(r["origin"] for r in rows if not r["origin"].startswith(("seed", "from:")))
+    spent = Counter()
+    for r in store.results(run):
+        spent[r.stage] += 1
+    stages = [{"index": s[0], "name": s[1], "guidance": s[2], "tests": s[3], "n": s[4],
+               "spent": spent.get(s[0], 0)} for s in store.stages(run)]
+    estimate = selected["mean"] if selected else math.nan
+    shrunk = math.nan
+    if selected and len(tested) >= 3:
+        means = np.array([r["mean"] for r in tested])
+        vars_ = np.array([np.var(per[r["cid"]], ddof=1) if r["n"] >= 2 else np.nan
+                          for r in tested])
+        mu0, s0 = float(np.mean(means)), float(np.var(means, ddof=1))
+        mv = float(np.nanmean(vars_)) if np.isfinite(vars_).any() else 0.0
+        # Eq 4.10: the posterior mean of the winner's population mean given its sample mean.
+        noise = mv / max(selected["n"], 1)
+        shrunk = (s0 * selected["mean"] + noise * mu0) / (s0 + noise) if s0 + noise > 0 else estimate
+    wall = summary.get("wall_seconds", math.nan)
+    evaluation = summary.get("evaluation_seconds", math.nan)
+    return {
+        "run": run,
+        "status": rec.status,
+        "algorithm": rec.algorithm,
+        "seed": rec.seed,
+        "config": cfg,
+        "tests": len(store.results(run)),
+        "selected": selected["text"] if selected else None,
+        "selected_cid": rec.selected,
+        "selected_reason": summary.get("selected_reason"),
+        "estimate": estimate,
+        "estimate_ci95": selected["ci95"] if selected else math.nan,
+        "estimate_tests": selected["n"] if selected else 0,
+        "shrunk_estimate": shrunk,
+        "best_seed": best_seed,
+        "top": tested[:top],
+        "candidates": len(rows),
+        "generated": dict(generated),
+        "stages": stages,
+        "wall_seconds": wall,
+        "evaluation_seconds": evaluation,
+        "engine_share": (1 - evaluation / wall) if wall and wall == wall and wall > 0 else math.nan,
+        "firings": summary.get("firings"),
+    }
+
+
+def _fmt(v: float, spec: str = ".4g") -> str:
+    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def print_report(console: Console, rep: dict) -> None:
+    sel = rep["selected"]
+    console.print(f"[bold]Run {rep['run']}[/] ({rep['status']}, {rep['algorithm']}, seed "
+                  f"{rep['seed']}): {rep['tests']} tests, {rep['candidates']} candidates")
+    if sel:
+        console.print(
+            f"[bold green]Selected C{rep['selected_cid']}[/] {sel}: mean "
+            f"{_fmt(rep['estimate'])} ± {_fmt(rep['estimate_ci95'], '.2g')} (95%, "
+            f"{rep['estimate_tests']} tests); shrunk estimate (Eq 4.10) "
+            f"{_fmt(rep['shrunk_estimate'])}"
+        )
+        if rep.get("selected_reason"):
+            console.print(f"  why: {rep['selected_reason']}")
+    else:
+        console.print("[bold red]No candidate selected[/]")
+    bs = rep["best_seed"]
+    if bs:
+        ratio = rep["estimate"] / bs["mean"] if bs["mean"] else math.nan
+        console.print(f"Best seed: C{bs['cid']} {bs['text']} ({bs['origin']}) mean "
+                      f"{_fmt(bs['mean'])} over {bs['n']} tests; selected/seed = {_fmt(ratio, '.3f')}")
+    table = Table(title="Top of the pool", show_lines=False)
+    for col in ("cid", "candidate", "origin", "tests", "mean", "±95%", "well-tested",
+                "density", "error", "time"):
+        table.add_column(col, justify="right" if col not in ("candidate", "origin") else "left")
+    for r in rep["top"]:
+        c = r["components"]
+        table.add_row(f"C{r['cid']}", r["text"], r["origin"], str(r["n"]), _fmt(r["mean"]),
+                      _fmt(r["ci95"], ".2g"), "yes" if r["well_tested"] else "",
+                      _fmt(c.get("density")), _fmt(c.get("error")), _fmt(c.get("time")))
+    console.print(table)
+    if rep["stages"]:
+        st = Table(title="Stages")
+        for col in ("stage", "guidance", "planned tests", "spent", "n"):
+            st.add_column(col)
+        for s in rep["stages"]:
+            st.add_row(s["name"], s["guidance"], str(s["tests"] if s["tests"] < 10**8 else "∞"),
+                       str(s["spent"]), str(s["n"]))
+        console.print(st)
+    if rep["generated"]:
+        console.print("Generated: " + ", ".join(f"{k} ×{v}" for k, v in
+                                                sorted(rep["generated"].items())))
+    else:
+        console.print("Generated: none")
+    if rep["wall_seconds"] == rep["wall_seconds"] and rep["wall_seconds"]:
+        console.print(f"Wall time {rep['wall_seconds']:.2f}s: evaluation "
+                      f"{rep['evaluation_seconds']:.2f}s, engine and store "
+                      f"{rep['wall_seconds'] - rep['evaluation_seconds']:.2f}s "
+                      f"({100 * rep['engine_share']:.1f}%), {rep['firings']} rule firings")
+
+
+def why_tree(store: Store, run: int, cid: int) -> Tree:
+    cand = store.candidate(run, cid)
+    results = store.results(run, cid)
+    n, mean, var = _stats([r.quality for r in results])
+    root = Tree(f"[bold]C{cid}[/] {cand.text}: {n} tests, mean {_fmt(mean)} "
+                f"(run {run})")
+    _origin(store, run, cand, root, depth=0)
+    tests = root.add("[bold]why it was tested as often as it was[/]")
+    per_stage: Counter = Counter()
+    for f in store.firings(run, cid=cid, rule_prefix="decide_test"):
+        stage = next((d for d in f.facts if d.get("fact") == "Stage"), {})
+        per_stage[(stage.get("name", "?"), stage.get("guidance", "?"))] += 1
+    for (name, guidance), k in per_stage.items():
+        tests.add(f"{k} test(s) in {name}, chosen by {guidance} guidance")
+    if not per_stage:
+        tests.add("never chosen for a test")
+    fate = root.add("[bold]fate[/]")
+    rec = store.run(run)
+    for f in store.firings(run, cid=cid):
+        if f.rule in ("carry_out_advance", "raise_well_tested", "lower_well_tested",
+                      "carry_out_terminate", "drop_failing_candidate") and f.note:
+            for sentence in f.note.split("; ") if f.rule != "carry_out_advance" else [f.note]:
+                if f"C{cid}" in sentence or f.rule == "carry_out_advance":
+                    fate.add(f"{f.rule} (after {f.tests} tests): {sentence}")
+                    break
+    if rec.selected == cid:
+        fate.add(f"[green]selected[/]: {(rec.summary or {}).get('selected_reason', '')}")
+    elif rec.selected:
+        sel = store.candidate(run, rec.selected)
+        fate.add(f"not selected: C{rec.selected} ({sel.text}) scored higher by the goodness "
+                 "function" if n else "not selected: never tested")
+    return root
+
+
+def _origin(store: Store, run: int, cand, node: Tree, depth: int) -> None:
+    if cand.origin.startswith("seed"):
+        node.add(f"seed candidate ({cand.origin}), given by the user")
+        return
+    if cand.origin.startswith("from:"):
+        node.add(f"carried over from an earlier run ({cand.origin})")
+        return
+    gen = node.add(f"generated by [bold]{cand.origin}[/] in episode {cand.episode} "
+                   f"after {cand.created_seq} tests, from C{cand.parent}")
+    for f in store.firings(run, episode=cand.episode):
+        if f.note:
+            gen.add(f"{f.rule}: {f.note}")
+    if cand.parent and depth < 12:
+        parent = store.candidate(run, cand.parent)
+        sub = node.add(f"parent C{parent.cid} {parent.text}")
+        _origin(store, run, parent, sub, depth + 1)
