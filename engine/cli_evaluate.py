@@ -66,8 +66,8 @@ def _console() -> Console:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    evaluator = evaluator_from_args(args)
-    params = evaluator.space.parse(args.candidate)
+    evaluator = evaluator_from_args(args, open_now=False)
+    params = evaluator.space.parse(args.candidate)  # a bad candidate fails before any reading
     text = evaluator.space.format(params)
     records = []
     for image in evaluator.images():

@@ -89,7 +89,7 @@ class Objective:
            (nearest-neighbour) map, as the thesis did with k = 10
     """
 
-    t0: float = 0.02
+    t0: float = 0.010
     q: float = 300.0
     e_max: float = 5.0
     time: str = "cpu"

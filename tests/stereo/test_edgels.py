@@ -1,0 +1,61 @@
+"""Edgel extraction: counts respond to blur and thresholds; positions are sub-pixel."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo import StereoInputError, detect_edgels
+from stereo.synthetic import textured_plane
+
+
+@pytest.fixture(scope="module")
+def image() -> np.ndarray:
+    return textured_plane().left
+
+
+def test_more_blur_gives_fewer_edgels(image):
+    counts = [len(detect_edgels(image, sigma=s, low=2.0, high=5.0)) for s in (0.6, 1.2, 2.4, 4.0)]
+    assert counts == sorted(counts, reverse=True)
+    assert counts[0] > counts[-1] * 1.5
+
+
+def test_higher_thresholds_give_fewer_edgels(image):
+    counts = [len(detect_edgels(image, sigma=1.0, low=lo, high=hi))
+              for lo, hi in ((1, 3), (2, 5), (5, 10), (10, 20), (20, 40))]
+    assert counts == sorted(counts, reverse=True)
+    assert counts[-1] < counts[0]
+
+
+def test_low_threshold_grows_chains_from_the_same_seeds(image):
+    strict = detect_edgels(image, sigma=1.0, low=8.0, high=8.0)
+    loose = detect_edgels(image, sigma=1.0, low=2.0, high=8.0)
+    assert len(loose) > len(strict)
+
+
+def test_vertical_step_is_found_at_its_sub_pixel_position():
+    # A ramp-blurred step centred at x = 20.3: edgels must sit there, not at 20 or 21.
+    xs = np.arange(48, dtype=np.float32)
+    row = 50 + 120 / (1 + np.exp(-(xs - 20.3) / 0.8))
+    img = np.tile(row, (32, 1))
+    e = detect_edgels(img, sigma=1.0, low=2.0, high=5.0)
+    assert len(e) > 20
+    assert np.all(np.abs(e.x - 20.3) < 0.1)
+    assert np.all(e.gx > 0) and np.all(np.abs(e.orientation) < 1)
+    assert np.unique(e.chain).size == 1  # one straight contour, one chain
+    np.testing.assert_allclose(e.magnitude, np.hypot(e.gx, e.gy), rtol=1e-5)
+
+
+def test_gradient_is_in_intensity_per_pixel():
+    ramp = np.tile(np.arange(64, dtype=np.float32) * 3.0, (32, 1))  # slope 3 intensity/px
+    ramp[:, 32:] = ramp[:, 31:32]  # stop the ramp: an edge at its end
+    e = detect_edgels(ramp, sigma=0.5, low=0.5, high=1.0)
+    assert len(e) > 0
+    assert np.max(e.magnitude) == pytest.approx(3.0, rel=0.05)
+
+
+def test_bad_options_are_input_errors(image):
+    with pytest.raises(StereoInputError):
+        detect_edgels(image, sigma=1.0, low=6.0, high=5.0)
+    with pytest.raises(StereoInputError):
+        detect_edgels(image, sigma=0.0, low=1.0, high=5.0)
