@@ -341,10 +341,131 @@ class MinimumRisk(_Batched):
         return np.argmin(self.risk_after(n, mean, var), axis=-1)
 
 
+def _gain(z: np.ndarray) -> np.ndarray:
+    """The knowledge-gradient factor f(z) = z Phi(z) + phi(z) (z <= 0 here)."""
+    z = np.maximum(z, -40.0)
+    return z * special.ndtr(z) + np.exp(-0.5 * z * z) * (1.0 / np.sqrt(2.0 * np.pi))
+
+
+def pool_prior(n, mean, var) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empirical-Bayes mu0, sigma0^2 and sigma^2 from a pool's own statistics (per replication).
+
+    sigma^2 is the pooled within-candidate variance (n >= 2); mu0 and sigma0^2
+    come from the tested candidates' sample means by the method of moments,
+    var(xbar) = sigma0^2 + sigma^2 / n (the spread of sample means over-states
+    the spread of population means by the test noise).
+    """
+    n, mean, var = _as_pool(n, mean, var)
+    tested = n > 0
+    usable = (n >= 2) & np.isfinite(var)
+    dof = np.where(usable, n - 1, 0)
+    sigma_sq = (np.where(usable, var, 0.0) * dof).sum(-1) / np.maximum(dof.sum(-1), 1)
+    count = np.maximum(tested.sum(-1), 1)
+    mu0 = np.where(tested, mean, 0.0).sum(-1) / count
+    spread = np.where(tested, (mean - mu0[..., None]) ** 2, 0.0).sum(-1) / np.maximum(count - 1, 1)
+    noise = np.where(tested, sigma_sq[..., None] / np.maximum(n, 1), 0.0).sum(-1) / count
+    sigma0_sq = np.maximum(spread - noise, 0.05 * spread)
+    sigma0_sq = np.where(sigma0_sq > 0, sigma0_sq, np.maximum(sigma_sq, 1e-12))
+    sigma_sq = np.where(sigma_sq > 0, sigma_sq, sigma0_sq)
+    return mu0, sigma0_sq, sigma_sq
+
+
+class Screening(_Batched):
+    """Ours (beyond the thesis): Bayesian screening of an unlimited pool by knowledge gradient.
+
+    Run it as one stage over a pool of untested candidates (as many as tests).
+    Each candidate's population mean has the normal posterior of Eq 4.10 under
+    an empirical-Bayes prior taken from the pool itself (``pool_prior``).  The
+    next test goes where it is expected to raise the final answer -- the best
+    posterior mean at the deadline -- most per test: for each candidate the
+    gain of b more tests, sigma~ f(-|m_i - m_best_other| / sigma~), divided by b
+    and maximised over b up to the tests remaining (the KG(*) policy of Frazier
+    and Powell).  An untested candidate competes as a draw from the prior, so
+    the strategy itself decides between screening new candidates and
+    confirming promising ones.  Before it has a variance to work with it tests
+    the first ``warm_up`` candidates twice each.  At the end it selects the
+    highest posterior mean, not the highest sample mean: a candidate that
+    looked good on one lucky test does not beat a well-tested one.
+    """
+
+    name = "screening"
+    min_samples = 0
+    warm_up = 3          # candidates tested twice before a variance exists
+    shortlist = 12       # candidates by posterior mean whose gain is computed
+
+    def __init__(self, prior: tuple[float, float, float] | None = None):
+        self.prior = prior
+
+    def _posterior(self, n, mean, var):
+        if self.prior is None:
+            mu0, s0, s2 = pool_prior(n, mean, var)
+        else:
+            shape = n.shape[:-1]
+            mu0, s0, s2 = (np.broadcast_to(np.asarray(v, dtype=float), shape)
+                           for v in self.prior)
+            s0 = np.maximum(s0, 1e-12)
+            s2 = np.maximum(s2, 1e-12)
+        precision = 1.0 / s0[..., None] + n / s2[..., None]
+        post_var = 1.0 / precision
+        post_mean = post_var * (mu0[..., None] / s0[..., None] + n * mean / s2[..., None])
+        return post_mean, post_var, s2
+
+    def select_many(self, n, mean, var) -> np.ndarray:
+        n, mean, var = _as_pool(n, mean, var)
+        post_mean, _, _ = self._posterior(n, mean, var)
+        return np.argmax(np.where(n > 0, post_mean, -np.inf), axis=-1)
+
+    def select(self, n, mean, var) -> int:
+        n, mean, var = _as_pool(n, mean, var)
+        return int(self.select_many(n[None], mean[None], var[None])[0])
+
+    def choose_many(self, n, mean, var, *, rng, remaining):
+        n, mean, var = _as_pool(n, mean, var)
+        m = n.shape[-1]
+        untested = n == 0
+        first_new = np.argmax(untested, axis=-1)
+        has_new = untested.any(axis=-1)
+        # warm-up: two tests on each of the first candidates give a variance
+        need_two = (n < 2) & (np.arange(m) < self.warm_up)
+        warming = need_two.any(axis=-1)
+        warm_pick = np.argmax(need_two, axis=-1)
+        if warming.all():
+            return warm_pick
+        post_mean, post_var, s2 = self._posterior(n, mean, var)
+        # the shortlist: the best posterior means among the tested, plus one new candidate
+        score = np.where(untested, -np.inf, post_mean)
+        k = min(self.shortlist, m)
+        top = np.argpartition(-score, k - 1, axis=-1)[..., :k] if k < m else \
+            np.broadcast_to(np.arange(m), n.shape).copy()
+        new_col = np.where(has_new, first_new, top[..., 0])
+        cand = np.concatenate([top, new_col[..., None]], axis=-1)
+        pm = np.take_along_axis(post_mean, cand, axis=-1)
+        pv = np.take_along_axis(post_var, cand, axis=-1)
+        valid = np.take_along_axis(~untested, cand, axis=-1)
+        valid[..., -1] = has_new
+        pm = np.where(valid, pm, -np.inf)
+        pm[..., -1] = np.where(has_new, pm[..., -1], -np.inf)
+        best = np.max(np.where(valid[..., :-1], pm[..., :-1], -np.inf), axis=-1, keepdims=True)
+        second = np.sort(np.where(valid[..., :-1], pm[..., :-1], -np.inf), axis=-1)[..., -2:-1]
+        rival = np.where(pm >= best, second, best)                # best of the others
+        rival = np.where(np.isfinite(rival), rival, pm - 10 * np.sqrt(pv))
+        steps = np.unique(np.clip(np.geomspace(1, max(remaining, 1), 8).astype(np.int64),
+                                  1, max(remaining, 1)))
+        gain = np.full(pm.shape, -np.inf)
+        for b in steps:
+            after = 1.0 / (1.0 / pv + b / s2[..., None])
+            spread = np.sqrt(np.maximum(pv - after, 1e-300))       # sd of the change in m_i
+            g = spread * _gain(-np.abs(pm - rival) / spread) / b
+            gain = np.maximum(gain, np.where(np.isfinite(pm), g, -np.inf))
+        pick = np.take_along_axis(cand, np.argmax(gain, axis=-1)[..., None], axis=-1)[..., 0]
+        return np.where(warming, warm_pick, pick)
+
+
 STRATEGIES: dict[str, Callable[[], Guidance]] = {
     RoundRobin.name: RoundRobin,
     Greedy.name: Greedy,
     MinimumRisk.name: MinimumRisk,
+    Screening.name: Screening,
 }
 
 

@@ -317,15 +317,18 @@ class _Pools:
                 [self.values, np.zeros(self.values.shape[:2] + (grow,))], axis=2)
 
     # -- statistics ---------------------------------------------------------
-    def statistics(self):
+    def statistics(self, width: int | None = None):
+        """Sample (or paired) means and variances of the first ``width`` candidates."""
+        cut = slice(None, width)
+        n = self.n[:, cut]
         if self.design == "blocked":
-            return paired_statistics(self.values, self.n)
-        cnt = np.maximum(self.n, 1)
-        mean = self.total / cnt
+            return paired_statistics(self.values[:, cut], n)
+        total = self.total[:, cut]
+        cnt = np.maximum(n, 1)
+        mean = total / cnt
         with np.errstate(invalid="ignore", divide="ignore"):
-            var = np.where(self.n >= 2,
-                           np.maximum(self.total_sq - self.total * mean, 0.0)
-                           / np.maximum(self.n - 1, 1), np.nan)
+            var = np.where(n >= 2, np.maximum(self.total_sq[:, cut] - total * mean, 0.0)
+                           / np.maximum(n - 1, 1), np.nan)
         return mean, var
 
     # -- testing ---------------------------------------------------------
@@ -391,6 +394,20 @@ class _Pools:
         self.n = new_n
 
 
+def _presample_prior(state: _Pools) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-replication mu0, sigma0^2, mean sigma^2 from a presample stage (thesis 4.4)."""
+    mean, var = state.statistics()
+    tested = state.n > 0
+    count = np.maximum(tested.sum(axis=1), 2)
+    mu0 = np.where(tested, mean, 0.0).sum(axis=1) / count
+    mean_var = np.nanmean(np.where(state.n >= 2, var, np.nan), axis=1)
+    mean_var = np.where(np.isfinite(mean_var), mean_var, 0.0)
+    spread = np.where(tested, (mean - mu0[:, None]) ** 2, 0.0).sum(axis=1) / (count - 1)
+    each = np.maximum(np.where(tested, state.n, 0).sum(axis=1) / count, 1)
+    sigma0_sq = np.maximum(np.maximum(spread - mean_var / each, 0.01 * spread), 1e-12)
+    return mu0, sigma0_sq, mean_var
+
+
 def simulate(plan: Sequence[StageSpec], pool=None, *, replications: int = 10_000,
              seed: int = 0, design: str = "random", chunk: int = 2000,
              prior: tuple[float, float, float] | None = None) -> SimulationResult:
@@ -410,7 +427,11 @@ def simulate(plan: Sequence[StageSpec], pool=None, *, replications: int = 10_000
         A new random image per test, or a shared image sequence with paired
         statistics.
     prior : (mu0, sigma0^2, mean sigma^2), optional
-        For the honest estimate (Eq 4.10); the pool's own when not given.
+        Known pool parameters: given to strategies that take a prior (such as
+        ``screening``) and used for the honest estimate (Eq 4.10).  When not
+        given, such strategies get the estimates of a first stage named
+        'presample' (per replication), or estimate from the pool themselves;
+        the honest estimate uses the pool's own parameters.
     """
     pool = pool or SyntheticPool()
     if design not in DESIGNS:
@@ -424,22 +445,36 @@ def simulate(plan: Sequence[StageSpec], pool=None, *, replications: int = 10_000
     strategies = [get_guidance(s.guidance) for s in plan]
     mu0, s0, mv = prior or pool.prior
     out = {k: [] for k in ("mu", "mean", "shrunk", "n")}
+    strategy_prior_given = prior
     done = 0
     while done < replications:
         reps = min(chunk, replications - done)
         state = _Pools(pool, design, rng, reps, tests)
+        strategy_prior = strategy_prior_given
         for spec, guidance in zip(plan, strategies):
             state.resize(spec.n)
             if spec.tests <= 0 or state.n.shape[1] == 0:
                 continue
             if isinstance(guidance, RoundRobin):
                 state.test_round_robin(spec.tests)
+                if spec.name == "presample" and strategy_prior is None:
+                    strategy_prior = _presample_prior(state)
                 continue
+            if hasattr(guidance, "prior"):
+                guidance.prior = strategy_prior
+            m = state.n.shape[1]
             for step in range(spec.tests):
-                mean, var = state.statistics()
-                idx = guidance.choose_many(state.n, mean, var, rng=rng,
+                # untested candidates are interchangeable and every strategy takes the
+                # lowest-indexed one, so only the tested ones and the next new one matter
+                tested = state.n > 0
+                width = int(min(m, (m - np.argmax(tested[:, ::-1], axis=1)).max() + 1)) \
+                    if tested.any() else 1
+                mean, var = state.statistics(width)
+                idx = guidance.choose_many(state.n[:, :width], mean, var, rng=rng,
                                            remaining=spec.tests - step)
                 state.test_one(np.asarray(idx))
+            if spec.name == "presample" and strategy_prior is None:
+                strategy_prior = _presample_prior(state)
         mean, var = state.statistics()
         select = getattr(strategies[-1], "select_many", None)
         if select is not None:
@@ -457,21 +492,32 @@ def simulate(plan: Sequence[StageSpec], pool=None, *, replications: int = 10_000
     return SimulationResult(cat["mu"], cat["mean"], cat["shrunk"], cat["n"], tests)
 
 
-def successive_halving_plan(T: int, eta: int, n0: int) -> list[StageSpec] | None:
-    """Successive halving (Karnin et al. 2013; Optuna's and Hyperband's pruning rule).
+def successive_halving_plan(T: int, eta: int, n0: int, r0: int = 1) -> list[StageSpec] | None:
+    """Successive halving (Jamieson & Talwalkar 2016; the pruning rule of Optuna and Hyperband).
 
-    ceil(log_eta n0) rounds share T equally; each round tests its candidates
-    round-robin and keeps the top 1/eta.  None if a round cannot give each of
-    its candidates one test.
+    Rung i holds n0 // eta^i candidates (the top 1/eta of rung i-1 by sample
+    mean), each raised to r0 * eta^i tests round-robin.  Rungs are added while
+    the budget pays for them; the last rung, which has at least two
+    candidates, spends whatever is left round-robin.  None when rung 0 itself
+    cannot be paid for.
     """
-    rounds = max(1, int(np.ceil(np.log(n0) / np.log(eta) - 1e-9)))
-    per_round = T // rounds
-    stages = []
-    size = n0
-    for i in range(rounds):
-        t = per_round if i < rounds - 1 else T - per_round * (rounds - 1)
-        if t < size:
-            return None
-        stages.append(StageSpec(f"rung {i + 1}", "round-robin", t, size))
-        size = max(1, size // eta)
+    if eta < 2 or n0 < 2 or r0 < 1 or n0 * r0 > T:
+        return None
+    stages = [StageSpec("rung 1", "round-robin", n0 * r0, n0)]
+    left = T - n0 * r0
+    size, each = n0, r0
+    while size // eta >= 2:
+        nxt, nxt_each = size // eta, each * eta
+        cost = nxt * (nxt_each - each)
+        if cost > left:
+            break
+        stages.append(StageSpec(f"rung {len(stages) + 1}", "round-robin", cost, nxt))
+        left -= cost
+        size, each = nxt, nxt_each
+    if left > 0:
+        last = stages[-1]
+        if len(stages) > 1 or size // eta < 2:
+            stages[-1] = StageSpec(last.name, last.guidance, last.tests + left, last.n)
+        else:
+            stages.append(StageSpec("rung 2", "round-robin", left, max(2, size // eta)))
     return stages
