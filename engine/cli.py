@@ -18,6 +18,7 @@ from knowledge_base.errors import TeacherError
 COMMAND_MODULES = (
     "engine.cli_tune",
     "engine.cli_evaluate",
+    "engine.cli_pictures",
 )
 
 

@@ -75,8 +75,13 @@ def register(sub) -> None:
                    help="also load the rule files in DIR (repeatable)")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
-    p.add_argument("--json", action="store_true", help="end with one JSON object")
+    p.add_argument("--json", action="store_true",
+                   help="events as JSON lines on stderr; end with one JSON object")
     p.add_argument("--quiet", action="store_true", help="print only the result")
+    p.add_argument("--plain", action="store_true",
+                   help="one line per event instead of the live view on a terminal")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="also write the report as a self-contained HTML page in DIR")
     _store_arg(p)
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
@@ -123,12 +128,21 @@ def cmd_tune(args) -> int:
     evaluator = options.evaluator_from_args(args)
     store = Store.open(args.store)
     console = _console(args)
-    tuner = Tuner(config, evaluator, store, on_event=observer_for(args),
+    observer = observer_for(args)
+    tuner = Tuner(config, evaluator, store, on_event=observer,
                   runner=runner_for(args, evaluator),
                   algorithm=f"stereo ({evaluator.database.describe()})"
                   if hasattr(evaluator.database, "describe") else "stereo")
-    outcome = tuner.run()
+    try:
+        outcome = tuner.run()
+    finally:
+        observer.close()
     rep = run_report(store, outcome.run)
+    page = None
+    if args.report:
+        from engine.html_report import write_html_report
+
+        page = write_html_report(args.report, store, outcome.run, evaluator=evaluator)
     store.close()
     if args.json:
         print(json.dumps(_clean(rep), sort_keys=True))
@@ -137,6 +151,8 @@ def cmd_tune(args) -> int:
     else:
         print_report(console, rep)
         console.print(f"Trace a candidate: teacher why C{rep['selected_cid']} --store {args.store}")
+    if page is not None and not args.quiet:
+        print(f"report: {page}", file=sys.stderr)
     return 0
 
 

@@ -8,6 +8,7 @@ chain of rule firings back to the seeds.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter, defaultdict
 
 import numpy as np
@@ -15,8 +16,13 @@ from rich.console import Console
 from rich.table import Table
 from rich.tree import Tree
 
+from engine.guidance import probability_best
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
+
+# The objective's parts, in the order the report shows them (Eq 5.1-5.3).
+COMPONENTS = ("density", "error", "accuracy", "time", "q")
+_LEAVES = re.compile(r"\bC(\d+) leaves the pool")
 
 
 def _stats(values: list[float]) -> tuple[int, float, float]:
@@ -74,6 +80,36 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         # Eq 4.10: the posterior mean of the winner's population mean given its sample mean.
         noise = mv / max(selected["n"], 1)
         shrunk = (s0 * selected["mean"] + noise * mu0) / (s0 + noise) if s0 + noise > 0 else estimate
+    final_pool = _final_pool(store, run, tested)
+    p_best = {}
+    if final_pool:
+        n_ = np.array([r["n"] for r in final_pool], dtype=float)
+        m_ = np.array([r["mean"] for r in final_pool])
+        v_ = np.array([np.var(per[r["cid"]], ddof=1) if r["n"] >= 2 else np.nan
+                       for r in final_pool])
+        p = probability_best(n_, m_, v_)
+        p_best = {r["cid"]: float(pi) for r, pi in zip(final_pool, p)}
+    by_stage: dict[int, Counter] = defaultdict(Counter)
+    for r in store.results(run):
+        by_stage[r.cid][r.stage] += 1
+    per_candidate = sorted(
+        ({"cid": cid, "text": cands[cid].text if cid in cands else "?",
+          "tests": sum(c.values()), "by_stage": dict(sorted(c.items()))}
+         for cid, c in by_stage.items()),
+        key=lambda r: (-r["tests"], r["cid"]))
+    versus = [r for r in tested[:5]]
+    if best_seed and all(r["cid"] != best_seed["cid"] for r in versus):
+        versus.append(best_seed)
+    versus_seed = []
+    for r in versus:
+        row = {"cid": r["cid"], "text": r["text"], "origin": r["origin"], "n": r["n"],
+               "mean": r["mean"], "seed": bool(best_seed) and r["cid"] == best_seed["cid"],
+               "selected": r["cid"] == rec.selected,
+               "vs_seed": (r["mean"] / best_seed["mean"] - 1)
+               if best_seed and best_seed["mean"] else math.nan}
+        for k in COMPONENTS:
+            row[k] = r["components"].get(k, r["mean"] if k == "q" else math.nan)
+        versus_seed.append(row)
     wall = summary.get("wall_seconds", math.nan)
     evaluation = summary.get("evaluation_seconds", math.nan)
     return {
@@ -99,11 +135,29 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "evaluation_seconds": evaluation,
         "engine_share": (1 - evaluation / wall) if wall and wall == wall and wall > 0 else math.nan,
         "firings": summary.get("firings"),
+        "versus_seed": versus_seed,
+        "per_candidate": per_candidate,
+        "final_pool": [r["cid"] for r in final_pool],
+        "p_best": p_best,
+        "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
+    """The tested candidates still in the pool at the end: those no rule retired."""
+    gone: set[int] = set()
+    for f in store.firings(run):
+        if f.note and "leaves the pool" in f.note:
+            gone.update(int(m.group(1)) for m in _LEAVES.finditer(f.note))
+    return [r for r in tested if r["cid"] not in gone]
 
 
 def _fmt(v: float, spec: str = ".4g") -> str:
     return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def _pct(v: float) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{100 * v:+.1f}%"
 
 
 def print_report(console: Console, rep: dict) -> None:
@@ -119,6 +173,10 @@ def print_report(console: Console, rep: dict) -> None:
         )
         if rep.get("selected_reason"):
             console.print(f"  why: {rep['selected_reason']}")
+        pb = rep.get("selected_p_best", math.nan)
+        if pb == pb and rep.get("final_pool"):
+            console.print(f"  confidence it is the best of the {len(rep['final_pool'])} "
+                          f"candidates of the last stage: P = {pb:.2f} (Eq 4.18)")
     else:
         console.print("[bold red]No candidate selected[/]")
     bs = rep["best_seed"]
@@ -136,6 +194,16 @@ def print_report(console: Console, rep: dict) -> None:
                       _fmt(r["ci95"], ".2g"), "yes" if r["well_tested"] else "",
                       _fmt(c.get("density")), _fmt(c.get("error")), _fmt(c.get("time")))
     console.print(table)
+    if rep.get("versus_seed"):
+        vs = Table(title="Best candidates against the best seed")
+        for col in ("cid", "candidate", "tests", "mean", "vs seed", *COMPONENTS):
+            vs.add_column(col, justify="left" if col == "candidate" else "right")
+        for r in rep["versus_seed"]:
+            mark = " (seed)" if r["seed"] else (" (selected)" if r["selected"] else "")
+            vs.add_row(f"C{r['cid']}", r["text"] + mark, str(r["n"]), _fmt(r["mean"]),
+                       _pct(r["vs_seed"]), *(_fmt(r[k]) for k in COMPONENTS),
+                       style="bold" if r["selected"] else None)
+        console.print(vs)
     if rep["stages"]:
         st = Table(title="Stages")
         for col in ("stage", "guidance", "planned tests", "spent", "n"):
@@ -144,11 +212,30 @@ def print_report(console: Console, rep: dict) -> None:
             st.add_row(s["name"], s["guidance"], str(s["tests"] if s["tests"] < 10**8 else "∞"),
                        str(s["spent"]), str(s["n"]))
         console.print(st)
+    if rep.get("per_candidate"):
+        names = {s["index"]: s["name"] for s in rep["stages"]}
+        idx = sorted({k for r in rep["per_candidate"] for k in r["by_stage"]})
+        pc = Table(title="Budget per candidate (tests in each stage)")
+        pc.add_column("cid", justify="right")
+        pc.add_column("candidate")
+        pc.add_column("tests", justify="right")
+        for k in idx:
+            pc.add_column(names.get(k, str(k)), justify="right")
+        pc.add_column("P(best)", justify="right")
+        rows = rep["per_candidate"]
+        for r in rows[:15]:
+            p = rep.get("p_best", {}).get(r["cid"])
+            pc.add_row(f"C{r['cid']}", r["text"], str(r["tests"]),
+                       *(str(r["by_stage"].get(k, "")) for k in idx),
+                       "" if p is None else f"{p:.2f}")
+        if len(rows) > 15:
+            pc.caption = f"{len(rows) - 15} more candidates with fewer tests"
+        console.print(pc)
     if rep["generated"]:
-        console.print("Generated: " + ", ".join(f"{k} ×{v}" for k, v in
-                                                sorted(rep["generated"].items())))
+        console.print("Generated per rule: " + ", ".join(
+            f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
     else:
-        console.print("Generated: none")
+        console.print("Generated per rule: none")
     if rep["wall_seconds"] == rep["wall_seconds"] and rep["wall_seconds"]:
         console.print(f"Wall time {rep['wall_seconds']:.2f}s: evaluation "
                       f"{rep['evaluation_seconds']:.2f}s, engine and store "
