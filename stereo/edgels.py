@@ -46,6 +46,9 @@ class Edgels:
         90 along +y (down).  Opposite contrast gives opposite directions.
     chain : ndarray of int32, shape (n,)
         Id of the connected contour (8-connectivity) the edgel belongs to.
+    side_left, side_right : ndarray of float32, shape (n,)
+        Blurred intensity (0-255) ``ceil(sigma) + 1`` pixels left and right of
+        the edgel along its row: what the edge separates.
     shape : tuple of int
         (rows, columns) of the image the edgels come from.
     """
@@ -59,17 +62,27 @@ class Edgels:
     magnitude: np.ndarray
     orientation: np.ndarray
     chain: np.ndarray
+    side_left: np.ndarray
+    side_right: np.ndarray
     shape: tuple[int, int]
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
+
+    def shifted(self, dx: int) -> Edgels:
+        """The same edgels in the coordinates of an image ``dx`` columns wider on the left."""
+        return Edgels(
+            self.x + np.float32(dx), self.y, self.col + np.int32(dx), self.y_sub, self.gx,
+            self.gy, self.magnitude, self.orientation, self.chain, self.side_left,
+            self.side_right, (self.shape[0], self.shape[1] + dx),
+        )
 
     def select(self, keep: np.ndarray) -> Edgels:
         """The edgels where boolean (or index) array ``keep`` selects them."""
         return Edgels(
             self.x[keep], self.y[keep], self.col[keep], self.y_sub[keep], self.gx[keep],
             self.gy[keep], self.magnitude[keep], self.orientation[keep], self.chain[keep],
-            self.shape,
+            self.side_left[keep], self.side_right[keep], self.shape,
         )
 
 
@@ -89,11 +102,11 @@ def as_gray(image: np.ndarray) -> np.ndarray:
 _FIXED = 16.0
 
 
-def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Blur ``image`` with a Gaussian of width ``sigma`` (pixels) and differentiate it.
 
-    Returns int16 gx, gy in 1/16 intensity/pixel (the 3x3 Sobel kernel has a
-    gain of 8, so a ramp of slope s reads 16 s).
+    Returns the blurred image and int16 gx, gy in 1/16 intensity/pixel (the
+    3x3 Sobel kernel has a gain of 8, so a ramp of slope s reads 16 s).
     """
     gray = as_gray(image)
     blurred = cv2.GaussianBlur(gray, (0, 0), sigmaX=float(sigma), borderType=cv2.BORDER_REPLICATE)
@@ -102,7 +115,7 @@ def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
                    borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(blurred, cv2.CV_16S, 0, 1, ksize=3, scale=scale,
                    borderType=cv2.BORDER_REPLICATE)
-    return gx, gy
+    return blurred, gx, gy
 
 
 def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -> Edgels:
@@ -137,13 +150,15 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
         raise StereoInputError(f"sigma = {sigma} px: the blur width must be positive")
     if low > high:
         raise StereoInputError(f"low threshold {low} is above high threshold {high}")
-    dx, dy = gradients(image, sigma)
+    blurred, dx, dy = gradients(image, sigma)
     h, w = dx.shape
     edges = cv2.Canny(dx, dy, max(low, 1e-3) * _FIXED, high * _FIXED, L2gradient=True)
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
     _, labels = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
-    ys, xs = np.nonzero(edges)
+    points = cv2.findNonZero(edges)  # (x, y) in raster order; much faster than np.nonzero
+    points = np.zeros((0, 2), np.int32) if points is None else points.reshape(-1, 2)
+    xs, ys = points[:, 0], points[:, 1]
     gx = dx[ys, xs].astype(np.float32)
     gy = dy[ys, xs].astype(np.float32)
     mag = np.sqrt(gx * gx + gy * gy)
@@ -160,6 +175,7 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
     slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
     dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
+    reach = int(np.ceil(sigma)) + 1
     return Edgels(
         x=(xs + dxrow).astype(np.float32),
         y=ys.astype(np.int32),
@@ -170,6 +186,8 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
         magnitude=mag / _FIXED,
         orientation=np.degrees(np.arctan2(gy, gx)).astype(np.float32),
         chain=labels[ys, xs],
+        side_left=blurred[ys, np.maximum(xs - reach, 0)],
+        side_right=blurred[ys, np.minimum(xs + reach, w - 1)],
         shape=(h, w),
     )
 

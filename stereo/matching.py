@@ -168,9 +168,10 @@ def match_pair(
     channels: Sequence[Sequence[float]],
     search: float = 64.0,
     min_disparity: float = 0.0,
-    vertical: int = 1,
-    gradient: float = 12.0,
-    orientation: float = 20.0,
+    vertical: int = 0,
+    gradient: float = 6.0,
+    orientation: float = 10.0,
+    intensity: float = 6.0,
     refine: float = 2.0,
     reach: float = 12.0,
     continuity: bool = True,
@@ -193,12 +194,21 @@ def match_pair(
         Smallest disparity considered (pixels).
     vertical : int
         Vertical position tolerance (pixels, table 5.1: 1-3; 0 = same row only).
+        Rows other than the edgel's own are searched only for edgels without a
+        similar partner on their row.  The default 0 suits exactly rectified
+        pairs such as the Middlebury scenes; the thesis's hand-rectified
+        photographs needed 1-3.
     gradient : float
         Gradient similarity threshold: largest difference of gradient
         magnitudes (intensity/pixel, table 5.1: 1-50).
     orientation : float
         Orientation similarity threshold: largest difference of gradient
         directions (degrees, table 5.1: <= 30).
+    intensity : float
+        Side similarity threshold (intensity, 0-255): the blurred intensities
+        just left and just right of the two edgels (``Edgels.side_left``,
+        ``side_right``) must each agree within this; 0 disables the test.  Not
+        in the thesis: it halves the gross errors on textured real scenes.
     refine : float
         Half-width (pixels) of the window around a coarser channel's predicted
         disparity.
@@ -225,8 +235,10 @@ def match_pair(
         raise StereoInputError(
             f"search window {search} px must exceed min_disparity {min_disparity} >= 0"
         )
-    if vertical < 0 or gradient <= 0 or orientation <= 0 or refine < 0:
-        raise StereoInputError("vertical >= 0, gradient > 0, orientation > 0, refine >= 0")
+    if vertical < 0 or gradient <= 0 or orientation <= 0 or refine < 0 or intensity < 0:
+        raise StereoInputError(
+            "matcher options need vertical >= 0, gradient > 0, orientation > 0, refine >= 0, "
+            "intensity >= 0")
     h, w = lg.shape
     x0, y0, x1, y1 = roi if roi is not None else (0, 0, w, h)
     if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
@@ -239,22 +251,26 @@ def match_pair(
     for k, channel in enumerate(channels):
         sigma, low, high = (float(v) for v in channel)
         t0 = time.perf_counter()
-        le = detect_edgels(lg, sigma=sigma, low=low, high=high)
+        # The left view is needed only around the roi: context for the blur.
+        cx0 = max(0, x0 - int(3 * sigma) - 3)
+        le = detect_edgels(lg[:, cx0:] if cx0 else lg, sigma=sigma, low=low, high=high)
         re = detect_edgels(rg, sigma=sigma, low=low, high=high)
+        if cx0:
+            le = le.shifted(cx0)
         inside = (le.col >= x0) & (le.col < x1) & (le.y >= y0) & (le.y < y1)
         le = le.select(inside)
         n = len(le)
         lo = np.full(n, min_disparity, dtype=np.float32)
         hi = np.full(n, search, dtype=np.float32)
         predicted = 0
-        if k > 0 and np.isfinite(sparse).any():
-            pred, near = _prediction(sparse, le, reach)
+        if parts and sum(p[0].size for p in parts):
+            pred, near = _prediction(_sorted_matches(parts), le, reach, 4.0 * (w + reach + 4))
             predicted = int(near.sum())
             lo[near] = np.maximum(min_disparity, pred[near] - refine)
             hi[near] = np.minimum(search, pred[near] + refine)
         d, status, pairs, resolved = _match_channel(
             le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
-            width=w, continuity=continuity,
+            intensity=intensity, width=w, continuity=continuity,
         )
         ok = status == _MATCHED
         sparse[le.y[ok], le.col[ok]] = d[ok]
@@ -277,16 +293,41 @@ def match_pair(
 _DISSIMILAR, _MATCHED, _AMBIGUOUS = 0, 1, 2
 
 
-def _prediction(sparse: np.ndarray, le: Edgels, reach: float) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted disparity at each left edgel, and whether a coarser match is within reach."""
-    known = np.isfinite(sparse)
-    dist, labels = cv2.distanceTransformWithLabels(
-        (~known).view(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
-    )
-    filled = sparse[known].astype(np.float32)[labels - 1]
-    # A 5x5 median keeps one wrong coarse match from steering its neighbours.
-    smooth = cv2.medianBlur(filled, 5)
-    return smooth[le.y, le.col], dist[le.y, le.col] <= reach
+def _prediction(
+    known: tuple[np.ndarray, np.ndarray, np.ndarray], le: Edgels, reach: float, stride: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted disparity at each left edgel from the coarser matches, and whether any is near.
+
+    ``known`` holds the coarser matches (x, y, disparity) sorted by (y, x).  On
+    the edgel's row and the rows above and below, the nearest match on either
+    side within ``reach`` pixels votes; the prediction is the median vote, so
+    one wrong coarse match does not steer its neighbours.
+    """
+    kx, ky, kd = known
+    keys = ky.astype(np.float64) * stride + kx
+    n = len(le)
+    votes = np.empty((n, 6), dtype=np.float32)
+    base = le.y.astype(np.float64) * stride + le.x
+    last = keys.size - 1
+    for j, dv in enumerate((-1, 0, 1)):
+        q = base + dv * stride
+        right = np.searchsorted(keys, q)
+        for side, idx in enumerate((np.maximum(right - 1, 0), np.minimum(right, last))):
+            near = np.abs(keys[idx] - q) <= reach
+            votes[:, 2 * j + side] = np.where(near, kd[idx], np.nan)
+    votes.sort(axis=1)  # NaN sorts last
+    count = 6 - np.isnan(votes).sum(axis=1)
+    middle = votes[np.arange(n), np.maximum(count - 1, 0) // 2]
+    return middle, count > 0
+
+
+def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
+    """(x, y, disparity) of the matches so far, sorted by row then column."""
+    x = np.concatenate([p[0] for p in parts])
+    y = np.concatenate([p[1] for p in parts])
+    d = np.concatenate([p[3] for p in parts])
+    order = np.lexsort((x, y))
+    return x[order], y[order], d[order]
 
 
 def _candidate_pairs(
@@ -315,12 +356,15 @@ def _candidate_pairs(
 
 def _similar(
     le: Edgels, re: Edgels, li: np.ndarray, ri: np.ndarray, dv: np.ndarray, gradient: float,
-    orientation: float,
+    orientation: float, intensity: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The pairs passing both similarity thresholds, their disparity and cost."""
     dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
     dang = np.abs((le.orientation[li] - re.orientation[ri] + 180.0) % 360.0 - 180.0)
     ok = (dmag <= gradient) & (dang <= orientation)
+    if intensity > 0:
+        ok &= np.abs(le.side_left[li] - re.side_left[ri]) <= intensity
+        ok &= np.abs(le.side_right[li] - re.side_right[ri]) <= intensity
     li, ri, dv = li[ok], ri[ok], dv[ok].astype(np.float32)
     d = le.x[li] - re.x[ri]
     if (dv != 0).any():
@@ -335,7 +379,7 @@ def _similar(
 
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
-    orientation: float, width: int, continuity: bool,
+    orientation: float, intensity: float, width: int, continuity: bool,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Disparity and status of every left edgel; number of pairs compared and resolved."""
     n = len(le)
@@ -352,7 +396,7 @@ def _match_channel(
     # that find no similar partner there.
     li, ri, dv = _candidate_pairs(keys, lx, ly, lo, hi, stride, (0,), np.arange(n))
     total = li.size
-    li, ri, d, cost = _similar(le, re, li, ri, dv, gradient, orientation)
+    li, ri, d, cost = _similar(le, re, li, ri, dv, gradient, orientation, intensity)
     if vertical:
         found = np.zeros(n, dtype=bool)
         found[li] = True
@@ -360,7 +404,7 @@ def _match_channel(
         rows = [v for v in range(-vertical, vertical + 1) if v]
         li2, ri2, dv2 = _candidate_pairs(keys, lx, ly, lo, hi, stride, rows, rest)
         total += li2.size
-        li2, ri2, d2, cost2 = _similar(le, re, li2, ri2, dv2, gradient, orientation)
+        li2, ri2, d2, cost2 = _similar(le, re, li2, ri2, dv2, gradient, orientation, intensity)
         li, ri = np.concatenate([li, li2]), np.concatenate([ri, ri2])
         d, cost = np.concatenate([d, d2]), np.concatenate([cost, cost2])
     if li.size == 0:
@@ -373,16 +417,15 @@ def _match_channel(
     owners = li[heads]
     spread = np.maximum.reduceat(d, heads) - np.minimum.reduceat(d, heads)
     unique = spread <= SAME_FEATURE_PX
-    if TWO_SIDED:
-        # Uniqueness from the right view too: a right edgel acceptable to left
-        # edgels at different disparities cannot vouch for any of them.
-        r_order = np.argsort(ri, kind="stable")
-        rs, rd = ri[r_order], d[r_order]
-        rheads = np.flatnonzero(np.r_[True, rs[1:] != rs[:-1]])
-        rspread = np.maximum.reduceat(rd, rheads) - np.minimum.reduceat(rd, rheads)
-        r_amb = np.zeros(len(re), dtype=bool)
-        r_amb[rs[rheads[rspread > SAME_FEATURE_PX]]] = True
-        unique &= ~r_amb[ri[best]]
+    # Uniqueness from the right view too: a right edgel acceptable to left
+    # edgels at different disparities cannot vouch for any of them.
+    r_order = np.argsort(ri, kind="stable")
+    rs, rd = ri[r_order], d[r_order]
+    rheads = np.flatnonzero(np.r_[True, rs[1:] != rs[:-1]])
+    rspread = np.maximum.reduceat(rd, rheads) - np.minimum.reduceat(rd, rheads)
+    r_amb = np.zeros(len(re), dtype=bool)
+    r_amb[rs[rheads[rspread > SAME_FEATURE_PX]]] = True
+    unique &= ~r_amb[ri[best]]
     disp[owners[unique]] = d[best[unique]]
     status[owners] = np.where(unique, _MATCHED, _AMBIGUOUS)
     partner = np.full(n, -1, dtype=np.int64)
@@ -395,7 +438,6 @@ def _match_channel(
     return disp, status, total, resolved
 
 
-TWO_SIDED = True
 
 
 def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
