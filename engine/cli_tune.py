@@ -10,7 +10,7 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
-from engine import options
+from engine import algorithms, options
 from engine.build import engine_class
 from engine.executors import runner_for
 from engine.live import observer_for
@@ -85,6 +85,15 @@ def register(sub) -> None:
     _store_arg(p)
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
+    g = p.add_argument_group("algorithm under tuning (engine/algorithms.py)")
+    g.add_argument("--algorithm", choices=algorithms.ALGORITHMS, default="stereo",
+                   help="built-in algorithm: the edgel matcher (default) or OpenCV StereoSGBM")
+    g.add_argument("--evaluator", metavar="MODULE:OBJECT", default=None,
+                   help="tune your own algorithm: package.module:object or file.py:object "
+                        "(see docs/rules.md)")
+    g.add_argument("--tune-matcher", action="store_true",
+                   help="also tune the matcher's similarity thresholds and search window "
+                        "(shared parameters :gradient=,orientation=,vertical=,window=)")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
@@ -125,14 +134,13 @@ def cmd_tune(args) -> int:
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run)
     config.check()
-    evaluator = options.evaluator_from_args(args)
+    evaluator = algorithms.evaluator_for(args)
     store = Store.open(args.store)
     console = _console(args)
     observer = observer_for(args)
     tuner = Tuner(config, evaluator, store, on_event=observer,
                   runner=runner_for(args, evaluator),
-                  algorithm=f"stereo ({evaluator.database.describe()})"
-                  if hasattr(evaluator.database, "describe") else "stereo")
+                  algorithm=algorithms.describe(evaluator))
     try:
         outcome = tuner.run()
     finally:
