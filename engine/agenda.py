@@ -35,24 +35,33 @@ class TotalOrderStrategy(Strategy):
     """Depth-first, total, exact: what the engine's agenda must be."""
 
     def __init__(self) -> None:
+        super().__init__()
         self._tags = itertools.count(1)
         self._keys: list[tuple] = []        # parallel to agenda.activations, ascending
+        self._idents: list[tuple] = []      # parallel too: each activation's identity
         self._by_identity: dict[tuple, tuple] = {}
         self._agenda = None
 
-    def _update_agenda(self, agenda, added, removed):
+    def _sync(self, agenda) -> None:
         if agenda is not self._agenda:  # engine.reset() made a fresh agenda
             self._agenda = agenda
-            self._keys = []
-            self._by_identity = {}
+            self._keys, self._idents, self._by_identity = [], [], {}
+        # The engine fires by popping the agenda's last activation; forget it.
+        while len(self._keys) > len(agenda.activations):
+            self._keys.pop()
+            self._by_identity.pop(self._idents.pop(), None)
+
+    def _update_agenda(self, agenda, added, removed):
+        self._sync(agenda)
         acts = agenda.activations
         for act in removed:
             key = self._by_identity.pop(_identity(act), None)
             if key is None:
-                continue
+                continue  # already fired, or never on the agenda
             i = bisect.bisect_left(self._keys, key)
             if i < len(self._keys) and self._keys[i] == key:
                 del self._keys[i]
+                del self._idents[i]
                 del acts[i]
         for act in added:
             ident = _identity(act)
@@ -64,14 +73,5 @@ class TotalOrderStrategy(Strategy):
             self._by_identity[ident] = key
             i = bisect.bisect_right(self._keys, key)
             self._keys.insert(i, key)
+            self._idents.insert(i, ident)
             acts.insert(i, act)
-
-    def popped(self, act) -> None:
-        """Forget an activation the engine took off the agenda to fire."""
-        key = self._by_identity.pop(_identity(act), None)
-        if key is not None and self._keys and self._keys[-1] == key:
-            self._keys.pop()
-        elif key is not None:
-            i = bisect.bisect_left(self._keys, key)
-            if i < len(self._keys) and self._keys[i] == key:
-                del self._keys[i]

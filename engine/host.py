@@ -133,7 +133,6 @@ class TeacherEngine(KnowledgeEngine):
                 activation = self.agenda.get_next()
                 if activation is None:
                     break
-                self.strategy.popped(activation)
                 steps -= 1
                 self._fire(activation)
         finally:

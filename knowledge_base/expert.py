@@ -43,6 +43,7 @@ from experta import (  # noqa: E402
     Rule,
 )
 from experta.activation import Activation  # noqa: E402
+from experta.conditionalelement import ConditionalElement  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
 
 # Undo experta's import-time logging.basicConfig().
@@ -54,6 +55,6 @@ VERSION = getattr(experta, "__version__", "1.9.4")
 
 __all__ = [
     "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
-    "Activation", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
+    "Activation", "ConditionalElement", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
     "VERSION",
 ]

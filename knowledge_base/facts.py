@@ -20,13 +20,9 @@ import math
 from numbers import Real
 
 from knowledge_base.errors import TeacherError
+from knowledge_base.expert import ConditionalElement as _CE
 from knowledge_base.expert import Fact, Field
 from knowledge_base.space import Params, Transform
-
-try:  # experta's own marker for constraints inside patterns
-    from experta.conditionalelement import ConditionalElement as _CE  # noqa: F401
-except ImportError:  # pragma: no cover
-    _CE = tuple
 
 
 class FactError(TeacherError):

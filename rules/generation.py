@@ -232,15 +232,18 @@ class Generation:
     )
     def rule5_basis_transform(self, ep, eid, ref, members, ref_mean):
         """Table 5.2 rule 5: the transform with the highest increase in C_ref's neighbourhood
-        is the basis (moving away from the worst neighbour when none is better)."""
+        is the basis: the step from the worst neighbour into C_ref, continued through it
+        (or, when every neighbour is better, the step towards the best one)."""
         me = self.candidate(ref)["params"]
-        cid, mean = max(members, key=lambda m: (m[1], -m[0]))
-        t = self.space.transform(me, self.candidate(cid)["params"])
-        how = f"towards C{cid} (+{mean - ref_mean:.4g})"
-        if mean <= ref_mean:
-            cid, mean = min(members, key=lambda m: (m[1], m[0]))
+        worst_cid, worst = min(members, key=lambda m: (m[1], m[0]))
+        if worst < ref_mean:
+            cid = worst_cid
             t = self.space.transform(self.candidate(cid)["params"], me)
-            how = f"away from C{cid} (it is worse by {ref_mean - mean:.4g})"
+            how = f"from C{cid} into C{ref} (+{ref_mean - worst:.4g})"
+        else:
+            cid, best = max(members, key=lambda m: (m[1], -m[0]))
+            t = self.space.transform(me, self.candidate(cid)["params"])
+            how = f"from C{ref} towards C{cid} (+{best - ref_mean:.4g})"
         known = [p for p in self.known_points() if p != me]
         blocked = self.space.in_direction(me, t, known)
         self.change(ep, basis=t, basis_clear=not blocked, step="apply")

@@ -1,0 +1,32 @@
+"""Shared fixtures: a real SQLite store in a temporary folder, the stereo space,
+the fast analytic evaluator, and the path of the shared scenes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from engine.algorithms import stereo_space
+from engine.analytic import AnalyticEvaluator
+from knowledge_base.store import Store
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+@pytest.fixture
+def space():
+    return stereo_space()
+
+
+@pytest.fixture
+def analytic(space):
+    return AnalyticEvaluator(space)
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store.open(tmp_path / "teacher.db")
+    yield s
+    s.close()

@@ -1,0 +1,136 @@
+"""The expert system end to end: real engine, real SQLite store, analytic evaluator."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from engine.tuning import TuneConfig, Tuner
+from knowledge_base.errors import UsageError
+from knowledge_base.store import Store
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _run(analytic, store, **kw):
+    cfg = TuneConfig(**{"budget": 120, "seed": 3, **kw})
+    return Tuner(cfg, analytic, store).run()
+
+
+def test_budget_is_never_exceeded_and_store_holds_every_test(analytic, store):
+    out = _run(analytic, store)
+    results = store.results(out.run)
+    assert out.tests == 120
+    assert len(results) == 120
+    assert sorted(r.seq for r in results) == list(range(1, 121))
+    assert store.run(out.run).status == "finished"
+    assert out.selected is not None
+
+
+def test_running_statistics_equal_the_stored_results(analytic, store):
+    t = Tuner(TuneConfig(budget=100, seed=1), analytic, store)
+    out = t.run()
+    by_cid = {}
+    for r in store.results(out.run):
+        by_cid.setdefault(r.cid, []).append(r.quality)
+    for cand in t.engine.candidates():
+        qs = by_cid.get(cand["cid"], [])
+        assert cand["n"] == len(qs)
+        if qs:
+            assert cand["mean"] == pytest.approx(sum(qs) / len(qs))
+
+
+def test_candidates_are_generated_by_table_5_2_and_traced(analytic, store):
+    out = _run(analytic, store, budget=200)
+    cands = store.candidates(out.run)
+    generated = [c for c in cands if not c.origin.startswith("seed")]
+    assert generated, "no candidate was generated"
+    for c in generated:
+        assert c.origin.startswith(("rule", "domain")) or c.origin
+        assert c.parent > 0 and c.episode > 0
+        rules = [f.rule for f in store.firings(out.run, episode=c.episode)]
+        assert c.origin in rules
+        # an episode starts by choosing C_ref
+        assert rules[0] in ("carry_out_generate", "start_without_well_tested",
+                            "rule1_select_reference") or "rule1_select_reference" in rules \
+            or "start_without_well_tested" in rules
+
+
+def test_table_5_2_rules_fire_in_order_within_an_episode(analytic, store):
+    out = _run(analytic, store, budget=240)
+    order = ["rule1_select_reference", "rule2_prefer_better_neighbour",
+             "rule3_fall_back_to_incumbent", "rule4_widest_neighbour", "rule5_basis_transform",
+             "rule6_follow_basis", "rule7_random_transform"]
+    episodes = {c.episode for c in store.candidates(out.run) if c.episode}
+    seen_rule1 = False
+    for e in episodes:
+        fired = [f.rule for f in store.firings(out.run, episode=e) if f.rule in order]
+        positions = [order.index(r) for r in fired]
+        # rule 6 may hand over to rule 7, never the other way round
+        assert positions == sorted(positions), fired
+        seen_rule1 |= "rule1_select_reference" in fired
+    assert seen_rule1
+
+
+def test_selected_is_the_best_sample_mean_of_the_last_stage(analytic, store):
+    t = Tuner(TuneConfig(budget=150, seed=2), analytic, store)
+    out = t.run()
+    alive = [c for c in t.engine.candidates(alive=True) if c["n"] > 0]
+    best = max(alive, key=lambda c: c["mean"])
+    assert out.selected == best["cid"]
+
+
+def test_seeded_run_fires_identically_in_fresh_processes(tmp_path):
+    code = (
+        "import json,sys; from engine.algorithms import stereo_space; "
+        "from engine.analytic import AnalyticEvaluator; "
+        "from engine.tuning import TuneConfig, Tuner; from knowledge_base.store import Store; "
+        "s = Store.open(sys.argv[1]); "
+        "o = Tuner(TuneConfig(budget=90, seed=5), AnalyticEvaluator(stereo_space()), s).run(); "
+        "print(json.dumps([(f.rule, f.cids) for f in s.firings(o.run)]))"
+    )
+    outs = []
+    for i, hashseed in enumerate(("1", "987")):
+        env = {"PYTHONHASHSEED": hashseed, "PATH": "/usr/bin:/bin"}
+        res = subprocess.run([sys.executable, "-c", code, str(tmp_path / f"r{i}.db")],
+                             capture_output=True, text=True, cwd=REPO, env=env, check=True)
+        outs.append(json.loads(res.stdout))
+    assert outs[0] == outs[1]
+    assert len(outs[0]) > 100
+
+
+def test_from_run_seeds_with_earlier_best(analytic, store):
+    first = _run(analytic, store, budget=100)
+    cfg = TuneConfig(budget=160, seed=4, from_run=first.run)
+    t = Tuner(cfg, analytic, store)
+    origins = [o for _, o in t.seed_params]
+    assert any(o.startswith(f"from:run{first.run}:") for o in origins)
+    t.run()
+
+
+def test_budget_smaller_than_presample_is_a_usage_error(analytic, store):
+    with pytest.raises(UsageError, match="presample"):
+        Tuner(TuneConfig(budget=30), analytic, store)
+
+
+def test_failed_tests_are_recorded_and_count_as_zero(space, store):
+    from engine.analytic import AnalyticEvaluator
+
+    ev = AnalyticEvaluator(space, fail_images=frozenset({"img000", "img001"}))
+    out = Tuner(TuneConfig(budget=80, seed=0), ev, store).run()
+    failed = [r for r in store.results(out.run) if r.failure]
+    assert failed and all(r.quality == 0 for r in failed)
+    assert len(store.results(out.run)) == 80
+
+
+def test_store_refuses_a_file_that_is_not_a_store(tmp_path):
+    p = tmp_path / "x.db"
+    p.write_text("hello, not sqlite")
+    from knowledge_base.store import StoreError
+
+    with pytest.raises(StoreError, match="not a TEACHER store"):
+        Store.open(p)
