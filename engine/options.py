@@ -15,9 +15,12 @@ options, parsed and validated here once:
 Why t0 = 10 ms and q = 300/s: the thesis's runs (table 6.2) put t0 near the
 time of a typical three-channel candidate (60 s at 20 s a channel) with
 q t0 = 3, so the penalty trades speed against density instead of being 1 for
-everyone.  Our matcher takes a few milliseconds per 128x128 tile and channel
-(seed 5: about 5 ms here), so t0 = 10 ms with q t0 = 3 keeps that shape:
-p = 0.86 at 5 ms, 0.52 at 10 ms, 0.19 at 15 ms.
+everyone.  Our matcher takes 1.5-3 ms per 128x128 tile and channel (seed 5: 6-8 ms
+of CPU on the 2-vCPU development machine), so t0 = 10 ms with q t0 = 3 keeps
+that shape: p = 0.86 at 5 ms, 0.75 at 7 ms, 0.52 at 10 ms, 0.19 at 15 ms -- a
+fourth channel has to buy its time with density.  On a slower machine use
+``--time work`` (deterministic, calibrated to this machine's CPU time) or
+scale t0.
 """
 
 from __future__ import annotations

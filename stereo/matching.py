@@ -16,13 +16,17 @@ in its search window:
 * figural continuity: an ambiguous edgel whose chain (connected contour) has
   unambiguous matches takes the partner that agrees with the chain's median
   disparity, if exactly one does;
-* coarse to fine: the disparities found so far, filled to a dense map by
-  nearest neighbour and median-filtered, predict the disparity of the next
-  channel's edgels, whose window shrinks to ``prediction +- refine``.  Edgels
-  far from any earlier match keep the initial window.
+* side similarity (not in the thesis): the blurred intensities just left and
+  right of the two edgels must agree within ``intensity``;
+* coarse to fine: the disparities found so far predict the disparity of the
+  next channel's edgels (the median of the nearest earlier matches left and
+  right on the edgel's row and the rows above and below), whose window
+  shrinks to ``prediction +- refine``.  Edgels with no earlier match within
+  ``reach`` keep the initial window.
 
-The result keeps every channel's matches; the disparity at a pixel matched in
-several channels is the finest channel's.
+The result keeps every channel's matches; the disparity map holds, per pixel,
+the finest channel's value, without coarse matches the finest channel
+contradicts next to them.
 """
 
 from __future__ import annotations
@@ -42,8 +46,8 @@ from stereo.errors import StereoInputError
 # operation, fitted once to CPU time on the 2-vCPU development machine so that a
 # work count reads like a CPU time but does not depend on the clock.
 WORK_PER_PIXEL = 2.5e-8   # one channel's filtering + thinning, per pixel per view
-WORK_PER_EDGEL = 1.5e-7   # per edgel found (both views): chain labelling, sub-pixel fit
-WORK_PER_PAIR = 6.0e-8    # per candidate pair compared
+WORK_PER_EDGEL = 3.0e-7   # per edgel found (both views): sub-pixel fit, prediction, grouping
+WORK_PER_PAIR = 3.5e-8    # per candidate pair compared
 
 # Two partners closer than this in disparity (pixels) are the same feature seen
 # on adjacent rows, not an ambiguity.
@@ -284,6 +288,20 @@ def match_pair(
         ))
     cols = [np.concatenate(c) for c in zip(*parts)]
     matches = Matches(*cols)
+    if CROSS and len(parts) > 1 and parts[-1][0].size:
+        # A coarse match contradicted by the finest channel next to it is dropped
+        # from the map (it stays in ``matches``, the record of what each channel found).
+        coarse = matches.channel < len(parts) - 1
+        probe = Edgels(matches.x[coarse], matches.y[coarse], matches.col[coarse], *([None] * 8),
+                       shape=(h, w))
+        fine = parts[-1]
+        order = np.lexsort((fine[0], fine[1]))
+        pred, near = _prediction((fine[0][order], fine[1][order], fine[3][order]), probe,
+                                 CROSS_REACH, 4.0 * (w + CROSS_REACH + 4))
+        bad = near & (np.abs(pred - matches.disparity[coarse]) > CROSS)
+        yb, xb = matches.y[coarse][bad], matches.col[coarse][bad]
+        stale = sparse[yb, xb] == matches.disparity[coarse][bad]
+        sparse[yb[stale], xb[stale]] = np.nan
     return MatchResult(
         matches=matches, disparity=sparse, channels=tuple(diags), roi=(x0, y0, x1, y1),
         work=work, seconds=time.perf_counter() - start,
@@ -291,6 +309,10 @@ def match_pair(
 
 
 _DISSIMILAR, _MATCHED, _AMBIGUOUS = 0, 1, 2
+# A coarse match whose finest-channel neighbours (within CROSS_REACH px on its
+# row or the next) put the surface more than CROSS px away is dropped from the map.
+CROSS = 1.0
+CROSS_REACH = 3.0
 
 
 def _prediction(
