@@ -18,10 +18,11 @@ import numpy as np
 
 from engine import planning
 from engine.build import engine_class
+from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
 from engine.guidance import get_guidance, goodness
 from knowledge_base.errors import TeacherError, UsageError
-from knowledge_base.evaluator import Evaluator, Measurement
-from knowledge_base.facts import Deadline, Policy, Pool, Result, Selected, Stage
+from knowledge_base.evaluator import Evaluator
+from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -77,49 +78,6 @@ class PlannedStage:
     tests: int
     n: int
     last: bool
-
-
-@dataclass(frozen=True)
-class Finished:
-    cid: int
-    image: str
-    seq: int
-    measurement: Measurement
-    wall: float
-
-
-class InlineRunner:
-    """Runs each test in this process, at once, when it is submitted."""
-
-    width = 1
-
-    def __init__(self, evaluator: Evaluator):
-        self.evaluator = evaluator
-        self.done: deque[Finished] = deque()
-        self.busy = 0.0
-
-    def submit(self, *, cid: int, params: Params, image: str, seq: int) -> None:
-        t0 = time.perf_counter()
-        try:
-            m = self.evaluator.evaluate(params, image)
-            if not isinstance(m, Measurement):
-                m = Measurement.failed(f"evaluator returned {type(m).__name__}, not a Measurement")
-        except Exception as exc:  # the algorithm's fault, recorded, never fatal
-            m = Measurement.failed(f"{type(exc).__name__}: {exc}")
-        wall = time.perf_counter() - t0
-        self.busy += wall
-        self.done.append(Finished(cid, image, seq, m.checked(), wall))
-
-    def completed(self, *, wait: bool) -> list[Finished]:
-        out = list(self.done)
-        self.done.clear()
-        return out
-
-    def pending(self) -> int:
-        return 0
-
-    def close(self) -> None:
-        pass
 
 
 @dataclass
@@ -316,33 +274,67 @@ class Tuner:
 
     def _loop(self, eng) -> None:
         deadline_s = self.config.deadline_seconds
+        backlog: deque[Finished] = deque()
         while True:
             if deadline_s is not None:
                 self._update_clock(eng)
             eng.run()
             if eng.one_fact(Selected) is not None:
                 return
-            finished = self.runner.completed(wait=True)
+            if backlog:
+                # One result, then the rules: the engine decides after each result, as it
+                # would with one worker, so the decisions do not depend on batch sizes.
+                self._commit(eng, backlog.popleft())
+                continue
+            wait = None
+            if deadline_s is not None:
+                wait = deadline_s - self.elapsed()
+                if wait <= 0 and self.runner.pending():
+                    # Tests still running at the deadline are stopped and recorded as such;
+                    # those already back are results like any other.
+                    stopped = self.runner.cancel(CANCELLED_AT_DEADLINE)
+                    backlog.extend(self.runner.completed(wait=False))
+                    for f in stopped:
+                        self._commit(eng, f, cancelled=True)
+                    continue
+            finished = self.runner.completed(wait=True, timeout=wait)
             if not finished and not self.runner.pending():
                 raise TeacherError(
                     "the rules reached no decision with budget left (no test pending, no rule "
                     "active); check the rule files given with --rules"
                 )
-            for f in finished:
-                self._commit(eng, f)
+            backlog.extend(finished)
 
     def _update_clock(self, eng) -> None:
+        # The rules see the time at which a test started now would end, so no test is
+        # started that cannot finish before the deadline (from the observed test times).
         d = eng.one_fact(Deadline)
-        used = min(self.elapsed(), self.config.deadline_seconds)
+        ahead = expected_seconds(self.test_seconds)
+        used = min(self.elapsed() + ahead, self.config.deadline_seconds)
         if d["used"] != used:
             eng.change(d, used=used)
 
-    def _commit(self, eng, f: Finished) -> None:
+    def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
         m = f.measurement
         stage = eng.one_fact(Stage)
+        stage_index = stage["index"] if stage else -1
+        if cancelled:
+            # Recorded apart from the results: a stopped test measured nothing, and
+            # must not count in any candidate's statistics.
+            self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
+                                     stage=stage_index, seconds=f.wall,
+                                     reason=m.failure or CANCELLED_AT_DEADLINE)
+            for p in list(eng.all_facts(Pending)):
+                if p["seq"] == f.seq:
+                    eng.retract(p)
+                    d = eng.one_fact(Deadline)
+                    eng.change(d, free=d["free"] + 1)
+            self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
+                                        "reason": m.failure, "issued": eng.tests_issued})
+            return
         # The store first: a result is committed before working memory sees it.
         self.store.add_result(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
-                              stage=stage["index"] if stage else -1, quality=m.quality,
+                              stage=stage_index, quality=m.quality,
                               seconds=m.seconds, components=dict(m.components),
                               diagnostics=dict(m.diagnostics), failure=m.failure)
         self.test_seconds.append(f.wall)

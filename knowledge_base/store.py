@@ -26,6 +26,21 @@ from knowledge_base.errors import TeacherError, UsageError
 SCHEMA_VERSION = 1
 APPLICATION_ID = 0x54454348  # "TECH": marks a TEACHER store
 
+# Tests stopped before they measured anything (at a duration deadline) are kept
+# apart from results, so no statistic, report or replay counts them.
+_CANCELLED_TABLE = """
+CREATE TABLE IF NOT EXISTS cancelled (
+    run INTEGER NOT NULL REFERENCES runs(run),
+    seq INTEGER NOT NULL,             -- the test's number in the run (never also in results)
+    cid INTEGER NOT NULL,
+    image TEXT NOT NULL,
+    stage INTEGER NOT NULL,
+    seconds REAL NOT NULL,            -- wall seconds it ran before it was stopped
+    reason TEXT NOT NULL,
+    PRIMARY KEY (run, seq)
+);
+"""
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS runs (
@@ -88,7 +103,7 @@ CREATE TABLE IF NOT EXISTS stages (
     started_at INTEGER NOT NULL,      -- tests issued when it began
     PRIMARY KEY (run, idx)
 );
-"""
+""" + _CANCELLED_TABLE
 
 
 class StoreError(TeacherError):
@@ -132,6 +147,17 @@ class ResultRecord:
     components: dict
     diagnostics: dict
     failure: str | None
+
+
+@dataclass(frozen=True)
+class CancelledRecord:
+    run: int
+    seq: int
+    cid: int
+    image: str
+    stage: int
+    seconds: float
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -242,6 +268,10 @@ class Store:
                     )
                 if version < SCHEMA_VERSION:
                     self._migrate(version)
+                try:
+                    c.execute(_CANCELLED_TABLE)
+                except sqlite3.OperationalError:
+                    pass  # a read-only store: readers find no cancelled tests
             else:
                 c.execute("BEGIN")
                 for stmt in _SCHEMA.split(";"):
@@ -316,6 +346,14 @@ class Store:
              _json(diagnostics), failure),
         )])
 
+    def add_cancelled(self, run: int, *, seq: int, cid: int, image: str, stage: int,
+                      seconds: float, reason: str) -> None:
+        """A test stopped before it measured anything; not a result."""
+        self._tx([(
+            "INSERT INTO cancelled VALUES (?,?,?,?,?,?,?)",
+            (run, seq, cid, image, stage, float(seconds), reason),
+        )])
+
     def add_firing(self, run: int, *, fire: int, tests: int, rule: str, cids: Iterable[int],
                    episode: int, facts: list, bindings: dict, note: str) -> None:
         ids = sorted({int(c) for c in cids if c})
@@ -388,6 +426,15 @@ class Store:
             ).fetchall()
         return [ResultRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]),
                              json.loads(r[8]), r[9]) for r in rows]
+
+    def cancelled(self, run: int) -> list[CancelledRecord]:
+        try:
+            rows = self.conn.execute(
+                "SELECT * FROM cancelled WHERE run=? ORDER BY seq", (run,)
+            ).fetchall()
+        except sqlite3.OperationalError:
+            return []
+        return [CancelledRecord(*r) for r in rows]
 
     def qualities(self, run: int) -> dict[int, list[float]]:
         """Each candidate's recorded qualities, in test order (for replay)."""
