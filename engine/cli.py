@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "engine.cli_tune",
     "engine.cli_evaluate",
     "engine.cli_pictures",
+    "engine.cli_simulate",
 )
 
 
