@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import importlib.util
+import inspect
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -49,26 +50,45 @@ from pathlib import Path
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import Parameter, ParameterSpace, Params, SpaceError
+from stereo import match_pair
 from stereo import parameters as stereo_parameters
 
 ALGORITHMS = ("stereo", "sgbm")
 
 # The matcher's similarity thresholds and initial search window (tables 2.2 and
-# 5.1).  Defaults are stereo.match_pair's, so a candidate without a suffix is
-# the matcher the channels-only space tunes.  The window is a share of each
-# scene's search range, not pixels: one database mixes scenes of 14 and 75 px
-# disparity, and a tile's left margin is its scene's range, so a window wider
-# than the range finds nothing more.
-MATCHER_PARAMETERS: tuple[Parameter, ...] = (
-    Parameter("gradient", 1.0, 50.0, unit="intensity/px", resolution=0.5, default=12.0,
-              scale=2.5, doc="largest difference of gradient magnitudes of a match"),
-    Parameter("orientation", 1.0, 30.0, unit="degrees", resolution=0.5, default=20.0,
-              scale=2.0, doc="largest difference of gradient directions of a match"),
-    Parameter("vertical", 0.0, 3.0, unit="px", integer=True, default=1.0, scale=1.0,
-              doc="vertical position tolerance (0 = same row only)"),
-    Parameter("window", 0.2, 1.0, unit="x scene search range", resolution=0.05, default=1.0,
-              scale=0.1, doc="initial search window as a share of the scene's search range"),
-)
+# 5.1).  Defaults are read from stereo.match_pair's signature, so a candidate
+# without a suffix is exactly the matcher the channels-only space tunes.  The
+# window is a share of each scene's search range, not pixels: one database
+# mixes scenes of 14 and 75 px disparity, and a tile's left margin is its
+# scene's range, so a window wider than the range finds nothing more.
+_MATCH_DEFAULTS = {k: v.default for k, v in inspect.signature(match_pair).parameters.items()}
+
+
+def _matcher_parameters() -> tuple[Parameter, ...]:
+    d = _MATCH_DEFAULTS
+    out = [
+        Parameter("gradient", 1.0, 50.0, unit="intensity/px", resolution=0.5,
+                  default=float(d["gradient"]), scale=2.5,
+                  doc="largest difference of gradient magnitudes of a match"),
+        Parameter("orientation", 1.0, 30.0, unit="degrees", resolution=0.5,
+                  default=float(d["orientation"]), scale=2.0,
+                  doc="largest difference of gradient directions of a match"),
+    ]
+    if "intensity" in d:
+        out.append(Parameter("intensity", 1.0, 50.0, unit="intensity", resolution=0.5,
+                             default=float(d["intensity"]), scale=2.5,
+                             doc="largest difference of the intensities beside a match"))
+    out += [
+        Parameter("vertical", 0.0, 3.0, unit="px", integer=True, default=float(d["vertical"]),
+                  scale=1.0, doc="vertical position tolerance (0 = same row only)"),
+        Parameter("window", 0.2, 1.0, unit="x scene search range", resolution=0.05,
+                  default=1.0, scale=0.1,
+                  doc="initial search window as a share of the scene's search range"),
+    ]
+    return tuple(out)
+
+
+MATCHER_PARAMETERS: tuple[Parameter, ...] = _matcher_parameters()
 
 
 def stereo_space(tune_matcher: bool = False,

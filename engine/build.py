@@ -58,8 +58,12 @@ def _import_file(path: Path, index: int):
     return module
 
 
-def rule_files(extra_dirs=()) -> list[Path]:
-    files = sorted(p for p in BUILTIN_RULES.glob("*.py") if not p.name.startswith("_"))
+def rule_files(extra_dirs=(), exclude=()) -> list[Path]:
+    """The built-in rule files, then those of ``extra_dirs``; ``exclude`` names built-in
+    files to leave out, by stem (``domain`` leaves rules/domain.py out)."""
+    skip = {str(e).removesuffix(".py") for e in exclude}
+    files = sorted(p for p in BUILTIN_RULES.glob("*.py")
+                   if not p.name.startswith("_") and p.stem not in skip)
     for d in extra_dirs:
         d = Path(d)
         if d.is_file() and d.suffix == ".py":
@@ -71,13 +75,13 @@ def rule_files(extra_dirs=()) -> list[Path]:
     return files
 
 
-def load_rules(extra_dirs=()) -> tuple[list[type], list[RuleInfo]]:
+def load_rules(extra_dirs=(), exclude=()) -> tuple[list[type], list[RuleInfo]]:
     """Import every rule file; return the mixin classes and a description of each rule."""
     mixins: list[type] = []
     infos: list[RuleInfo] = []
     names: dict[str, str] = {}
     ranks: dict[int, str] = {}
-    for i, path in enumerate(rule_files(extra_dirs)):
+    for i, path in enumerate(rule_files(extra_dirs, exclude)):
         module = _import_file(path, i)
         for _, cls in inspect.getmembers(module, inspect.isclass):
             if cls.__module__ != module.__name__:
@@ -109,7 +113,7 @@ def load_rules(extra_dirs=()) -> tuple[list[type], list[RuleInfo]]:
     return mixins, infos
 
 
-def engine_class(extra_dirs=()) -> tuple[type, list[RuleInfo]]:
-    mixins, infos = load_rules(extra_dirs)
+def engine_class(extra_dirs=(), exclude=()) -> tuple[type, list[RuleInfo]]:
+    mixins, infos = load_rules(extra_dirs, exclude)
     cls = type("TeacherRules", tuple(mixins) + (TeacherEngine,), {})
     return cls, infos

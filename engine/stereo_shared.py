@@ -57,9 +57,9 @@ class MatcherStereoEvaluator(StereoEvaluator):
             search = self.db.views(image).search
         except StereoInputError as exc:
             raise UsageError(str(exc)) from None
-        opts.update(gradient=values["gradient"], orientation=values["orientation"],
-                    vertical=int(round(values["vertical"])),
-                    search=max(1.0, values["window"] * search))
+        window = values.pop("window")
+        values["vertical"] = int(round(values["vertical"]))
+        opts.update(values, search=max(1.0, window * search))
         return opts
 
     def evaluate(self, params: Params, image: str) -> Measurement:

@@ -21,6 +21,15 @@ RANK: dict[str, int] = {
     "lower_well_tested": 92,
     "raise_well_tested": 91,
     "link_neighbourhood": 85,
+    # domain knowledge (rules/domain.py); 71 is left for a user's first rule
+    "domain_drop_finest_over_limit": 79,
+    "domain_drop_idle_finest": 78,
+    "domain_blur_slow_channel": 77,
+    "domain_raise_busy_thresholds": 76,
+    "domain_coarser_channel_in_front": 75,
+    "domain_tighter_similarity": 74,
+    "domain_looser_similarity": 73,
+    "domain_less_blur_dissimilar": 72,
     # generation episode, Table 5.2, in firing order
     "admit_proposal": 70,
     "survey_neighbourhood": 69,
