@@ -133,7 +133,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "stages": stages,
         "wall_seconds": wall,
         "evaluation_seconds": evaluation,
-        "engine_share": (1 - evaluation / wall) if wall and wall == wall and wall > 0 else math.nan,
+        "engine_share": (1 - evaluation / wall) if math.isfinite(wall) and wall > 0 else math.nan,
         "firings": summary.get("firings"),
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
@@ -174,7 +174,7 @@ def print_report(console: Console, rep: dict) -> None:
         if rep.get("selected_reason"):
             console.print(f"  why: {rep['selected_reason']}")
         pb = rep.get("selected_p_best", math.nan)
-        if pb == pb and rep.get("final_pool"):
+        if math.isfinite(pb) and rep.get("final_pool"):
             console.print(f"  confidence it is the best of the {len(rep['final_pool'])} "
                           f"candidates of the last stage: P = {pb:.2f} (Eq 4.18)")
     else:
@@ -236,7 +236,7 @@ def print_report(console: Console, rep: dict) -> None:
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
     else:
         console.print("Generated per rule: none")
-    if rep["wall_seconds"] == rep["wall_seconds"] and rep["wall_seconds"]:
+    if math.isfinite(rep["wall_seconds"]) and rep["wall_seconds"]:
         console.print(f"Wall time {rep['wall_seconds']:.2f}s: evaluation "
                       f"{rep['evaluation_seconds']:.2f}s, engine and store "
                       f"{rep['wall_seconds'] - rep['evaluation_seconds']:.2f}s "
@@ -246,7 +246,7 @@ def print_report(console: Console, rep: dict) -> None:
 def why_tree(store: Store, run: int, cid: int) -> Tree:
     cand = store.candidate(run, cid)
     results = store.results(run, cid)
-    n, mean, var = _stats([r.quality for r in results])
+    n, mean, _ = _stats([r.quality for r in results])
     root = Tree(f"[bold]C{cid}[/] {cand.text}: {n} tests, mean {_fmt(mean)} "
                 f"(run {run})")
     _origin(store, run, cand, root, depth=0)
