@@ -11,8 +11,10 @@ as wide as the search range) in one process, on one thread:
 * SGBM: block 5, numDisparities = the search range (a multiple of 16),
   P1 = 8·25, P2 = 32·25, uniqueness 10 (OpenCV's documented defaults for 1 channel).
 
-Time: per tile the median over ``--repeats`` runs of each (wall clock,
-``cv2.setNumThreads(1)``), summed over the scene's tiles; the ratio is ours / SGBM.
+Time: per tile the median over ``--repeats`` runs of each, as CPU time of the
+one thread doing the work (``time.thread_time``, ``cv2.setNumThreads(1)``), so
+that other load on the machine does not favour the matcher that makes fewer
+calls; summed over the scene's tiles; the ratio is ours / SGBM.
 Accuracy: bad-2 (|d - gt| > 2 px) of both on exactly the pixels our matcher
 matched that have ground truth; an SGBM pixel without a disparity counts as bad
 and is reported separately.  Not a test: numbers depend on the machine.
@@ -52,9 +54,9 @@ def sgbm_for(search: int) -> cv2.StereoSGBM:
 def median_time(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = time.thread_time()
         fn()
-        times.append(time.perf_counter() - t)
+        times.append(time.thread_time() - t)
     return statistics.median(times)
 
 
@@ -109,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"skipping {name}: {folder} not found")
     print(f"candidate {args.candidate} = {'/'.join('-'.join(f'{v:g}' for v in c) for c in channels)}"
           f" vs StereoSGBM(block 5, P1 200, P2 800); 128x128 tiles + left margin = search range;"
-          f" median of {args.repeats} repeats per tile, 1 thread")
+          f" median of {args.repeats} repeats per tile, thread CPU time, 1 thread")
     head = (f"{'scene':<22}{'tiles':>6}{'search':>7}{'ours ms/tile':>13}{'sgbm ms/tile':>13}"
             f"{'ratio':>7}{'our px':>8}{'bad2 ours':>10}{'bad2 sgbm':>10}{'sgbm none':>10}")
     print(head)
