@@ -75,6 +75,14 @@ def register(sub) -> None:
                    help="also load the rule files in DIR (repeatable)")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
+    p.add_argument("--workers", type=int, metavar="N", default=None,
+                   help="test in N local processes (default: this machine's cores; "
+                        "0 = in this process)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="test on a Dask cluster: a scheduler address (tcp://host:8786) or "
+                        "local:N to start N single-thread workers here")
+    p.add_argument("--test-timeout", metavar="DURATION", default=None,
+                   help="a test longer than this (e.g. 2min) is recorded as failed")
     p.add_argument("--json", action="store_true",
                    help="events as JSON lines on stderr; end with one JSON object")
     p.add_argument("--quiet", action="store_true", help="print only the result")
