@@ -1,0 +1,396 @@
+"""Head to head: TEACHER against the tuners a vision engineer would pick instead (issue 9).
+
+    /work/venv/bin/python bench/peers.py --budget 400 --seeds 5
+    /work/venv/bin/python bench/peers.py --budgets 200,400,800 --seeds 5
+    /work/venv/bin/python bench/peers.py --budget 200 --seeds 2 --only teacher,optuna-wilcoxon
+
+Every contender gets the problem of ``bench/_problem.py``: table 5.1's space
+(1-5 channels of σ, low, high; low <= high), the tuning scenes' tiles, Eq 5.1-5.3
+with the deterministic work timer, and a budget of subtests (one candidate on
+one tile; every subtest asked for is charged, cached or not).  Each is given
+the seven table 6.1 candidates to start from.  Its answer is scored on every
+tile of the test scenes, which no contender tunes on.
+
+Contenders
+----------
+teacher           Tuner with the default TuneConfig (its default strategy and rules)
+teacher-rr        the same with strategy='round-robin' (what the statistics add)
+random            the seeds, then uniform random candidates, each on every tuning tile;
+                  answer = best mean
+optuna-wilcoxon   Optuna TPE + WilcoxonPruner: per-tile value reported at step = tile
+                  index, tiles in a fresh random order per trial, a pruned trial returns
+                  its mean so far (Optuna's documented use of this pruner)
+optuna-sha        TPE + SuccessiveHalvingPruner: the running mean reported after each
+                  tile, tiles in one fixed (per-seed) order, pruned trials raise
+optuna-hyperband  TPE + HyperbandPruner, reporting as optuna-sha
+smac              SMAC3 2.x AlgorithmConfigurationFacade, instances = tuning tiles,
+                  deterministic, n_trials = budget (one trial = one subtest)
+
+The Optuna contenders use ``TPESampler(multivariate=True, group=True)`` for the
+conditional space (a categorical ``channels`` then ``sigma_k``, ``low_k``,
+``high_k`` for k < channels; low_k is clipped to high_k).  Their answer, and
+the random search's, is the best mean among candidates tested on every tuning
+tile (if none was, the most-tested ones).
+
+Columns: test = mean over seeds of the answer's test-set objective with the
+95% t interval; ratio = test / best table 6.1 seed on the test set; tune = the
+answer's mean on the tuning tiles it was tested on; cands = distinct candidates
+tested; own s = the contender's wall time minus time spent in subtests (its own
+overhead; subtests are cached across contenders, so their time is reported
+apart as eval s, charged at the time each took when first run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import sys
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench._problem import (
+    DATA,
+    TEST_SCENES,
+    TUNE_SCENES,
+    BudgetSpent,
+    Ledger,
+    Problem,
+    build_problem,
+    mean_ci,
+    random_candidate,
+)
+from knowledge_base.space import Params
+
+
+@dataclass
+class Answer:
+    """What one contender handed back after one run."""
+
+    contender: str
+    budget: int
+    seed: int
+    text: str
+    used: int
+    wall: float
+    inside: float        # seconds spent in Ledger.subtest (cache lookups included)
+    eval_seconds: float  # evaluator seconds the subtests took when first run
+    candidates: int
+    tune_mean: float
+    test: float = math.nan
+    note: str = ""
+
+
+class TimedLedger(Ledger):
+    """A Ledger that also clocks the time a contender spends waiting for subtests."""
+
+    def __init__(self, problem: Problem, budget: int):
+        super().__init__(problem, budget)
+        self.inside = 0.0
+        self.refused = 0
+
+    def subtest(self, params, text, tile):
+        t0 = time.perf_counter()
+        try:
+            return super().subtest(params, text, tile)
+        except BudgetSpent:
+            self.refused += 1
+            raise
+        finally:
+            self.inside += time.perf_counter() - t0
+
+
+# ------------------------------------------------------------------ contenders
+
+
+def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None) -> str:
+    from engine.tuning import TuneConfig, Tuner
+    from knowledge_base.store import Store
+
+    cfg = TuneConfig(budget=ledger.budget, seed=seed)
+    if strategy is not None:
+        cfg.strategy = strategy
+    with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
+        store = Store.open(os.path.join(d, "teacher.db"))
+        out = Tuner(cfg, ledger, store).run()
+        store.conn.close()
+    if out.text is None:
+        raise RuntimeError("TEACHER selected no candidate")
+    return out.text
+
+
+def run_random(problem: Problem, ledger: Ledger, seed: int) -> str:
+    rng = np.random.default_rng(seed)
+    tiles = problem.tune_tiles
+    queue = [problem.space.parse(t) for t in problem.seeds.values()]
+    try:
+        while ledger.left > 0:
+            p, text = problem.canonical(queue.pop(0) if queue else
+                                        random_candidate(problem.space, rng))
+            for tile in tiles:
+                if ledger.left <= 0:
+                    break
+                ledger.subtest(p, text, tile)
+    except BudgetSpent:
+        pass
+    return ledger.best_tested(full=len(tiles))
+
+
+def _optuna_params(space, n: int) -> Callable:
+    sigma, low, high = space.channel
+
+    def suggest(trial) -> Params:
+        k = trial.suggest_categorical("channels", list(range(space.min_channels,
+                                                             space.max_channels + 1)))
+        chans = []
+        for i in range(k):
+            s = trial.suggest_float(f"sigma_{i}", sigma.low, sigma.high)
+            lo = trial.suggest_float(f"low_{i}", low.low, low.high)
+            hi = trial.suggest_float(f"high_{i}", high.low, high.high)
+            chans.append((s, min(lo, hi), hi))
+        return Params(tuple(chans))
+
+    return suggest
+
+
+def _seed_trial(space, text: str) -> dict:
+    p = space.parse(text)
+    out: dict = {"channels": p.n_channels}
+    for i, (s, lo, hi) in enumerate(p.channels):
+        out.update({f"sigma_{i}": s, f"low_{i}": lo, f"high_{i}": hi})
+    return out
+
+
+def run_optuna(problem: Problem, ledger: Ledger, seed: int, *, pruner: str) -> str:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    tiles = problem.tune_tiles
+    rng = np.random.default_rng(seed)
+    fixed = [tiles[i] for i in rng.permutation(len(tiles))]
+    index = {t: i for i, t in enumerate(tiles)}
+    pr = {
+        "wilcoxon": lambda: optuna.pruners.WilcoxonPruner(p_threshold=0.1),
+        "sha": lambda: optuna.pruners.SuccessiveHalvingPruner(),
+        "hyperband": lambda: optuna.pruners.HyperbandPruner(min_resource=1,
+                                                            max_resource=len(tiles)),
+    }[pruner]()
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True, group=True)
+    study = optuna.create_study(direction="maximize", sampler=sampler, pruner=pr)
+    for text in problem.seeds.values():
+        study.enqueue_trial(_seed_trial(problem.space, text))
+    suggest = _optuna_params(problem.space, len(tiles))
+
+    def objective(trial) -> float:
+        p, text = problem.canonical(suggest(trial))
+        order = [tiles[i] for i in rng.permutation(len(tiles))] if pruner == "wilcoxon" else fixed
+        qs: list[float] = []
+        for tile in order:
+            if ledger.left <= 0:
+                study.stop()
+                raise optuna.TrialPruned()
+            q = ledger.subtest(p, text, tile).quality
+            qs.append(q)
+            if pruner == "wilcoxon":
+                trial.report(q, index[tile])
+            else:
+                trial.report(float(np.mean(qs)), len(qs) - 1)
+            if trial.should_prune():
+                if pruner == "wilcoxon":
+                    return float(np.mean(qs))
+                raise optuna.TrialPruned()
+        return float(np.mean(qs))
+
+    study.optimize(objective, n_trials=100 * ledger.budget)
+    return ledger.best_tested(full=len(tiles))
+
+
+def run_smac(problem: Problem, ledger: Ledger, seed: int) -> str:
+    from ConfigSpace import Categorical, Configuration, ConfigurationSpace, Float, InCondition
+    from smac import AlgorithmConfigurationFacade, Scenario
+
+    logging.getLogger("smac").setLevel(logging.ERROR)
+    space = problem.space
+    sigma, low, high = space.channel
+    cs = ConfigurationSpace(seed=seed)
+    nch = Categorical("channels", [str(k) for k in range(space.min_channels,
+                                                         space.max_channels + 1)])
+    cs.add(nch)
+    for i in range(space.max_channels):
+        hps = [Float(f"sigma_{i}", (sigma.low, sigma.high)), Float(f"low_{i}", (low.low, low.high)),
+               Float(f"high_{i}", (high.low, high.high))]
+        cs.add(hps)
+        if i >= space.min_channels:
+            allowed = [str(k) for k in range(i + 1, space.max_channels + 1)]
+            cs.add([InCondition(h, nch, allowed) for h in hps])
+
+    def to_params(config) -> tuple[Params, str]:
+        k = int(config["channels"])
+        chans = tuple((config[f"sigma_{i}"], min(config[f"low_{i}"], config[f"high_{i}"]),
+                       config[f"high_{i}"]) for i in range(k))
+        return problem.canonical(Params(chans))
+
+    def target(config, instance: str, seed: int = 0) -> float:
+        p, text = to_params(config)
+        try:
+            return 1.0 - ledger.subtest(p, text, instance).quality  # SMAC minimises cost
+        except BudgetSpent:
+            return 1.0
+
+    seeds = []
+    for text in problem.seeds.values():
+        d = _seed_trial(space, text)
+        d["channels"] = str(d["channels"])
+        seeds.append(Configuration(cs, values=d))
+    with tempfile.TemporaryDirectory(prefix="teacher-peers-smac-") as out:
+        scenario = Scenario(cs, deterministic=True, n_trials=ledger.budget,
+                            instances=problem.tune_tiles,
+                            instance_features={t: [float(i)] for i, t in
+                                               enumerate(problem.tune_tiles)},
+                            seed=seed, output_directory=Path(out))
+        init = AlgorithmConfigurationFacade.get_initial_design(scenario, additional_configs=seeds)
+        facade = AlgorithmConfigurationFacade(scenario, target, initial_design=init,
+                                              logging_level=logging.ERROR, overwrite=True)
+        incumbent = facade.optimize()
+    if isinstance(incumbent, list):
+        incumbent = incumbent[0]
+    return to_params(incumbent)[1]
+
+
+CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
+    "teacher": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None),
+    "teacher-rr": lambda pb, lg, s: run_teacher(pb, lg, s, strategy="round-robin"),
+    "random": run_random,
+    "optuna-wilcoxon": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="wilcoxon"),
+    "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),
+    "optuna-hyperband": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="hyperband"),
+    "smac": run_smac,
+}
+DEFAULT_CONTENDERS = ("teacher", "teacher-rr", "random", "optuna-wilcoxon", "optuna-sha",
+                      "optuna-hyperband", "smac")
+
+
+def run_one(problem: Problem, name: str, budget: int, seed: int) -> Answer:
+    ledger = TimedLedger(problem, budget)
+    t0 = time.perf_counter()
+    note = ""
+    try:
+        text = CONTENDERS[name](problem, ledger, seed)
+    except ImportError as exc:
+        raise SystemExit(f"{name}: {exc}; install the bench extra: pip install -e '.[bench]'")
+    wall = time.perf_counter() - t0
+    if ledger.refused:
+        note = f"asked {ledger.refused} subtests past the budget"
+    p = problem.space.parse(text)
+    text = problem.space.format(p)
+    seen = ledger.log.get(text, {})
+    return Answer(name, budget, seed, text, ledger.used, wall, ledger.inside, ledger.eval_seconds,
+                  len(ledger.log), float(np.mean(list(seen.values()))) if seen else math.nan,
+                  problem.test_score(text), note)
+
+
+# ---------------------------------------------------------------------- report
+
+
+def table(answers: list[Answer], budget: int, baseline: float) -> str:
+    rows = [f"budget {budget} subtests",
+            (f"{'contender':<17} {'test (95% CI)':>20} {'ratio':>6} {'tune':>7} {'used':>5} "
+             f"{'cands':>6} {'own s':>7} {'eval s':>7}")]
+    names = list(dict.fromkeys(a.contender for a in answers))
+    for name in names:
+        mine = [a for a in answers if a.contender == name and a.budget == budget]
+        if not mine:
+            continue
+        m, h = mean_ci([a.test for a in mine])
+        ci = f"{m:.4f} ± {h:.4f}" if math.isfinite(h) else f"{m:.4f}"
+        own = np.mean([a.wall - a.inside for a in mine])
+        ev = np.mean([a.eval_seconds for a in mine])
+        rows.append(f"{name:<17} {ci:>20} {m / baseline:>6.3f} "
+                    f"{np.mean([a.tune_mean for a in mine]):>7.4f} "
+                    f"{np.mean([a.used for a in mine]):>5.0f} "
+                    f"{np.mean([a.candidates for a in mine]):>6.1f} {own:>7.2f} {ev:>7.2f}")
+        notes = {a.note for a in mine if a.note}
+        for n in notes:
+            rows.append(f"  note: {n}")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--budget", type=int, default=None, help="one budget in subtests")
+    ap.add_argument("--budgets", default=None, help="comma-separated budgets, e.g. 200,400,800")
+    ap.add_argument("--seeds", type=int, default=5, help="seeds per contender and budget")
+    ap.add_argument("--only", default=None, help="comma-separated contenders "
+                    f"(default: {','.join(DEFAULT_CONTENDERS)})")
+    ap.add_argument("--data", type=Path, default=DATA, help=f"scene folders (default {DATA})")
+    ap.add_argument("--tune", default=",".join(TUNE_SCENES), help="tuning scenes")
+    ap.add_argument("--test", default=",".join(TEST_SCENES), help="test scenes")
+    ap.add_argument("--tiles", type=int, default=None,
+                    help="keep this many tiles of each scene set, spread evenly (default all)")
+    ap.add_argument("--answers", type=Path, default=None, help="write every answer here (TSV)")
+    args = ap.parse_args(argv)
+    budgets = ([int(b) for b in args.budgets.split(",")] if args.budgets
+               else [args.budget or 400])
+    names = args.only.split(",") if args.only else list(DEFAULT_CONTENDERS)
+    unknown = set(names) - set(CONTENDERS)
+    if unknown:
+        ap.error(f"unknown contender(s) {sorted(unknown)}; choose from {', '.join(CONTENDERS)}")
+
+    problem = build_problem(data=args.data, tune_scenes=args.tune.split(","),
+                            test_scenes=args.test.split(","), tiles=args.tiles)
+    seeds_test = {n: problem.test_score(t) for n, t in problem.seeds.items()}
+    best_seed = max(seeds_test, key=seeds_test.get)
+    baseline = seeds_test[best_seed]
+    print(f"problem: {problem.space.name}, 1-{problem.space.max_channels} channels of "
+          f"sigma-low-high; objective Eq 5.1-5.3, t0 {problem.tune.objective.t0 * 1e3:g} ms, "
+          f"q {problem.tune.objective.q:g}/s, e_max {problem.tune.objective.e_max:g} px, "
+          "time = work count")
+    print(f"tuning: {len(problem.tune_tiles)} tiles of {', '.join(problem.tune_scenes)}; "
+          f"test: {len(problem.test_tiles)} tiles of {', '.join(problem.test_scenes)}")
+    print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds 0..{args.seeds - 1}")
+    print("table 6.1 seeds on the test set: "
+          + ", ".join(f"{n} {v:.4f}" for n, v in seeds_test.items())
+          + f"; baseline = {best_seed}")
+    sys.stdout.flush()
+
+    answers: list[Answer] = []
+    for budget in budgets:
+        for name in names:
+            for seed in range(args.seeds):
+                a = run_one(problem, name, budget, seed)
+                answers.append(a)
+                print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
+                      f"tune {a.tune_mean:.4f} used {a.used} cands {a.candidates} "
+                      f"wall {a.wall:.1f}s  {a.text}", flush=True)
+        print()
+        print(table(answers, budget, baseline))
+        print(flush=True)
+    if args.answers:
+        with open(args.answers, "w") as fh:
+            fh.write("contender\tbudget\tseed\ttest\ttune\tused\tcands\twall\tinside\teval\ttext\n")
+            for a in answers:
+                fh.write(f"{a.contender}\t{a.budget}\t{a.seed}\t{a.test:.6f}\t{a.tune_mean:.6f}\t"
+                         f"{a.used}\t{a.candidates}\t{a.wall:.3f}\t{a.inside:.3f}\t"
+                         f"{a.eval_seconds:.3f}\t{a.text}\n")
+    for budget in budgets[:-1] if len(budgets) > 1 else []:
+        print(table(answers, budget, baseline))
+        print()
+    print(f"subtest cache: tuning {problem.tune_cache.misses} run, {problem.tune_cache.hits} "
+          f"reused; test {problem.test_cache.misses} run, {problem.test_cache.hits} reused")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
