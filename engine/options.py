@@ -6,19 +6,20 @@ options, parsed and validated here once:
     --db PATH        a scene folder or a folder of scene folders (default: built-in)
     --tile-size PX   side of a test image (default 128, the thesis's)
     --tiles N        keep N tiles spread evenly over the database (default: all)
-    --t0 TIME        time limit of Eq 5.1 (default 10ms); 30ms, 2s, 1.5min, 500us
-    --q RATE         steepness of Eq 5.1 in 1/second (default 300); 300, 300/s, 0.3/ms
+    --t0 TIME        time limit of Eq 5.1 (default 15ms); 30ms, 2s, 1.5min, 500us
+    --q RATE         steepness of Eq 5.1 in 1/second (default 200); 200, 200/s, 0.2/ms
     --emax PX        error at which accuracy reaches 0 (default 5 px)
     --time MODE      cpu (default), wall or work
     --probes K       score K fixed probe points per tile instead of every match
 
-Why t0 = 10 ms and q = 300/s: the thesis's runs (table 6.2) put t0 near the
+Why t0 = 15 ms and q = 200/s: the thesis's runs (table 6.2) put t0 near the
 time of a typical three-channel candidate (60 s at 20 s a channel) with
 q t0 = 3, so the penalty trades speed against density instead of being 1 for
 everyone.  Our matcher takes 1.5-3 ms per 128x128 tile and channel (seed 5: 6-8 ms
-of CPU on the 2-vCPU development machine), so t0 = 10 ms with q t0 = 3 keeps
-that shape: p = 0.86 at 5 ms, 0.75 at 7 ms, 0.52 at 10 ms, 0.19 at 15 ms -- a
-fourth channel has to buy its time with density.  On a slower machine use
+of CPU on the 2-vCPU development machine, 10 ms when it is busy), so t0 =
+15 ms with q t0 = 3 keeps that shape: p = 0.92 at 5 ms, 0.87 at 7 ms, 0.77 at
+10 ms, 0.52 at 15 ms, 0.13 at 25 ms -- a fifth channel has to buy its time
+with density, and a busy CI machine does not zero everyone.  On a slower machine use
 ``--time work`` (deterministic, calibrated to this machine's CPU time) or
 scale t0.
 """
@@ -35,8 +36,8 @@ from stereo import Objective, StereoInputError
 from stereo.database import TILE
 from stereo.objective import TIME_MODES
 
-DEFAULT_T0 = 0.010  # seconds
-DEFAULT_Q = 300.0   # 1/second
+DEFAULT_T0 = 0.015  # seconds
+DEFAULT_Q = 200.0   # 1/second
 DEFAULT_EMAX = 5.0  # pixels, table 6.2's first objective
 
 _UNITS = {"us": 1e-6, "µs": 1e-6, "ms": 1e-3, "s": 1.0, "sec": 1.0, "min": 60.0, "m": 60.0,

@@ -89,8 +89,8 @@ class Objective:
            (nearest-neighbour) map, as the thesis did with k = 10
     """
 
-    t0: float = 0.010
-    q: float = 300.0
+    t0: float = 0.015
+    q: float = 200.0
     e_max: float = 5.0
     time: str = "cpu"
     probes: int = 0
