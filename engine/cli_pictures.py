@@ -92,7 +92,7 @@ def resolve(text: str, space, args) -> tuple[str, Params]:
 def paired_tests(a: np.ndarray, b: np.ndarray) -> dict:
     """Mean difference a - b with a paired t-test and a Wilcoxon signed-rank test."""
     d = a - b
-    out = {"tiles": int(d.size), "mean_difference": float(d.mean()) if d.size else math.nan,
+    out = {"pairs": int(d.size), "mean_difference": float(d.mean()) if d.size else math.nan,
            "t": math.nan, "t_p": math.nan, "wilcoxon": math.nan, "wilcoxon_p": math.nan}
     if d.size >= 2 and np.any(d != d[0]):
         t = stats.ttest_rel(a, b)
@@ -117,7 +117,7 @@ def cmd_compare(args) -> int:
     qb = np.array([r["b"] for r in rows])
     test = paired_tests(qa, qb)
     if args.json:
-        print(json.dumps(_clean({"a": la, "b": lb, "tiles": rows, "objective_a": float(qa.mean()),
+        print(json.dumps(_clean({"a": la, "b": lb, "per_tile": rows, "objective_a": float(qa.mean()),
                                  "objective_b": float(qb.mean()), **test}), sort_keys=True))
         return 0
     console = Console(highlight=False)
@@ -131,7 +131,7 @@ def cmd_compare(args) -> int:
     console.print(table)
     wins = int((qa > qb).sum())
     console.print(f"O(A) = {qa.mean():.4g}, O(B) = {qb.mean():.4g}; mean difference "
-                  f"{test['mean_difference']:+.4g} over {test['tiles']} tiles "
+                  f"{test['mean_difference']:+.4g} over {test['pairs']} tiles "
                   f"(A better on {wins}, B on {int((qb > qa).sum())})")
     console.print(f"paired t-test: t = {_f(test['t'])}, p = {_f(test['t_p'])}; "
                   f"Wilcoxon signed-rank: W = {_f(test['wilcoxon'])}, p = {_f(test['wilcoxon_p'])}")
