@@ -25,7 +25,8 @@ from stereo.database import TILE
 
 # Options of stereo.match_pair a user may fix for a whole run (table 5.1's
 # hand-set parameters); everything else a candidate decides.
-MATCHER_OPTIONS = ("search", "vertical", "gradient", "orientation", "refine", "reach")
+MATCHER_OPTIONS = ("search", "min_disparity", "vertical", "gradient", "orientation", "intensity",
+                   "refine", "reach", "continuity")
 
 
 @dataclass(frozen=True)
