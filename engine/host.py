@@ -260,6 +260,13 @@ class TeacherEngine(KnowledgeEngine):
         if pool is not None:
             self.change(pool, size=pool["size"] + by, barren=0 if by > 0 else pool["barren"])
 
+    def pool_statistics(self, pool) -> tuple:
+        """Scores (quality on the average image) and residual variances of ``pool``,
+        the numbers guidance, stage cuts and selection compare (engine/blocked.py)."""
+        raw_mean = [c["mean"] for c in pool]
+        raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
+        return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
+
     def known_points(self) -> list[Params]:
         return [c["params"] for c in self.candidates()]
 

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from engine import planning
+from engine.blocked import BlockedScores
 from engine.build import engine_class
 from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
 from engine.guidance import get_guidance, goodness
@@ -234,6 +235,7 @@ class Tuner:
         eng.clock = self.elapsed
         eng.on_event = self.on_event
         eng.last_diagnostics = {}
+        eng.scores = BlockedScores(self.images)
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
         eng.reset()

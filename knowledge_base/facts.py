@@ -143,7 +143,9 @@ class Candidate(Checked):
     failed subtests (quality 0 in the statistics).  ``diagnostics`` maps the
     evaluator's internal numbers (``edgels``, ``ambiguous``, ``ch1.matched``
     ...) to their running means over the candidate's successful tests; domain
-    rules read it.
+    rules read it.  ``score`` is the candidate's quality on the average image
+    (engine/blocked.py): what rules compare candidates by, because candidates
+    with different test counts have seen different images.
     """
 
     cid = Field(int, mandatory=True)
@@ -159,10 +161,11 @@ class Candidate(Checked):
     well_tested = Field(bool, default=False)
     alive = Field(bool, default=True)
     diagnostics = Field(object, default=None)
+    score = Field(_NUMBER, default=0.0)
     _types = {
         "cid": int, "params": Params, "text": str, "origin": str, "parent": int, "n": int,
         "mean": _NUMBER, "m2": _NUMBER, "var": _NUMBER, "failures": int,
-        "well_tested": bool, "alive": bool, "diagnostics": object,
+        "well_tested": bool, "alive": bool, "diagnostics": object, "score": _NUMBER,
     }
     _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
                "mean": (_finite, "finite")}
@@ -254,9 +257,9 @@ class Episode(Checked):
 class Survey(Checked):
     """What generation knows about C_ref's neighbourhood in episode ``eid``.
 
-    ``members`` holds (cid, mean) of the well-tested neighbours of ``ref``;
-    ``ref_mean`` is C_ref's sample mean; ``two_thirds`` the sample mean above
-    which a well-tested candidate is in the top two thirds; ``incumbent`` the
+    ``members`` holds (cid, score) of the well-tested neighbours of ``ref``;
+    ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
+    well-tested candidate is in the top two thirds; ``incumbent`` the
     best well-tested candidate C_inc.
     """
 

@@ -31,14 +31,16 @@ class Evaluation:
         self.tests.submit(cid=cid, params=params, image=image, seq=seq)
 
     @Rule(
-        AS.result << Result(cid=MATCH.cid, quality=MATCH.q, seq=MATCH.seq, failure=MATCH.failure),
+        AS.result << Result(cid=MATCH.cid, image=MATCH.image, quality=MATCH.q, seq=MATCH.seq,
+                            failure=MATCH.failure),
         AS.cand << Candidate(cid=MATCH.cid),
         AS.pending << Pending(cid=MATCH.cid, seq=MATCH.seq),
         AS.deadline << Deadline(free=MATCH.free),
         salience=rank("fold_result"),
     )
-    def fold_result(self, result, cand, pending, deadline, cid, q, seq, failure, free):
-        """Fold a committed result into its candidate's running mean and variance."""
+    def fold_result(self, result, cand, pending, deadline, cid, image, q, seq, failure, free):
+        """Fold a committed result into its candidate's running mean, variance and score
+        (its quality on the average image, discounting which images it has seen)."""
         n = cand["n"] + 1
         d = q - cand["mean"]
         mean = cand["mean"] + d / n
@@ -54,6 +56,7 @@ class Evaluation:
             for key, v in diag.items():
                 old = values.get(key, v)
                 values[key] = old + (v - old) / k
-        self.change(cand, n=n, mean=mean, m2=m2, var=var,
+        self.scores.add(cid, image, q)
+        self.change(cand, n=n, mean=mean, m2=m2, var=var, score=self.scores.score(cid, mean),
                     failures=cand["failures"] + (1 if failure else 0),
                     diagnostics=values or None)

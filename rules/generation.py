@@ -69,22 +69,22 @@ def none_in_top_two_thirds(members, two_thirds: float) -> bool:
 
 def _ranked_well_tested(engine) -> list:
     wt = [c for c in engine.candidates() if c["well_tested"]]
-    wt.sort(key=lambda c: (-c["mean"], c["cid"]))
+    wt.sort(key=lambda c: (-c["score"], c["cid"]))
     return wt
 
 
 def _survey(engine, eid: int, ref: int) -> Survey:
     wt = _ranked_well_tested(engine)
-    means = {c["cid"]: c["mean"] for c in wt}
+    means = {c["cid"]: c["score"] for c in wt}
     members = sorted(
         (f["b"], means[f["b"]]) for f in engine.all_facts(Neighbor)
         if f["a"] == ref and f["b"] in means
     )
     me = engine.candidate(ref)
     k = max(1, math.ceil(2 * len(wt) / 3))
-    two_thirds = wt[k - 1]["mean"] if wt else -math.inf
+    two_thirds = wt[k - 1]["score"] if wt else -math.inf
     incumbent = wt[0]["cid"] if wt else ref
-    return Survey(eid=eid, ref=ref, ref_mean=float(me["mean"]), members=tuple(members),
+    return Survey(eid=eid, ref=ref, ref_mean=float(me["score"]), members=tuple(members),
                   two_thirds=float(two_thirds), incumbent=int(incumbent))
 
 
@@ -144,8 +144,8 @@ class Generation:
         pool = self.candidates()
         tested = [c for c in pool if c["n"] > 0]
         if tested:
-            ref = max(tested, key=lambda c: (c["mean"], -c["cid"]))
-            why = f"best sample mean {ref['mean']:.4g} over {ref['n']} tests"
+            ref = max(tested, key=lambda c: (c["score"], -c["cid"]))
+            why = f"best score {ref['score']:.4g} over {ref['n']} tests"
         else:
             ref = pool[int(self.rng.integers(len(pool)))]
             why = "chosen at random, nothing is tested yet"

@@ -110,8 +110,7 @@ class Scheduling:
             pending[p["cid"]] = pending.get(p["cid"], 0) + 1
         # Pending tests count as taken, so parallel decisions spread out.
         n = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
-        mean = np.array([c["mean"] for c in pool], dtype=float)
-        var = np.array([c["var"] if c["n"] >= 2 else np.nan for c in pool], dtype=float)
+        mean, var = self.pool_statistics(pool)
         strategy = self.guidance_for(guidance)
         i = int(strategy.choose(n, mean, var, rng=self.rng, remaining=tests - spent))
         chosen = pool[i]
@@ -153,7 +152,8 @@ class Scheduling:
         self.retract(action)
         nxt = self.next_stage(index)
         pool = self.candidates(alive=True)
-        ranked = sorted(pool, key=lambda c: (-c["mean"], c["cid"]))
+        score = dict(zip((c["cid"] for c in pool), self.pool_statistics(pool)[0]))
+        ranked = sorted(pool, key=lambda c: (-score[c["cid"]], c["cid"]))
         keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked
         for c in ranked[len(keep):]:
             self.retire(c, f"not in the top {nxt.n} by sample mean at the end of stage {index}")
@@ -184,11 +184,12 @@ class Scheduling:
             self.halt()
             return
         n = np.array([c["n"] for c in alive], dtype=int)
-        mean = np.array([c["mean"] for c in alive], dtype=float)
-        var = np.array([c["var"] if c["n"] >= 2 else np.nan for c in alive], dtype=float)
-        best = alive[int(self.goodness(n, mean, var))]
+        mean, var = self.pool_statistics(alive)
+        k = int(self.goodness(n, mean, var))
+        best = alive[k]
         reason = (f"best by the goodness function among the {len(alive)} candidates of the "
-                  f"last stage: mean {best['mean']:.5g} over {best['n']} tests")
+                  f"last stage: score {mean[k]:.5g} on the average image (sample mean "
+                  f"{best['mean']:.5g}) over {best['n']} tests")
         self.assert_fact(Selected(cid=best["cid"], reason=reason))
         self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]])
         self.halt()

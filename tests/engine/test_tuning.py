@@ -76,12 +76,31 @@ def test_table_5_2_rules_fire_in_order_within_an_episode(analytic, store):
     assert seen_rule1
 
 
-def test_selected_is_the_best_sample_mean_of_the_last_stage(analytic, store):
+def test_selected_is_the_best_score_of_the_last_stage(analytic, store):
     t = Tuner(TuneConfig(budget=150, seed=2), analytic, store)
     out = t.run()
     alive = [c for c in t.engine.candidates(alive=True) if c["n"] > 0]
-    best = max(alive, key=lambda c: c["mean"])
-    assert out.selected == best["cid"]
+    mean, _ = t.engine.pool_statistics(alive)
+    assert out.selected == alive[int(mean.argmax())]["cid"]
+
+
+def test_scores_discount_the_images_a_candidate_has_seen():
+    import numpy as np
+
+    from engine.blocked import fit_additive
+
+    rng = np.random.default_rng(0)
+    mu = np.array([1.0, 1.2, 0.8])
+    beta = rng.normal(0, 2.0, size=30)
+    beta -= beta.mean()
+    cand, image, q = [], [], []
+    for c, tests in enumerate((30, 6, 12)):  # unequal prefixes of one image order
+        for i in range(tests):
+            cand.append(c)
+            image.append(i)
+            q.append(mu[c] + beta[i] + rng.normal(0, 0.01))
+    est, _ = fit_additive(np.array(cand), np.array(image), np.array(q), n_cand=3, n_image=30)
+    assert np.allclose(est, mu, atol=0.05)
 
 
 def test_seeded_run_fires_identically_in_fresh_processes(tmp_path):
@@ -120,7 +139,7 @@ def test_budget_smaller_than_presample_is_a_usage_error(analytic, store):
 def test_failed_tests_are_recorded_and_count_as_zero(space, store):
     from engine.analytic import AnalyticEvaluator
 
-    ev = AnalyticEvaluator(space, fail_images=frozenset({"img000", "img001"}))
+    ev = AnalyticEvaluator(space, fail_images=frozenset(f"img{i:03d}" for i in range(0, 24, 3)))
     out = Tuner(TuneConfig(budget=80, seed=0), ev, store).run()
     failed = [r for r in store.results(out.run) if r.failure]
     assert failed and all(r.quality == 0 for r in failed)

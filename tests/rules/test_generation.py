@@ -23,7 +23,8 @@ def _engine(space, cands, neighbours=(), seed=0, var=0.001):
     for cid, text, mean, wt in cands:
         p = space.parse(text)
         eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
-                                  n=8, mean=mean, m2=7 * var, var=var, well_tested=wt))
+                                  n=8, mean=mean, m2=7 * var, var=var, well_tested=wt,
+                                  score=mean))
     for a, b in neighbours:
         eng.assert_fact(Neighbor(a=a, b=b, distance=1.0))
         eng.assert_fact(Neighbor(a=b, b=a, distance=1.0))

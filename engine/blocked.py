@@ -1,0 +1,109 @@
+"""Candidate scores that discount which images a candidate happened to be tested on.
+
+TEACHER tests every candidate on the same seeded sequence of images (a
+blocked design, as racing tools do), so a candidate with k tests has seen
+the first k images of the sequence.  Images differ far more than candidates
+do (a textured tile gives every candidate a high quality, a blank one a low
+one), so raw sample means of candidates with different test counts are not
+comparable: the one that has seen only the easy first images looks best.
+
+The additive model q(c, i) = mu_c + beta_i + noise separates the two: mu_c
+is the candidate's quality on the average image, beta_i the image's effect.
+It is fitted by a few rounds of backfitting over every result so far (cheap:
+bincounts over the results).  Guidance, stage cuts, generation and the final
+selection compare candidates by mu_c, with the residual variance as their
+variance, so image-to-image spread no longer swamps candidate differences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ROUNDS = 6
+
+
+def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: int,
+                 n_image: int, rounds: int = ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+    """Backfit q = mu[cand] + beta[image]; beta is centred (mean 0 over seen images).
+
+    Returns (mu, beta); entries of candidates or images without data are nan / 0.
+    """
+    mu = np.zeros(n_cand)
+    beta = np.zeros(n_image)
+    c_count = np.bincount(cand, minlength=n_cand).astype(float)
+    i_count = np.bincount(image, minlength=n_image).astype(float)
+    c_seen = c_count > 0
+    i_seen = i_count > 0
+    for _ in range(rounds):
+        mu = np.bincount(cand, weights=q - beta[image], minlength=n_cand) / np.maximum(c_count, 1)
+        beta = np.bincount(image, weights=q - mu[cand], minlength=n_image) / np.maximum(i_count, 1)
+        if i_seen.any():
+            shift = beta[i_seen].mean()
+            beta[i_seen] -= shift
+            mu[c_seen] += shift
+        beta[~i_seen] = 0.0
+    mu[~c_seen] = np.nan
+    return mu, beta
+
+
+@dataclass
+class BlockedScores:
+    """The run's additive model, refitted as results arrive."""
+
+    images: list[str]
+    _cand: list[int] = field(default_factory=list)
+    _image: list[int] = field(default_factory=list)
+    _q: list[float] = field(default_factory=list)
+    _cids: dict[int, int] = field(default_factory=dict)
+    _mu: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    _resid_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    _dirty: bool = False
+
+    def __post_init__(self) -> None:
+        self._image_index = {name: i for i, name in enumerate(self.images)}
+
+    def add(self, cid: int, image: str, quality: float) -> None:
+        idx = self._cids.setdefault(cid, len(self._cids))
+        self._cand.append(idx)
+        self._image.append(self._image_index[image])
+        self._q.append(float(quality))
+        self._dirty = True
+
+    def _refit(self) -> None:
+        if not self._dirty:
+            return
+        cand = np.asarray(self._cand, dtype=int)
+        image = np.asarray(self._image, dtype=int)
+        q = np.asarray(self._q, dtype=float)
+        n_c = len(self._cids)
+        mu, beta = fit_additive(cand, image, q, n_cand=n_c, n_image=len(self.images))
+        resid = q - beta[image] - mu[cand]
+        count = np.bincount(cand, minlength=n_c).astype(float)
+        ss = np.bincount(cand, weights=resid**2, minlength=n_c)
+        # One degree of freedom per candidate goes to its mean.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
+        self._mu, self._resid_var = mu, var
+        self._dirty = False
+
+    def score(self, cid: int, fallback: float) -> float:
+        """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
+        self._refit()
+        i = self._cids.get(cid)
+        if i is None or not np.isfinite(self._mu[i]):
+            return fallback
+        return float(self._mu[i])
+
+    def arrays(self, cids: list[int], fallback_mean, fallback_var) -> tuple[np.ndarray, np.ndarray]:
+        """Scores and residual variances of ``cids`` (fallbacks where untested)."""
+        self._refit()
+        mean = np.array(fallback_mean, dtype=float).copy()
+        var = np.array(fallback_var, dtype=float).copy()
+        for k, cid in enumerate(cids):
+            i = self._cids.get(cid)
+            if i is not None and np.isfinite(self._mu[i]):
+                mean[k] = self._mu[i]
+                var[k] = self._resid_var[i]
+        return mean, var
