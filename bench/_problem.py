@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.evaluators import DatabaseSpec, StereoEvaluator
+from engine.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import ParameterSpace, Params
 from stereo import Objective
@@ -175,10 +176,12 @@ def random_candidate(space: ParameterSpace, rng: np.random.Generator) -> Params:
 
 def build_problem(*, data: Path = DATA, tune_scenes: Sequence[str] = TUNE_SCENES,
                   test_scenes: Sequence[str] = TEST_SCENES, tiles: int | None = None,
-                  t0: float = 0.010, q: float = 300.0, e_max: float = 5.0) -> Problem:
+                  t0: float = DEFAULT_T0, q: float = DEFAULT_Q,
+                  e_max: float = DEFAULT_EMAX) -> Problem:
     """Symlink the two scene sets into a temp dir (the data stay where they are) and open them.
 
     ``tiles`` keeps that many tuning tiles (and as many test tiles), spread evenly.
+    The objective's t0, q and e_max default to the product's (``engine.options``).
     """
     work = Path(tempfile.mkdtemp(prefix="teacher-peers-"))
     for part, names in (("tune", tune_scenes), ("test", test_scenes)):

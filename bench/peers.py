@@ -89,6 +89,8 @@ class Answer:
     tune_mean: float
     test: float = math.nan
     note: str = ""
+    pool_best: float = math.nan  # best test score among the run's top candidates (--why)
+    origins: str = ""
 
 
 class TimedLedger(Ledger):
@@ -98,6 +100,7 @@ class TimedLedger(Ledger):
         super().__init__(problem, budget)
         self.inside = 0.0
         self.refused = 0
+        self.origins: dict[str, int] = {}
 
     def subtest(self, params, text, tile):
         t0 = time.perf_counter()
@@ -124,6 +127,8 @@ def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | 
         store = Store.open(os.path.join(d, "teacher.db"))
         out = Tuner(cfg, ledger, store).run()
         store.conn.close()
+    ledger.origins = {k: v for k, v in out.summary["by_origin"].items()
+                      if not k.startswith("seed")}
     if out.text is None:
         raise RuntimeError("TEACHER selected no candidate")
     return out.text
@@ -281,7 +286,19 @@ DEFAULT_CONTENDERS = ("teacher", "teacher-rr", "random", "optuna-wilcoxon", "opt
                       "optuna-hyperband", "smac")
 
 
-def run_one(problem: Problem, name: str, budget: int, seed: int) -> Answer:
+def pool_best(problem: Problem, ledger: Ledger, top: int) -> float:
+    """Best test-set score among the ``top`` candidates by tuning mean (with >= 3 tiles).
+
+    Against the answer's own test score this splits a gap in two: a pool whose
+    best is no better than a rival's answer lacks proposals; a pool holding
+    a better candidate than its answer lost it in allocation or selection.
+    """
+    pool = {t: np.mean(list(q.values())) for t, q in ledger.log.items() if len(q) >= 3}
+    ranked = sorted(pool, key=pool.get, reverse=True)[:top]
+    return max((problem.test_score(t) for t in ranked), default=math.nan)
+
+
+def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0) -> Answer:
     ledger = TimedLedger(problem, budget)
     t0 = time.perf_counter()
     note = ""
@@ -295,9 +312,13 @@ def run_one(problem: Problem, name: str, budget: int, seed: int) -> Answer:
     p = problem.space.parse(text)
     text = problem.space.format(p)
     seen = ledger.log.get(text, {})
-    return Answer(name, budget, seed, text, ledger.used, wall, ledger.inside, ledger.eval_seconds,
-                  len(ledger.log), float(np.mean(list(seen.values()))) if seen else math.nan,
-                  problem.test_score(text), note)
+    a = Answer(name, budget, seed, text, ledger.used, wall, ledger.inside, ledger.eval_seconds,
+               len(ledger.log), float(np.mean(list(seen.values()))) if seen else math.nan,
+               problem.test_score(text), note)
+    a.origins = ", ".join(f"{k} {v}" for k, v in sorted(ledger.origins.items()))
+    if why:
+        a.pool_best = max(pool_best(problem, ledger, why), a.test)
+    return a
 
 
 # ---------------------------------------------------------------------- report
@@ -306,7 +327,7 @@ def run_one(problem: Problem, name: str, budget: int, seed: int) -> Answer:
 def table(answers: list[Answer], budget: int, baseline: float) -> str:
     rows = [f"budget {budget} subtests",
             (f"{'contender':<17} {'test (95% CI)':>20} {'ratio':>6} {'tune':>7} {'used':>5} "
-             f"{'cands':>6} {'own s':>7} {'eval s':>7}")]
+             f"{'cands':>6} {'own s':>7} {'eval s':>7} {'pool':>7}")]
     names = list(dict.fromkeys(a.contender for a in answers))
     for name in names:
         mine = [a for a in answers if a.contender == name and a.budget == budget]
@@ -319,8 +340,10 @@ def table(answers: list[Answer], budget: int, baseline: float) -> str:
         rows.append(f"{name:<17} {ci:>20} {m / baseline:>6.3f} "
                     f"{np.mean([a.tune_mean for a in mine]):>7.4f} "
                     f"{np.mean([a.used for a in mine]):>5.0f} "
-                    f"{np.mean([a.candidates for a in mine]):>6.1f} {own:>7.2f} {ev:>7.2f}")
+                    f"{np.mean([a.candidates for a in mine]):>6.1f} {own:>7.2f} {ev:>7.2f} "
+                    f"{np.mean([a.pool_best for a in mine]):>7.4f}")
         notes = {a.note for a in mine if a.note}
+        notes |= {f"generated: {a.origins}" for a in mine if a.origins}
         for n in notes:
             rows.append(f"  note: {n}")
     return "\n".join(rows)
@@ -339,6 +362,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test", default=",".join(TEST_SCENES), help="test scenes")
     ap.add_argument("--tiles", type=int, default=None,
                     help="keep this many tiles of each scene set, spread evenly (default all)")
+    ap.add_argument("--smac-max", type=int, default=200, metavar="B",
+                    help="run smac only at budgets up to B (default 200: SMAC's own loop "
+                         "costs about a second per subtest here)")
+    ap.add_argument("--why", type=int, default=0, metavar="K",
+                    help="also score each run's top K candidates (by tuning mean) on the test "
+                         "set: column pool = the best of them (proposals vs allocation)")
     ap.add_argument("--answers", type=Path, default=None, help="write every answer here (TSV)")
     args = ap.parse_args(argv)
     budgets = ([int(b) for b in args.budgets.split(",")] if args.budgets
@@ -368,12 +397,16 @@ def main(argv: list[str] | None = None) -> int:
     answers: list[Answer] = []
     for budget in budgets:
         for name in names:
+            if name == "smac" and budget > args.smac_max:
+                print(f"  smac              B={budget:<4} skipped: above --smac-max "
+                      f"{args.smac_max}", flush=True)
+                continue
             for seed in range(args.seeds):
-                a = run_one(problem, name, budget, seed)
+                a = run_one(problem, name, budget, seed, why=args.why)
                 answers.append(a)
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
                       f"tune {a.tune_mean:.4f} used {a.used} cands {a.candidates} "
-                      f"wall {a.wall:.1f}s  {a.text}", flush=True)
+                      f"wall {a.wall:.1f}s pool {a.pool_best:.4f}  {a.text}", flush=True)
         print()
         print(table(answers, budget, baseline))
         print(flush=True)
