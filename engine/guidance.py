@@ -188,8 +188,9 @@ def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
 # Cost O(m G); the look-ahead of Eq 4.19 for all m candidates at once is one
 # (m x G) @ (G x m) product.
 
-_GRID = 40            # quadrature points
+_GRID = 32            # quadrature points
 _GRID_WIDTH = 5.0     # grid reaches this many standard errors beyond the extremes
+_GRID_BELOW = (3.0, 1.5, 0.8, 0.4, 0.15)  # extra points below, in grid spans
 _LOG_FLOOR = -700.0   # log of a c.d.f. value that underflowed
 
 
@@ -212,8 +213,11 @@ def _grid(mean: np.ndarray, se: np.ndarray, live: np.ndarray) -> np.ndarray:
     """Quadrature points (..., G) spanning where the best population mean can lie."""
     lo = np.where(live, mean - _GRID_WIDTH * se, -np.inf).max(axis=-1)
     hi = np.where(live, mean + _GRID_WIDTH * se, -np.inf).max(axis=-1)
+    lo = np.where(np.isfinite(lo), lo, 0.0)   # no candidate tested: any grid will do
+    hi = np.where(np.isfinite(hi), hi, 1.0)
     hi = np.maximum(hi, lo + 1e-12 * (1 + np.abs(lo)))
-    steps = np.linspace(0.0, 1.0, _GRID)
+    # a few points further down, so mass far below the leaders is not lumped at the edge
+    steps = np.concatenate([-np.array(_GRID_BELOW), np.linspace(0.0, 1.0, _GRID)])
     return lo[..., None] + (hi - lo)[..., None] * steps
 
 
@@ -327,7 +331,10 @@ class MinimumRisk(_Batched):
         cdf_next = _cdf_on_grid(grid, mean, se_next, dof + 1)
         ratio = np.exp(_log_cdf(cdf_next) - log_cdf)          # F'_j / F_j
         base = weights * others                                 # terms of P_i (Eq 4.18)
-        p_with = base @ np.swapaxes(ratio, -1, -2)              # [i, j]: P_i if j is tested
+        # [i, j]: P_i if j is tested.  einsum without BLAS: a threaded BLAS call for so
+        # small a product costs tens of milliseconds on a busy machine
+        p_with = np.einsum("...ig,...jg->...ij", base.astype(np.float32),
+                           ratio.astype(np.float32), optimize=False).astype(float)
         p_self = (_grid_weights(cdf_next) * others).sum(axis=-1)  # P_j if j is tested
         loss = expected_loss(n, s2)                             # Eq 4.17
         loss_next = expected_loss(n + 1, s2)
@@ -345,6 +352,31 @@ def _gain(z: np.ndarray) -> np.ndarray:
     """The knowledge-gradient factor f(z) = z Phi(z) + phi(z) (z <= 0 here)."""
     z = np.maximum(z, -40.0)
     return z * special.ndtr(z) + np.exp(-0.5 * z * z) * (1.0 / np.sqrt(2.0 * np.pi))
+
+
+_SCREEN_Z = np.linspace(-6.0, 12.0, 1801)
+_SCREEN_K = np.unique(np.geomspace(1, 20000, 80).astype(np.int64))
+
+
+@lru_cache(maxsize=1)
+def _screening_table() -> np.ndarray:
+    """H[z, j] = max over k <= K_j of E[max(0, max of k N(0,1) - z)] / k."""
+    u = np.linspace(-8.0, 14.0, 4401)
+    du = u[1] - u[0]
+    log_cdf = special.log_ndtr(u)
+    rows = []
+    for k in _SCREEN_K:
+        tail = -np.expm1(k * log_cdf)                    # 1 - Phi(u)^k
+        above = np.cumsum(tail[::-1])[::-1] * du          # integral from u to infinity
+        rows.append(np.interp(_SCREEN_Z, u, above) / k)
+    per_test = np.array(rows).T                           # (z, k)
+    return np.maximum.accumulate(per_test, axis=1)
+
+
+def _screening_gain(z: np.ndarray, remaining: int) -> np.ndarray:
+    """Best gain per test of screening new candidates once each (standard units)."""
+    j = max(int(np.searchsorted(_SCREEN_K, max(remaining, 1), side="right")) - 1, 0)
+    return np.interp(z, _SCREEN_Z, _screening_table()[:, j])
 
 
 def pool_prior(n, mean, var) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -396,19 +428,25 @@ class Screening(_Batched):
     def __init__(self, prior: tuple[float, float, float] | None = None):
         self.prior = prior
 
-    def _posterior(self, n, mean, var):
+    def _prior(self, n, mean, var):
         if self.prior is None:
             mu0, s0, s2 = pool_prior(n, mean, var)
         else:
             shape = n.shape[:-1]
             mu0, s0, s2 = (np.broadcast_to(np.asarray(v, dtype=float), shape)
                            for v in self.prior)
-            s0 = np.maximum(s0, 1e-12)
-            s2 = np.maximum(s2, 1e-12)
-        precision = 1.0 / s0[..., None] + n / s2[..., None]
-        post_var = 1.0 / precision
-        post_mean = post_var * (mu0[..., None] / s0[..., None] + n * mean / s2[..., None])
-        return post_mean, post_var, s2
+        return mu0[..., None], np.maximum(s0, 1e-12)[..., None], np.maximum(s2, 1e-12)[..., None]
+
+    @staticmethod
+    def _posterior_of(n, mean, mu0, s0, s2):
+        """Posterior mean and variance of mu (Eq 4.10 for a normal prior)."""
+        post_var = 1.0 / (1.0 / s0 + n / s2)
+        return post_var * (mu0 / s0 + n * mean / s2), post_var
+
+    def _posterior(self, n, mean, var):
+        mu0, s0, s2 = self._prior(n, mean, var)
+        post_mean, post_var = self._posterior_of(n, mean, mu0, s0, s2)
+        return post_mean, post_var, s2[..., 0]
 
     def select_many(self, n, mean, var) -> np.ndarray:
         n, mean, var = _as_pool(n, mean, var)
@@ -426,12 +464,14 @@ class Screening(_Batched):
         first_new = np.argmax(untested, axis=-1)
         has_new = untested.any(axis=-1)
         # warm-up: two tests on each of the first candidates give a variance
-        need_two = (n < 2) & (np.arange(m) < self.warm_up)
+        need_two = (n < 2) & (np.arange(m) < (0 if self.prior is not None else self.warm_up))
         warming = need_two.any(axis=-1)
         warm_pick = np.argmax(need_two, axis=-1)
         if warming.all():
             return warm_pick
-        post_mean, post_var, s2 = self._posterior(n, mean, var)
+        mu0, s0, s2_ = self._prior(n, mean, var)
+        s2 = s2_[..., 0]
+        post_mean, _ = self._posterior_of(n, np.where(untested, 0.0, mean), mu0, s0, s2_)
         # the shortlist: the best posterior means among the tested, plus one new candidate
         score = np.where(untested, -np.inf, post_mean)
         k = min(self.shortlist, m)
@@ -439,24 +479,32 @@ class Screening(_Batched):
             np.broadcast_to(np.arange(m), n.shape).copy()
         new_col = np.where(has_new, first_new, top[..., 0])
         cand = np.concatenate([top, new_col[..., None]], axis=-1)
-        pm = np.take_along_axis(post_mean, cand, axis=-1)
-        pv = np.take_along_axis(post_var, cand, axis=-1)
+        pm, pv = self._posterior_of(np.take_along_axis(n, cand, axis=-1),
+                                    np.take_along_axis(np.where(untested, 0.0, mean), cand, -1),
+                                    mu0, s0, s2_)
         valid = np.take_along_axis(~untested, cand, axis=-1)
         valid[..., -1] = has_new
         pm = np.where(valid, pm, -np.inf)
-        pm[..., -1] = np.where(has_new, pm[..., -1], -np.inf)
-        best = np.max(np.where(valid[..., :-1], pm[..., :-1], -np.inf), axis=-1, keepdims=True)
-        second = np.sort(np.where(valid[..., :-1], pm[..., :-1], -np.inf), axis=-1)[..., -2:-1]
+        listed = np.where(valid[..., :-1], pm[..., :-1], -np.inf)
+        listed = np.concatenate([np.full(listed.shape[:-1] + (1,), -np.inf), listed], axis=-1)
+        ranked = np.sort(listed, axis=-1)
+        best, second = ranked[..., -1:], ranked[..., -2:-1]
         rival = np.where(pm >= best, second, best)                # best of the others
         rival = np.where(np.isfinite(rival), rival, pm - 10 * np.sqrt(pv))
-        steps = np.unique(np.clip(np.geomspace(1, max(remaining, 1), 8).astype(np.int64),
+        steps = np.unique(np.clip(np.geomspace(1, max(remaining, 1), 6).astype(np.int64),
                                   1, max(remaining, 1)))
         gain = np.full(pm.shape, -np.inf)
         for b in steps:
             after = 1.0 / (1.0 / pv + b / s2[..., None])
             spread = np.sqrt(np.maximum(pv - after, 1e-300))       # sd of the change in m_i
-            g = spread * _gain(-np.abs(pm - rival) / spread) / b
+            with np.errstate(invalid="ignore"):
+                g = spread * _gain(-np.abs(pm - rival) / spread) / b
             gain = np.maximum(gain, np.where(np.isfinite(pm), g, -np.inf))
+        # a new candidate stands for all of them: screening k new ones once each raises
+        # the best posterior mean by E[max(0, max_k m' - best)], paid with k tests
+        one_test = np.sqrt(np.maximum(pv[..., -1] - 1.0 / (1.0 / pv[..., -1] + 1.0 / s2), 1e-300))
+        screen = one_test * _screening_gain((best[..., 0] - pm[..., -1]) / one_test, remaining)
+        gain[..., -1] = np.where(has_new, np.maximum(gain[..., -1], screen), -np.inf)
         pick = np.take_along_axis(cand, np.argmax(gain, axis=-1)[..., None], axis=-1)[..., 0]
         return np.where(warming, warm_pick, pick)
 

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-__all__ = ["NormalityRow", "geary", "kolmogorov_smirnov", "normality_table"]
+__all__ = ["NormalityRow", "geary", "geary_threshold", "kolmogorov_smirnov", "ks_threshold",
+           "normality_table"]
 
 _GEARY_MEAN = float(np.sqrt(2.0 / np.pi))
 _GEARY_SD = 0.2123  # asymptotic sd of sqrt(n) * (a - sqrt(2/pi))

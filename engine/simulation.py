@@ -276,11 +276,13 @@ class _Pools:
         self.values = np.zeros((reps, 0, 0))               # blocked design only
         self.image_effect = pool.image_sd * rng.standard_normal((reps, max(tests, 1)))
         self.dealt = 0
+        self._mean = self._var = None
         if isinstance(pool, RecordedPool):
             self.order = np.argsort(rng.random((reps, pool.supply)), axis=1)
 
     # -- membership -------------------------------------------------------
     def resize(self, size: int) -> None:
+        self._mean = self._var = None
         m = self.n.shape[1]
         if size < m:
             mean, _ = self.statistics()
@@ -320,14 +322,17 @@ class _Pools:
     def statistics(self, width: int | None = None):
         """Sample (or paired) means and variances of the first ``width`` candidates."""
         cut = slice(None, width)
-        n = self.n[:, cut]
         if self.design == "blocked":
-            return paired_statistics(self.values[:, cut], n)
-        total = self.total[:, cut]
-        cnt = np.maximum(n, 1)
-        mean = total / cnt
+            return paired_statistics(self.values[:, cut], self.n[:, cut])
+        if self._mean is None:
+            self._mean, self._var = self._moments(self.n, self.total, self.total_sq)
+        return self._mean[:, cut], self._var[:, cut]
+
+    @staticmethod
+    def _moments(n, total, total_sq):
+        mean = total / np.maximum(n, 1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            var = np.where(n >= 2, np.maximum(self.total_sq[:, cut] - total * mean, 0.0)
+            var = np.where(n >= 2, np.maximum(total_sq - total * mean, 0.0)
                            / np.maximum(n - 1, 1), np.nan)
         return mean, var
 
@@ -352,10 +357,15 @@ class _Pools:
         self.n[r, idx] += 1
         self.total[r, idx] += q
         self.total_sq[r, idx] += q * q
+        if self._mean is not None:  # keep the moments current for the tested entries only
+            mean, var = self._moments(self.n[r, idx], self.total[r, idx], self.total_sq[r, idx])
+            self._mean[r, idx] = mean
+            self._var[r, idx] = var
 
     def test_round_robin(self, tests: int) -> None:
         """A whole round-robin stage at once (same allocation as stepping RoundRobin)."""
         new_n = round_robin_allocation(self.n, tests)
+        self._mean = self._var = None
         if self.design == "blocked":
             depth = int(new_n.max())
             self.reserve(depth)
