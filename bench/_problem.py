@@ -29,6 +29,7 @@ from engine.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import ParameterSpace, Params
 from stereo import Objective
+from stereo.database import TILE
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "middlebury"
 TUNE_SCENES = ("tsukuba", "venus", "sawtooth", "map")
@@ -176,6 +177,7 @@ def random_candidate(space: ParameterSpace, rng: np.random.Generator) -> Params:
 
 def build_problem(*, data: Path = DATA, tune_scenes: Sequence[str] = TUNE_SCENES,
                   test_scenes: Sequence[str] = TEST_SCENES, tiles: int | None = None,
+                  tile_size: int = TILE,
                   t0: float = DEFAULT_T0, q: float = DEFAULT_Q,
                   e_max: float = DEFAULT_EMAX) -> Problem:
     """Symlink the two scene sets into a temp dir (the data stay where they are) and open them.
@@ -192,8 +194,8 @@ def build_problem(*, data: Path = DATA, tune_scenes: Sequence[str] = TUNE_SCENES
                 raise SystemExit(f"scene {name!r} not found under {data}")
             (work / part / name).symlink_to(src, target_is_directory=True)
     objective = Objective(t0=t0, q=q, e_max=e_max, time="work")
-    tune = StereoEvaluator(DatabaseSpec(str(work / "tune"), limit=tiles), objective)
-    test = StereoEvaluator(DatabaseSpec(str(work / "test"), limit=tiles), objective)
+    tune = StereoEvaluator(DatabaseSpec(str(work / "tune"), tile_size, tiles), objective)
+    test = StereoEvaluator(DatabaseSpec(str(work / "test"), tile_size, tiles), objective)
     tune.images()
     test.images()
     return Problem(tune.space, tune, test, tuple(tune_scenes), tuple(test_scenes), work)

@@ -34,8 +34,12 @@ tile (if none was, the most-tested ones).
 
 Columns: test = mean over seeds of the answer's test-set objective with the
 95% t interval; ratio = test / best table 6.1 seed on the test set; tune = the
-answer's mean on the tuning tiles it was tested on; cands = distinct candidates
-tested; own s = the contender's wall time minus time spent in subtests (its own
+answer's mean on the tuning tiles it was tested on; used = subtests charged;
+new = distinct (candidate, tile) pairs among them (the rest repeat a subtest
+whose result, with the work timer, is already known); cands = distinct
+candidates tested; pool (with --why K) = best test score among the run's top K
+candidates by tuning mean, a bound on what better selection alone could get;
+own s = the contender's wall time minus time spent in subtests (its own
 overhead; subtests are cached across contenders, so their time is reported
 apart as eval s, charged at the time each took when first run).
 """
@@ -90,6 +94,7 @@ class Answer:
     test: float = math.nan
     note: str = ""
     pool_best: float = math.nan  # best test score among the run's top candidates (--why)
+    distinct: int = 0  # distinct (candidate, tile) pairs among the subtests used
     origins: str = ""
 
 
@@ -315,6 +320,7 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
     a = Answer(name, budget, seed, text, ledger.used, wall, ledger.inside, ledger.eval_seconds,
                len(ledger.log), float(np.mean(list(seen.values()))) if seen else math.nan,
                problem.test_score(text), note)
+    a.distinct = sum(len(q) for q in ledger.log.values())
     a.origins = ", ".join(f"{k} {v}" for k, v in sorted(ledger.origins.items()))
     if why:
         a.pool_best = max(pool_best(problem, ledger, why), a.test)
@@ -327,7 +333,7 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
 def table(answers: list[Answer], budget: int, baseline: float) -> str:
     rows = [f"budget {budget} subtests",
             (f"{'contender':<17} {'test (95% CI)':>20} {'ratio':>6} {'tune':>7} {'used':>5} "
-             f"{'cands':>6} {'own s':>7} {'eval s':>7} {'pool':>7}")]
+             f"{'new':>5} {'cands':>6} {'own s':>7} {'eval s':>7} {'pool':>7}")]
     names = list(dict.fromkeys(a.contender for a in answers))
     for name in names:
         mine = [a for a in answers if a.contender == name and a.budget == budget]
@@ -340,6 +346,7 @@ def table(answers: list[Answer], budget: int, baseline: float) -> str:
         rows.append(f"{name:<17} {ci:>20} {m / baseline:>6.3f} "
                     f"{np.mean([a.tune_mean for a in mine]):>7.4f} "
                     f"{np.mean([a.used for a in mine]):>5.0f} "
+                    f"{np.mean([a.distinct for a in mine]):>5.0f} "
                     f"{np.mean([a.candidates for a in mine]):>6.1f} {own:>7.2f} {ev:>7.2f} "
                     f"{np.mean([a.pool_best for a in mine]):>7.4f}")
         notes = {a.note for a in mine if a.note}
@@ -368,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--why", type=int, default=0, metavar="K",
                     help="also score each run's top K candidates (by tuning mean) on the test "
                          "set: column pool = the best of them (proposals vs allocation)")
+    ap.add_argument("--tile-size", type=int, default=None, metavar="PX",
+                    help="side of a tile in pixels (default the product's, 128)")
     ap.add_argument("--answers", type=Path, default=None, help="write every answer here (TSV)")
     args = ap.parse_args(argv)
     budgets = ([int(b) for b in args.budgets.split(",")] if args.budgets
@@ -378,7 +387,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown contender(s) {sorted(unknown)}; choose from {', '.join(CONTENDERS)}")
 
     problem = build_problem(data=args.data, tune_scenes=args.tune.split(","),
-                            test_scenes=args.test.split(","), tiles=args.tiles)
+                            test_scenes=args.test.split(","), tiles=args.tiles,
+                            **({"tile_size": args.tile_size} if args.tile_size else {}))
     seeds_test = {n: problem.test_score(t) for n, t in problem.seeds.items()}
     best_seed = max(seeds_test, key=seeds_test.get)
     baseline = seeds_test[best_seed]
@@ -405,18 +415,19 @@ def main(argv: list[str] | None = None) -> int:
                 a = run_one(problem, name, budget, seed, why=args.why)
                 answers.append(a)
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
-                      f"tune {a.tune_mean:.4f} used {a.used} cands {a.candidates} "
+                      f"tune {a.tune_mean:.4f} used {a.used} new {a.distinct} cands {a.candidates} "
                       f"wall {a.wall:.1f}s pool {a.pool_best:.4f}  {a.text}", flush=True)
         print()
         print(table(answers, budget, baseline))
         print(flush=True)
     if args.answers:
         with open(args.answers, "w") as fh:
-            fh.write("contender\tbudget\tseed\ttest\ttune\tused\tcands\twall\tinside\teval\ttext\n")
+            fh.write("contender\tbudget\tseed\ttest\ttune\tused\tnew\tcands\twall\tinside\t"
+                     "eval\tpool\ttext\n")
             for a in answers:
                 fh.write(f"{a.contender}\t{a.budget}\t{a.seed}\t{a.test:.6f}\t{a.tune_mean:.6f}\t"
-                         f"{a.used}\t{a.candidates}\t{a.wall:.3f}\t{a.inside:.3f}\t"
-                         f"{a.eval_seconds:.3f}\t{a.text}\n")
+                         f"{a.used}\t{a.distinct}\t{a.candidates}\t{a.wall:.3f}\t"
+                         f"{a.inside:.3f}\t{a.eval_seconds:.3f}\t{a.pool_best:.6f}\t{a.text}\n")
     for budget in budgets[:-1] if len(budgets) > 1 else []:
         print(table(answers, budget, baseline))
         print()
