@@ -146,10 +146,11 @@ def cmd_tune(args) -> int:
     store = Store.open(args.store)
     console = _console(args)
     observer = observer_for(args)
-    tuner = Tuner(config, evaluator, store, on_event=observer,
-                  runner=runner_for(args, evaluator),
-                  algorithm=algorithms.describe(evaluator))
     try:
+        tuner = Tuner(config, evaluator, store, on_event=observer,
+                      algorithm=algorithms.describe(evaluator))
+        # Worker processes start only once the run's setup is known to be sound.
+        tuner.runner = runner_for(args, evaluator)
         outcome = tuner.run()
     finally:
         observer.close()

@@ -53,6 +53,9 @@ MIN_KNOWN = 0.25      # a tile needs ground truth on at least this fraction of i
 IMAGE_SUFFIXES = (".png", ".pgm", ".ppm", ".pnm", ".bmp", ".tif", ".tiff", ".jpg")
 GT_SUFFIXES = (".pfm", ".npz", ".npy", ".png", ".pgm", ".tif", ".tiff")
 BUILTIN = "motorcycle"
+# Images above this many pixels are refused before they are decoded (a 40-megapixel
+# pair decodes to ~1 GB of float32 work buffers).  Override with TEACHER_MAX_PIXELS.
+MAX_PIXELS = int(os.environ.get("TEACHER_MAX_PIXELS", 40_000_000))
 
 
 @dataclass(frozen=True, eq=False)
@@ -332,8 +335,50 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def header_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) read from a PNG or PNM header without decoding, or None."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(64)
+    except OSError as exc:
+        raise StereoInputError(f"{path}: cannot read the file ({exc.strerror}); "
+                               "check the path and permissions") from None
+    if head.startswith(b"\x89PNG\r\n\x1a\n") and len(head) >= 24:
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if head[:1] == b"P" and head[1:2] in b"123456":
+        fields = []
+        for line in head[2:].split(b"\n"):
+            line = line.split(b"#")[0]
+            fields.extend(line.split())
+            if len(fields) >= 2:
+                break
+        try:
+            return int(fields[0]), int(fields[1])
+        except (IndexError, ValueError):
+            return None
+    return None
+
+
+def check_size(path: Path, max_pixels: int | None = None) -> None:
+    """Refuse an image above ``max_pixels`` before decoding it; refuse empty files."""
+    limit = MAX_PIXELS if max_pixels is None else max_pixels
+    try:
+        if path.stat().st_size == 0:
+            raise StereoInputError(f"{path}: the file is empty (0 bytes); give a real image")
+    except OSError as exc:
+        raise StereoInputError(f"{path}: cannot read the file ({exc.strerror}); "
+                               "check the path and permissions") from None
+    size = header_size(path)
+    if size is not None and size[0] * size[1] > limit:
+        raise StereoInputError(
+            f"{path}: {size[0]}x{size[1]} is {size[0] * size[1]:,} pixels, above the limit of "
+            f"{limit:,}; crop or downscale it, or raise TEACHER_MAX_PIXELS"
+        )
+
+
 def read_image(path: Path) -> np.ndarray:
     """A view as float32 gray, 0-255 (16-bit images are scaled down)."""
+    check_size(path)
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise StereoInputError(f"{path}: cannot read the image; give a PNG/PGM/PPM file")
@@ -359,6 +404,7 @@ def read_disparity(path: Path, *, scale: float = 1.0, invalid: object = "auto") 
         elif suffix in (".npz", ".npy"):
             raw = _read_numpy(path)
         else:
+            check_size(path)
             raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
             if raw is None:
                 raise StereoInputError(f"{path}: cannot read the ground truth; "
