@@ -20,9 +20,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
-from scipy import stats
+from scipy import special, stats
 
 __all__ = ["NormalityRow", "geary", "geary_threshold", "kolmogorov_smirnov", "ks_threshold",
            "normality_table"]
@@ -38,11 +39,12 @@ def kolmogorov_smirnov(sample) -> float:
     sd = x.std(ddof=1)
     if n < 2 or sd == 0:
         return float("nan")
-    cdf = stats.norm.cdf((x - x.mean()) / sd)
+    cdf = special.ndtr((x - x.mean()) / sd)
     k = np.arange(1, n + 1)
     return float(max((k / n - cdf).max(), (cdf - (k - 1) / n).max()))
 
 
+@lru_cache(maxsize=1024)
 def ks_threshold(n: int, alpha: float = 0.05) -> float:
     """Critical D for n points (0.24 for n = 30, alpha = 0.05)."""
     return float(stats.kstwo.ppf(1.0 - alpha, n))
@@ -60,6 +62,7 @@ def geary(sample) -> float:
     return float(np.sqrt(n) * (ratio - _GEARY_MEAN) / _GEARY_SD)
 
 
+@lru_cache(maxsize=1024)
 def geary_threshold(n: int, alpha: float = 0.05) -> float:
     """Critical |G| for n points: the t quantile with n d.o.f. (2.042 for n = 30)."""
     return float(stats.t.ppf(1.0 - alpha / 2.0, n))
@@ -98,8 +101,8 @@ def normality_table(recorded: Mapping, *, alpha: float = 0.05, min_points: int =
         x = x[np.isfinite(x)]
         if x.size < min_points or np.ptp(x) == 0:
             continue
-        per[cid] = (x.size, kolmogorov_smirnov(x), ks_threshold(x.size, alpha),
-                    geary(x), geary_threshold(x.size, alpha))
+        per[cid] = (x.size, kolmogorov_smirnov(x), ks_threshold(int(x.size), float(alpha)),
+                    geary(x), geary_threshold(int(x.size), float(alpha)))
     rows = []
     for name, col, thr in (("Kolmogorov-Smirnov", 1, 2), ("Geary", 3, 4)):
         if not per:

@@ -267,7 +267,7 @@ def multistage_rr_value(T: float, fractions: Sequence[float], sizes: Sequence[in
     mu = _normal_grid(1.0, points)
     joint = None          # density over (mu, xbar) on the grid, summing to 1
     tests_so_far = 0.0
-    x = edges = None
+    x = x_prev = edges = None
     for i, (frac, size) in enumerate(zip(fractions, sizes)):
         s = frac * T / size
         total = tests_so_far + s
@@ -341,7 +341,14 @@ def best_two_stage(T: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
     each r, n1 over 2..rT and, for each n1, n2 over 1..min(n1 - 1, (1 - r)T).
     ``value(T, r, n1, n2, sigma0_sq=, sigma_sq=)`` defaults to Eq 4.14.
     """
-    value = value or two_stage_rr_value
+    return _best_two_stage(int(T), float(sigma0_sq), float(sigma_sq), r, value)
+
+
+@lru_cache(maxsize=256)
+def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
+    if value is None:
+        def value(*args, **kw):  # a coarser grid is plenty for comparing plans
+            return two_stage_rr_value(*args, points=101, **kw)
 
     def best_for_r(r_: float) -> tuple[float, int, int]:
         top1 = max(2, int(r_ * T))
@@ -376,7 +383,7 @@ def best_two_stage(T: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
 
 
 def best_multistage(T: int, stages: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
-                    rounds: int = 2) -> tuple[tuple[float, ...], tuple[int, ...]]:
+                    rounds: int = 1) -> tuple[tuple[float, ...], tuple[int, ...]]:
     """Fractions and sizes for ``stages``-stage round-robin (beyond the thesis).
 
     Starts from the two-stage plan stretched geometrically, then improves each

@@ -291,6 +291,7 @@ class _Pools:
             for name in ("mu", "sd", "which", "n", "total", "total_sq"):
                 setattr(self, name, np.take_along_axis(getattr(self, name), keep, axis=1))
             self.values = np.take_along_axis(self.values, keep[..., None], axis=1)
+            self._mean = self._var = None
         elif size > m:
             add = size - m
             if isinstance(self.pool, RecordedPool):
