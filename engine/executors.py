@@ -28,6 +28,8 @@ import hashlib
 import multiprocessing
 import os
 import pickle
+import signal
+import threading
 import time
 import uuid
 from collections.abc import Sequence
@@ -40,6 +42,11 @@ from knowledge_base.space import Params
 # Seconds to wait for a Dask scheduler to answer before giving up.
 DASK_CONNECT_TIMEOUT = 3.0
 CANCELLED_AT_DEADLINE = "cancelled at the deadline"
+# A worker that does not answer HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE
+# seconds after a test was submitted is stopped, even if it should have
+# interrupted the test itself.
+HARD_LIMIT_FACTOR = 2.0
+HARD_LIMIT_GRACE = 5.0
 
 
 @dataclass(frozen=True)
@@ -81,17 +88,48 @@ def _install(key: str, blob: bytes) -> None:
     _INSTALLED[key] = pickle.loads(blob)
 
 
-def subtest(evaluator, params: Params, image: str) -> tuple[Measurement, float]:
-    """Run one test where it lands; an exception becomes a failed Measurement."""
+class _TestTimeout(BaseException):
+    """Raised in a test by its alarm; a BaseException, so ``except Exception`` in
+    the algorithm under tuning does not swallow it."""
+
+
+def _alarm(signum, frame):
+    raise _TestTimeout
+
+
+def timeout_failure(timeout: float, seconds: float = 0.0) -> Measurement:
+    return Measurement.failed(f"exceeded the per-test timeout of {timeout:g} s", seconds)
+
+
+def subtest(evaluator, params: Params, image: str,
+            timeout: float | None = None) -> tuple[Measurement, float]:
+    """Run one test where it lands; an exception becomes a failed Measurement.
+
+    With ``timeout``, a test still running after that many seconds is interrupted
+    by an alarm where the process's main thread runs it (a pool worker, or the
+    driver itself); elsewhere (a Dask worker thread) the driver enforces it.
+    """
     if isinstance(evaluator, _Installed):
         evaluator = _INSTALLED[evaluator.key]
+    armed = (timeout is not None and hasattr(signal, "setitimer")
+             and threading.current_thread() is threading.main_thread())
     t0 = time.perf_counter()
+    previous = None
     try:
+        if armed:
+            previous = signal.signal(signal.SIGALRM, _alarm)
+            signal.setitimer(signal.ITIMER_REAL, timeout)
         m = evaluator.evaluate(params, image)
         if not isinstance(m, Measurement):
             m = Measurement.failed(f"evaluator returned {type(m).__name__}, not a Measurement")
+    except _TestTimeout:
+        m = timeout_failure(timeout, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - the algorithm's fault, recorded, never fatal
         m = Measurement.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
+    finally:
+        if armed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
     return m.checked(), time.perf_counter() - t0
 
 
@@ -115,6 +153,7 @@ class InlineBackend:
     """Tests in the driver's own process: for tests and debugging."""
 
     name = "inline"
+    interrupts = True  # the alarm of ``subtest`` stops a test; nothing else can
 
     def __init__(self, evaluator: Evaluator):
         self.evaluator = evaluator
@@ -122,8 +161,8 @@ class InlineBackend:
         self.width = 1
         self.generation = 0
 
-    def submit(self, params: Params, image: str, seq: int) -> cf.Future:
-        return self.executor.submit(subtest, self.evaluator, params, image)
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        return self.executor.submit(subtest, self.evaluator, params, image, timeout)
 
     def stop(self, futures) -> bool:
         return False  # inline tests are over before anyone could stop them
@@ -152,6 +191,7 @@ class ProcessBackend:
     """
 
     name = "processes"
+    interrupts = True
 
     def __init__(self, evaluator: Evaluator, workers: int):
         if workers < 1:
@@ -161,17 +201,22 @@ class ProcessBackend:
         self.ref = _Installed(hashlib.sha1(self.blob).hexdigest())
         self.pool: cf.ProcessPoolExecutor | None = None
         self.generation = 0
+        self._ensure()
 
     def _ensure(self) -> cf.ProcessPoolExecutor:
         if self.pool is None:
-            self.pool = cf.ProcessPoolExecutor(
+            pool = cf.ProcessPoolExecutor(
                 max_workers=self.width, mp_context=_pool_context(),
                 initializer=_install, initargs=(self.ref.key, self.blob),
             )
+            # Start every worker now, so that a test's clock (which starts when it is
+            # submitted) does not include starting a process and importing numpy.
+            cf.wait([pool.submit(time.sleep, 0.05) for _ in range(self.width)])
+            self.pool = pool
         return self.pool
 
-    def submit(self, params: Params, image: str, seq: int) -> cf.Future:
-        return self._ensure().submit(subtest, self.ref, params, image)
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        return self._ensure().submit(subtest, self.ref, params, image, timeout)
 
     def stop(self, futures) -> bool:
         """Kill the pool (no other way to stop a running call); every test in it is lost."""
@@ -216,6 +261,7 @@ class DaskBackend:
     """
 
     name = "dask"
+    interrupts = False  # tests run in worker threads, where no alarm reaches them
 
     def __init__(self, evaluator: Evaluator, target: str):
         try:
@@ -244,9 +290,9 @@ class DaskBackend:
         self.keys: dict[cf.Future, str] = {}
         self.generation = 0
 
-    def submit(self, params: Params, image: str, seq: int) -> cf.Future:
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
         key = f"teacher-subtest-{self.tag}-{seq}-{uuid.uuid4().hex[:6]}"
-        fut = self.executor.submit(subtest, self.ref, params, image, key=key)
+        fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
         self.keys[fut] = key
         fut.add_done_callback(lambda f: self.keys.pop(f, None))
         return fut
@@ -303,6 +349,11 @@ class ExecutorRunner:
         self.backend = backend
         self.width = backend.width
         self.timeout = timeout
+        # Where the worker interrupts a test itself, the driver waits longer before it
+        # stops the worker (a call stuck in C code ignores the alarm); the clock starts
+        # at submission, which includes starting a worker process.
+        self.limit = None if timeout is None else (
+            HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE if backend.interrupts else timeout)
         self.ordered = ordered
         self.busy = 0.0
         self._flight: dict[int, _InFlight] = {}
@@ -315,7 +366,7 @@ class ExecutorRunner:
         self._flight[seq] = self._start(cid, params, image, seq)
 
     def _start(self, cid, params, image, seq) -> _InFlight:
-        fut = self.backend.submit(params, image, seq)
+        fut = self.backend.submit(params, image, seq, self.timeout)
         return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
                          self.backend.generation)
 
@@ -334,8 +385,8 @@ class ExecutorRunner:
             limit = None if end is None else end - now
             if limit is not None and limit <= 0:
                 return out
-            if self.timeout is not None:
-                first = min(f.started for f in self._flight.values()) + self.timeout - now
+            if self.limit is not None:
+                first = min(f.started for f in self._flight.values()) + self.limit - now
                 limit = first if limit is None else min(limit, first)
             cf.wait([f.future for f in self._flight.values()],
                     timeout=None if limit is None else max(limit, 0.0) + 1e-3,
@@ -383,13 +434,12 @@ class ExecutorRunner:
                     text = f"{type(exc).__name__}: {exc}".splitlines()[0]
                     m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
                 self._finish(f, m, wall)
-            elif self.timeout is not None and now - f.started > self.timeout:
+            elif self.limit is not None and now - f.started > self.limit:
                 expired.append(f)
         if expired:
             for f in expired:
                 del self._flight[f.seq]
-                self._finish(f, Measurement.failed(
-                    f"exceeded the per-test timeout of {self.timeout:g} s"), now - f.started)
+                self._finish(f, timeout_failure(self.timeout), now - f.started)
             if self.backend.stop([f.future for f in expired]):
                 self._resubmit()
         elif broken:
@@ -405,8 +455,7 @@ class ExecutorRunner:
 
     def _finish(self, f: _InFlight, m: Measurement, wall: float) -> None:
         if self.timeout is not None and wall > self.timeout and m.failure is None:
-            m = Measurement.failed(f"exceeded the per-test timeout of {self.timeout:g} s",
-                                   m.seconds)
+            m = timeout_failure(self.timeout, m.seconds)
         self.busy += wall
         self._ready[f.seq] = Finished(f.cid, f.image, f.seq, m, wall)
 
