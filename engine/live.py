@@ -43,7 +43,7 @@ TOP_ROWS = 8
 FEED_LINES = 8
 _LEAVES = re.compile(r"\bC(\d+) leaves the pool")
 # Bookkeeping notes the stage line already summarises, kept out of the feed.
-_QUIET_NOTE = re.compile(r"leaves the pool|^C\d+ neighbours:")
+_QUIET_NOTE = re.compile(r"leaves the pool|^C\d+ neighbours:|well-tested after|no longer well-tested")
 
 
 class Quiet:
@@ -113,6 +113,8 @@ class _Tally:
     m2: float = 0.0
     failures: int = 0
     alive: bool = True
+    cached_at: int = -1
+    cached: tuple[float, bool] = (math.nan, False)
 
     def add(self, x: float) -> None:
         self.n += 1
@@ -226,31 +228,47 @@ class LiveView:
         )
         return grid
 
-    def _table(self) -> Table:
-        table = Table(title="top of the pool", title_justify="left", expand=False,
-                      show_edge=False, pad_edge=False)
-        for col, just in (("cid", "right"), ("parameters", "left"), ("tests", "right"),
-                          ("mean ± 95%", "right"), ("well-tested", "center"),
-                          ("origin", "left")):
-            table.add_column(col, justify=just, no_wrap=True)
+    def _table(self) -> Text:
+        # Laid out here in fixed-width columns: a rich Table costs ~8 ms a frame to
+        # measure and render, most of the live view's price.
+        header = ("cid", "parameters", "tests", "mean ± 95%", "well-tested", "origin")
         ranked = sorted((t for t in self.tally.values() if t.n > 0),
                         key=lambda t: (-t.mean, t.cid))[:TOP_ROWS]
+        rows = []
         for t in ranked:
-            ci = interval(t.n, t.mean, t.var)
-            wt = t.n >= 2 and is_well_tested(t.n, t.mean, t.var, self.delta, self.gamma)
-            table.add_row(f"C{t.cid}", t.text, str(t.n),
-                          f"{t.mean:.4g} ± {ci:.2g}" if math.isfinite(ci) else f"{t.mean:.4g}",
-                          "✓" if wt else "", t.origin,
-                          style=None if t.alive else "dim")
-        return table
+            ci, wt = self._confidence(t)
+            rows.append((f"C{t.cid}", t.text, str(t.n),
+                         f"{t.mean:.4g} ± {ci:.2g}" if math.isfinite(ci) else f"{t.mean:.4g}",
+                         "yes" if wt else "", t.origin, t.alive))
+        widths = [max([len(header[k])] + [len(r[k]) for r in rows]) for k in range(6)]
+        right = (True, False, True, True, False, False)
 
-    def _feed(self) -> Group:
+        def line(cells) -> str:
+            return "  ".join(c.rjust(w) if r else c.ljust(w)
+                             for c, w, r in zip(cells, widths, right)).rstrip()
+
+        out = Text("top of the pool\n", style="bold", no_wrap=True, overflow="ellipsis")
+        out.append(line(header), style="underline")
+        for r in rows:
+            out.append("\n" + line(r[:6]), style="" if r[6] else "dim")
+        return out
+
+    def _confidence(self, t: _Tally) -> tuple[float, bool]:
+        """95% half-width and well-tested flag, recomputed only when t.n changed (scipy is slow)."""
+        if t.cached_at != t.n:
+            t.cached = (interval(t.n, t.mean, t.var),
+                        t.n >= 2 and is_well_tested(t.n, t.mean, t.var, self.delta, self.gamma))
+            t.cached_at = t.n
+        return t.cached
+
+    def _feed(self) -> Text:
+        # One Text, cut to the width here: rich then has nothing to wrap.
         width = max(40, self.console.width - 2)
-        lines = [Text("what the rules did", style="bold")]
+        feed = Text("what the rules did", style="bold", no_wrap=True, overflow="ellipsis")
         for line in self.feed:
-            lines.append(Text("  " + (line if len(line) <= width else line[: width - 1] + "…"),
-                              style="green" if line.startswith("selected") else ""))
-        return Group(*lines)
+            cut = line if len(line) <= width else line[: width - 1] + "…"
+            feed.append("\n  " + cut, style="green" if line.startswith("selected") else "")
+        return feed
 
 
 def observer_for(args, console: Console | None = None):
