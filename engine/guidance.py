@@ -424,6 +424,7 @@ class Screening(_Batched):
     min_samples = 0
     warm_up = 3          # candidates tested twice before a variance exists
     shortlist = 12       # candidates by posterior mean whose gain is computed
+    boost = 1.0          # weight of screening new candidates against confirming
 
     def __init__(self, prior: tuple[float, float, float] | None = None):
         self.prior = prior
@@ -503,7 +504,8 @@ class Screening(_Batched):
         # a new candidate stands for all of them: screening k new ones once each raises
         # the best posterior mean by E[max(0, max_k m' - best)], paid with k tests
         one_test = np.sqrt(np.maximum(pv[..., -1] - 1.0 / (1.0 / pv[..., -1] + 1.0 / s2), 1e-300))
-        screen = one_test * _screening_gain((best[..., 0] - pm[..., -1]) / one_test, remaining)
+        screen = self.boost * one_test * _screening_gain((best[..., 0] - pm[..., -1]) / one_test,
+                                                      remaining)
         gain[..., -1] = np.where(has_new, np.maximum(gain[..., -1], screen), -np.inf)
         pick = np.take_along_axis(cand, np.argmax(gain, axis=-1)[..., None], axis=-1)[..., 0]
         return np.where(warming, warm_pick, pick)
