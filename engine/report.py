@@ -236,11 +236,15 @@ def print_report(console: Console, rep: dict) -> None:
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
     else:
         console.print("Generated per rule: none")
-    if math.isfinite(rep["wall_seconds"]) and rep["wall_seconds"]:
-        console.print(f"Wall time {rep['wall_seconds']:.2f}s: evaluation "
-                      f"{rep['evaluation_seconds']:.2f}s, engine and store "
-                      f"{rep['wall_seconds'] - rep['evaluation_seconds']:.2f}s "
-                      f"({100 * rep['engine_share']:.1f}%), {rep['firings']} rule firings")
+    wall, busy = rep["wall_seconds"], rep["evaluation_seconds"]
+    if math.isfinite(wall) and wall:
+        if busy > wall:  # parallel workers: their busy time overlaps the driver's
+            console.print(f"Wall time {wall:.2f}s; the workers were busy {busy:.2f}s in all "
+                          f"({busy / wall:.1f} at once on average), {rep['firings']} rule firings")
+        else:
+            console.print(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
+                          f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
+                          f"{rep['firings']} rule firings")
 
 
 def why_tree(store: Store, run: int, cid: int) -> Tree:
