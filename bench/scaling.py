@@ -29,11 +29,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.evaluators import StereoEvaluator  # noqa: E402
-from engine.executors import dask_runner, process_runner  # noqa: E402
-from engine.tuning import TuneConfig, Tuner  # noqa: E402
-from knowledge_base.store import Store  # noqa: E402
-from stereo import Objective  # noqa: E402
+from engine.evaluators import StereoEvaluator
+from engine.executors import dask_runner, process_runner
+from engine.tuning import TuneConfig, Tuner
+from knowledge_base.store import Store
+from stereo import Objective
 
 
 def one_run(make_runner, evaluator, store, budget: int, seed: int) -> dict:
@@ -96,8 +96,8 @@ def main(argv=None) -> int:
     for name, best, runs in rows:
         print(f"{name:34} {best['rate']:8.2f} {best['rate'] / base['rate']:6.2f} "
               f"{best['driver']:10.0%} {best['busy']:6.2f} "
-              f"{str(best['tests'] == base['tests']):>10} "
-              f"{str(best['selected'] == base['selected']):>9}  "
+              f"{best['tests'] == base['tests']!s:>10} "
+              f"{best['selected'] == base['selected']!s:>9}  "
               + ", ".join(f"{r['rate']:.2f}" for r in runs))
     print(f"selected by 1 worker: {base['selected']}; failures per run: "
           + ", ".join(str(best["failures"]) for _, best, _ in rows))
