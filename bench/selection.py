@@ -37,7 +37,7 @@ DEADLINES = (100, 200, 300, 400, 500)
 def _sh_grid(T: int) -> list[tuple[int, int]]:
     configs = []
     for eta in (2, 3, 4):
-        for n0 in sorted({int(round(f * T)) for f in np.linspace(0.1, 1.0, 19)}):
+        for n0 in sorted({round(f * T) for f in np.linspace(0.1, 1.0, 19)}):
             if successive_halving_plan(T, eta, n0) is not None:
                 configs.append((eta, n0))
     return configs
@@ -56,9 +56,9 @@ def best_successive_halving(T: int, *, pilot: int, seed: int) -> tuple[int, int,
 def plans(T: int) -> dict[str, tuple[list[StageSpec], tuple | None]]:
     n = planning.best_single_stage(T)
     r, n1, n2 = planning.best_two_stage(T)
-    t1 = int(round(r * T))
+    t1 = round(r * T)
     fr, sizes = planning.best_multistage(T, 3)
-    tests3 = [int(round(f * T)) for f in fr[:-1]]
+    tests3 = [round(f * T) for f in fr[:-1]]
     tests3.append(T - sum(tests3))
 
     def two(second: str) -> list[StageSpec]:
@@ -148,10 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     for T, row in results.items():
         ub = upper_bound_expectation(T)
 
-        def get(prefix: str) -> tuple[float, float]:
+        def get(prefix: str, row: dict = row) -> tuple[float, float]:
             return next(v for k, v in row.items() if k.startswith(prefix))
 
-        def beats(a: str, b: str) -> str:
+        def beats(a: str, b: str, ub: float = ub) -> str:
             (ma, sa), (mb, sb) = get(a), get(b)
             z = (ma - mb) / np.hypot(sa, sb)
             verdict = "yes" if z > 3 else ("no" if z < -3 else "within 3 se")

@@ -10,7 +10,6 @@ table 6.5 counterpart for a store or a JSON mapping of recorded qualities.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -30,8 +29,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate", help="reproduce the thesis's figures 4.2-4.8 by analysis and Monte Carlo",
         description=__doc__.split("\n\n")[1])
-    p.add_argument("--reps", type=int, default=2000,
-                   help="Monte Carlo replications per value (default 2000; dynamic "
+    p.add_argument("--reps", type=int, default=1000,
+                   help="Monte Carlo replications per value (default 1000; dynamic "
                         "strategies use half)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--figures", default=",".join(FIGURES[:-1]),
@@ -133,7 +132,7 @@ def strategy_plans(T: int, mu0: float, sigma0_sq: float, sigma_sq: float
     """Fig 4.6's strategies with parameters planned from the pool: name -> (plan, dynamic)."""
     n = planning.best_single_stage(T, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)
     r, n1, n2 = planning.best_two_stage(T, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)
-    t1 = int(round(r * T))
+    t1 = round(r * T)
 
     def two(second: str) -> list[StageSpec]:
         return [StageSpec("stage 1", "round-robin", t1, n1), StageSpec("stage 2", second, T - t1, n2)]
@@ -209,11 +208,13 @@ def _figure_4_2(args, pool, plots) -> None:
         value = planning.single_stage_rr_value(T, n)
         res = _mc([StageSpec("stage 1", "round-robin", T, n)], pool, args, seed_offset=k)
         rows.append([n, f"{T / n:.2f}", _fmt(value), _fmt(res.mean, res.stderr),
-                     f"{value / ub:.3f}", "<- binary search" if n == best else ""])
+                     f"{value / ub:.3f}", "" if T % n == 0 else "*"])
         xs.append(n)
         ys.append((value, res.mean))
     _table(f"Fig 4.2  single-stage round-robin G(RR, T={T}, n): effect of n",
            ["n", "tests each", "Eq 4.11", "Monte Carlo", "/ bound", ""], rows,
+           "* T/n is not whole: the simulation gives some candidates one test more than "
+           "others, which Eq 4.11 does not model\n"
            f"binary search (4.3.3) picks n = {best}: "
            f"{planning.single_stage_rr_value(T, best):.4f}; expected upper bound (Eq 4.7) "
            f"{ub:.4f}")
@@ -228,7 +229,7 @@ def _figure_4_3(args, pool, plots) -> None:
     ub = upper_bound_expectation(T)
     n = planning.best_single_stage(T)
     r, n1, n2 = planning.best_two_stage(T)
-    t1 = int(round(r * T))
+    t1 = round(r * T)
     single = _mc([StageSpec("stage 1", "round-robin", T, n)], pool, args)
     two = _mc([StageSpec("stage 1", "round-robin", t1, n1),
                StageSpec("stage 2", "round-robin", T - t1, n2)], pool, args, seed_offset=1)
@@ -263,7 +264,7 @@ def _figure_4_4(args, pool, plots) -> None:
     rows, xs, ys = [], [], []
     for k, r in enumerate((0.1, 0.25, 0.4, 0.5, 0.6, 0.75, 0.9)):
         _, n1, n2 = planning.best_two_stage(T, r=r)
-        t1 = int(round(r * T))
+        t1 = round(r * T)
         value = planning.two_stage_rr_value(T, r, n1, n2)
         res = _mc([StageSpec("stage 1", "round-robin", t1, n1),
                    StageSpec("stage 2", "round-robin", T - t1, n2)], pool, args, seed_offset=k)
@@ -286,7 +287,7 @@ def _figure_4_5(args, pool, plots) -> None:
     firsts = (1, 2, 4)
     rows, series = [], {f"s1={s}": ([], []) for s in firsts}
     for k, r in enumerate(rs):
-        t1 = int(round(r * T))
+        t1 = round(r * T)
         row = [f"{r:.2f}"]
         for s1 in firsts:
             n1 = max(2, t1 // s1)

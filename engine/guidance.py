@@ -41,15 +41,15 @@ from scipy import special
 from knowledge_base.errors import UsageError
 
 __all__ = [
-    "Guidance",
-    "RoundRobin",
-    "Greedy",
-    "MinimumRisk",
     "STRATEGIES",
-    "get_guidance",
-    "probability_best",
-    "goodness",
+    "Greedy",
+    "Guidance",
+    "MinimumRisk",
+    "RoundRobin",
     "expected_loss",
+    "get_guidance",
+    "goodness",
+    "probability_best",
 ]
 
 
@@ -324,7 +324,7 @@ class MinimumRisk(_Batched):
         """R^{k+1} given one more test of each candidate j (Eq 4.19), shape like ``mean``."""
         n, mean, var = _as_pool(n, mean, var)
         n = np.maximum(n, 4)  # Eq 4.17 needs n > 3
-        grid, se, dof, cdf, log_cdf, weights, others = _best_terms(n, mean, var)
+        grid, se, dof, _cdf, log_cdf, weights, others = _best_terms(n, mean, var)
         s2 = se**2 * n
         # candidate j after one more test: narrower, one more degree of freedom
         se_next = np.sqrt(s2 / (n + 1))

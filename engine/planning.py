@@ -33,20 +33,20 @@ from knowledge_base.errors import UsageError
 
 __all__ = [
     "StageSpec",
-    "presample_plan",
-    "presample_estimates",
-    "shrunk_estimate",
-    "plan_stages",
-    "expected_max_normal",
-    "upper_bound_pdf",
-    "upper_bound_expectation",
-    "single_stage_rr_value",
-    "two_stage_rr_value",
-    "multistage_rr_value",
-    "binary_search_max",
+    "best_multistage",
     "best_single_stage",
     "best_two_stage",
-    "best_multistage",
+    "binary_search_max",
+    "expected_max_normal",
+    "multistage_rr_value",
+    "plan_stages",
+    "presample_estimates",
+    "presample_plan",
+    "shrunk_estimate",
+    "single_stage_rr_value",
+    "two_stage_rr_value",
+    "upper_bound_expectation",
+    "upper_bound_pdf",
 ]
 
 PRESAMPLE_FRACTION = 0.10   # thesis 4.4: the first 10% of the time
@@ -352,7 +352,7 @@ def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
 
     def best_for_r(r_: float) -> tuple[float, int, int]:
         top1 = max(2, int(r_ * T))
-        top2_of = lambda n1: max(1, min(n1 - 1, int((1 - r_) * T)))  # noqa: E731
+        top2_of = lambda n1: max(1, min(n1 - 1, int((1 - r_) * T)))
 
         def v(n1: int, n2: int) -> float:
             return value(T, r_, n1, n2, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)
@@ -396,7 +396,7 @@ def best_multistage(T: int, stages: int, *, sigma0_sq: float = 1.0, sigma_sq: fl
     if stages == 2:
         return (r, 1 - r), (n1, n2)
     ratio = (n1 / max(n2, 1)) ** (1 / (stages - 1))
-    sizes = [max(1, int(round(n1 / ratio**i))) for i in range(stages)]
+    sizes = [max(1, round(n1 / ratio**i)) for i in range(stages)]
     for i in range(1, stages):
         sizes[i] = max(1, min(sizes[i], sizes[i - 1] - 1))
     fractions = [r] + [(1 - r) / (stages - 1)] * (stages - 1)
@@ -413,15 +413,17 @@ def best_multistage(T: int, stages: int, *, sigma0_sq: float = 1.0, sigma_sq: fl
             if lo >= hi:
                 continue
             sizes[i] = binary_search_max(
-                lambda k: val(fractions, sizes[:i] + [k] + sizes[i + 1:]), lo, hi)
+                lambda k, i=i, fr=tuple(fractions), sz=tuple(sizes):
+                    val(fr, [*sz[:i], k, *sz[i + 1:]]), lo, hi)
         for i in range(stages - 1):
             pair = fractions[i] + fractions[i + 1]
-            units = int(round(pair / step))
+            units = round(pair / step)
             if units < 2:
                 continue
 
-            def shifted(u: int) -> list[float]:
-                fr = list(fractions)
+            def shifted(u: int, i: int = i, pair: float = pair,
+                        base: tuple = tuple(fractions)) -> list[float]:
+                fr = list(base)
                 fr[i], fr[i + 1] = u * step, pair - u * step
                 return fr
 
@@ -471,7 +473,7 @@ def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: flo
         return [StageSpec("stage 1", strategy, budget_left, n)]
     fractions, sizes = best_multistage(budget_left, stages, sigma0_sq=sigma0_sq,
                                        sigma_sq=mean_var)
-    tests = [int(round(f * budget_left)) for f in fractions[:-1]]
+    tests = [round(f * budget_left) for f in fractions[:-1]]
     tests.append(budget_left - sum(tests))
     specs = [StageSpec(f"stage {i + 1}", "round-robin", t, k)
              for i, (t, k) in enumerate(zip(tests, sizes))]

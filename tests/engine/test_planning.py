@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -122,7 +124,7 @@ def test_plan_stages_spends_the_budget_and_ends_with_the_strategy(stages):
     assert len(specs) == stages
     assert sum(s.tests for s in specs) == 120
     assert specs[-1].guidance == "greedy"
-    assert all(a.n > b.n for a, b in zip(specs, specs[1:]))
+    assert all(a.n > b.n for a, b in pairwise(specs))
 
 
 def test_plan_stages_rejects_unknown_strategies():

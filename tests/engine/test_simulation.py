@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -110,7 +111,7 @@ def test_replay_cannot_deal_more_candidates_than_were_recorded():
 def test_successive_halving_plans_spend_the_budget_and_shrink_by_eta(eta):
     plan = successive_halving_plan(200, eta, 60)
     assert sum(s.tests for s in plan) == 200
-    assert all(b.n == a.n // eta for a, b in zip(plan, plan[1:]))
+    assert all(b.n == a.n // eta for a, b in pairwise(plan))
     assert successive_halving_plan(50, eta, 60) is None
 
 
