@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
+from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
@@ -83,6 +85,9 @@ def register(sub) -> None:
                         "local:N to start N single-thread workers here")
     p.add_argument("--test-timeout", metavar="DURATION", default=None,
                    help="a test longer than this (e.g. 2min) is recorded as failed")
+    p.add_argument("--resume", nargs="?", type=int, const=-1, default=None, metavar="RUN",
+                   help="go on with an unfinished run of the store (default: the latest one); "
+                        "its configuration, seed and database are the run's own")
     p.add_argument("--json", action="store_true",
                    help="events as JSON lines on stderr; end with one JSON object")
     p.add_argument("--quiet", action="store_true", help="print only the result")
@@ -132,7 +137,47 @@ def _seeds(text: str | None) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()]
 
 
+EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
+                  "q", "emax", "time", "probes")
+
+
+def _evaluator_options(args) -> dict:
+    """The options that built the evaluator, JSON-able, for the run record."""
+    out = {}
+    for k, v in vars(args).items():
+        if k in EVALUATOR_KEYS or k.startswith("matcher_"):
+            if k == "db" and v:
+                v = str(Path(v).resolve())
+            if isinstance(v, (str, int, float, bool, type(None))):
+                out[k] = v
+    return out
+
+
+def _resume(args) -> int:
+    store = Store.open(args.store, create=False)
+    store.lock()
+    if args.resume == -1:
+        unfinished = store.unfinished_runs()
+        if not unfinished:
+            raise UsageError(f"store {args.store} holds no unfinished run; nothing to resume")
+        run = unfinished[-1]
+    else:
+        run = store.run(args.resume)
+    if run.status == "finished":
+        raise UsageError(f"run {run.run} is finished; there is nothing to resume "
+                         f"(`teacher show {run.run}` prints its report)")
+    known = {f.name for f in dataclasses.fields(TuneConfig)}
+    config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
+    ns = argparse.Namespace(**config.evaluator)
+    evaluator = algorithms.evaluator_for(ns)
+    if args.workers is None and not args.dask:
+        args.workers = config.workers
+    return _drive(args, config, evaluator, store, resume=run.run)
+
+
 def cmd_tune(args) -> int:
+    if args.resume is not None:
+        return _resume(args)
     budget = args.budget
     deadline = options.parse_duration(args.deadline) if args.deadline else None
     if budget is None and deadline is None:
@@ -142,13 +187,24 @@ def cmd_tune(args) -> int:
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run)
     config.check()
+    config.evaluator = _evaluator_options(args)
     evaluator = algorithms.evaluator_for(args)
     store = Store.open(args.store)
+    store.lock()
+    waiting = store.unfinished_runs()
+    if waiting and not (args.quiet or args.json):
+        print(f"teacher: store {args.store} holds unfinished run {waiting[-1].run}; resume it "
+              f"with `teacher tune --resume {waiting[-1].run} --store {args.store}`",
+              file=sys.stderr)
+    return _drive(args, config, evaluator, store)
+
+
+def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     console = _console(args)
     observer = observer_for(args)
     try:
         tuner = Tuner(config, evaluator, store, on_event=observer,
-                      algorithm=algorithms.describe(evaluator))
+                      algorithm=algorithms.describe(evaluator), resume=resume)
         # Worker processes start only once the run's setup is known to be sound.
         tuner.runner = runner_for(args, evaluator)
         outcome = tuner.run()

@@ -16,6 +16,8 @@ source, the clock — and the defences against experta's defects:
 from __future__ import annotations
 
 import math
+import os
+import signal
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -26,6 +28,11 @@ from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Candidate, FactError, Pool
 from knowledge_base.space import Params, ParameterSpace
+
+
+# TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
+# (tests/test_crash_resume.py); unset in normal use.
+_KILL_AT_FIRING = int(os.environ.get("TEACHER_KILL_AT_FIRING", "0") or 0)
 
 
 class RuleFailure(TeacherError):
@@ -140,6 +147,9 @@ class TeacherEngine(KnowledgeEngine):
 
     def _fire(self, activation) -> None:
         self.fire_count += 1
+        if self.fire_count == _KILL_AT_FIRING:
+            # Fault injection for the crash tests: die as a power cut would, mid-run.
+            os.kill(os.getpid(), signal.SIGKILL)
         rule = activation.rule
         name = rule._wrapped.__name__ if rule._wrapped else "?"
         facts = sorted(activation.facts, key=lambda f: f["__factid__"])

@@ -53,6 +53,9 @@ class TuneConfig:
     rules_dirs: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
+    # How the command line built the evaluator (algorithm, database, objective), so
+    # that `teacher tune --resume` can build the same one again.
+    evaluator: dict = field(default_factory=dict)
 
     def check(self) -> None:
         if self.budget is None and self.deadline_seconds is None:
@@ -97,7 +100,7 @@ class Tuner:
 
     def __init__(self, config: TuneConfig, evaluator: Evaluator, store: Store, *,
                  runner=None, on_event: Callable[[str, dict], None] | None = None,
-                 algorithm: str = "stereo"):
+                 algorithm: str = "stereo", resume: int | None = None):
         config.check()
         self.config = config
         self.evaluator = evaluator
@@ -106,6 +109,7 @@ class Tuner:
         self.runner = runner or InlineRunner(evaluator)
         self.on_event = on_event or (lambda kind, data: None)
         self.algorithm = algorithm
+        self.resume = resume
         self.plan: list[PlannedStage] = []
         self.seed_params = self._seed_points()
         images = list(evaluator.images())
@@ -219,8 +223,12 @@ class Tuner:
 
     def run(self) -> RunOutcome:
         cfg = self.config
-        self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
-                                         config=asdict(cfg))
+        cfg.workers = int(getattr(self.runner, "width", 1))
+        if self.resume is not None:
+            self._reopen(self.resume)
+        else:
+            self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
+                                             config=asdict(cfg))
         eng = self.cls()
         self.engine = eng
         eng.space = self.space
@@ -273,6 +281,24 @@ class Tuner:
         return RunOutcome(self.run_id, sel["cid"] if sel else None,
                           cand["text"] if cand else None, eng.tests_issued, self.elapsed(),
                           summary["evaluation_seconds"], summary)
+
+    def _reopen(self, run: int) -> None:
+        """Resume ``run``: replay its recorded results, then go on live (engine/resume.py)."""
+        from engine.resume import ReplayRunner
+
+        rec = self.store.run(run)
+        if rec.status == "finished":
+            raise UsageError(f"run {run} is finished; there is nothing to resume "
+                             "(`teacher show {run}` prints its report)")
+        if int(rec.config.get("workers", 1)) != int(getattr(self.runner, "width", 1)):
+            raise UsageError(
+                f"run {run} ran {rec.config.get('workers', 1)} tests at a time; resume it with "
+                f"--workers {rec.config.get('workers', 1)} so that it replays exactly")
+        recorded = self.store.results(run)
+        self.store.reopen_run(run)
+        self.run_id = run
+        self.runner = ReplayRunner(recorded, self.runner)
+        self.on_event("resume", {"run": run, "recorded": len(recorded)})
 
     def _loop(self, eng) -> None:
         deadline_s = self.config.deadline_seconds
@@ -334,11 +360,13 @@ class Tuner:
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
-        # The store first: a result is committed before working memory sees it.
-        self.store.add_result(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
-                              stage=stage_index, quality=m.quality,
-                              seconds=m.seconds, components=dict(m.components),
-                              diagnostics=dict(m.diagnostics), failure=m.failure)
+        # The store first: a result is committed before working memory sees it
+        # (a result replayed from the store on resume is there already).
+        if not getattr(f, "recorded", False):
+            self.store.add_result(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
+                                  stage=stage_index, quality=m.quality,
+                                  seconds=m.seconds, components=dict(m.components),
+                                  diagnostics=dict(m.diagnostics), failure=m.failure)
         self.test_seconds.append(f.wall)
         eng.last_diagnostics[f.seq] = dict(m.diagnostics)
         eng.assert_fact(Result(cid=f.cid, image=f.image, seq=f.seq, quality=float(m.quality),

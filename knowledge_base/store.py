@@ -291,6 +291,10 @@ class Store:
     def close(self) -> None:
         self.flush()
         self.conn.close()
+        lock = getattr(self, "_lock_file", None)
+        if lock is not None:
+            lock.close()
+            self._lock_file = None
 
     def __enter__(self) -> Store:
         return self
@@ -368,6 +372,48 @@ class Store:
             "INSERT OR REPLACE INTO stages VALUES (?,?,?,?,?,?,?)",
             (run, idx, name, guidance, tests, n, started_at),
         )])
+
+    def reopen_run(self, run: int) -> None:
+        """Make a run resumable: keep its results, forget what replay will redo.
+
+        Candidates, stages and firings are regenerated identically when the run
+        is replayed from its results (engine/resume.py).
+        """
+        self._pending_firings.clear()
+        self._tx([
+            ("DELETE FROM firings WHERE run=?", (run,)),
+            ("DELETE FROM candidates WHERE run=?", (run,)),
+            ("DELETE FROM stages WHERE run=?", (run,)),
+            ("UPDATE runs SET status='running', finished=NULL, selected=NULL, summary=NULL "
+             "WHERE run=?", (run,)),
+        ])
+
+    def unfinished_runs(self) -> list[RunRecord]:
+        return [r for r in self.runs() if r.status != "finished"]
+
+    def lock(self) -> None:
+        """Hold the store for one live run; refuse if another live run holds it."""
+        import fcntl
+
+        lock_path = self.path.with_name(self.path.name + ".lock")
+        try:
+            self._lock_file = open(lock_path, "a+")  # noqa: SIM115 - held for the run
+        except OSError as exc:
+            raise UsageError(f"store {self.path}: cannot create {lock_path} ({exc.strerror}); "
+                             "choose a writable --store") from None
+        try:
+            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock_file.seek(0)
+            holder = self._lock_file.read().strip() or "another process"
+            self._lock_file.close()
+            self._lock_file = None
+            raise StoreError(f"store {self.path} is locked by a live run ({holder}); wait for "
+                             "it to finish or give another --store") from None
+        self._lock_file.seek(0)
+        self._lock_file.truncate()
+        self._lock_file.write(f"pid {os.getpid()}")
+        self._lock_file.flush()
 
     def finish_run(self, run: int, *, status: str, selected: int | None, summary: dict) -> None:
         self._tx([(
