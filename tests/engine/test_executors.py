@@ -227,7 +227,8 @@ def test_no_test_is_started_that_cannot_finish_before_the_deadline(evaluator, st
 def test_expected_seconds_is_a_high_quantile_of_recent_tests():
     assert expected_seconds([]) == 0.0
     assert expected_seconds([1.0] * 9 + [10.0]) == 10.0
-    assert expected_seconds([1.0] * 50 + [10.0] * 2) == 10.0
+    assert expected_seconds([1.0] * 48 + [10.0] * 2) == 1.0
+    assert expected_seconds([1.0] * 40 + [10.0] * 10) == 10.0
     assert expected_seconds([10.0] + [1.0] * 60) == 1.0
 
 
