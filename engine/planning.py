@@ -445,7 +445,8 @@ def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: flo
     The sizes and durations are those of the best round-robin plan with the
     same number of stages; the last stage runs ``strategy`` (the thesis's
     heuristic of reusing the two-stage round-robin r, n1, n2 for the dynamic
-    strategies).  With one stage, n maximises Eq 4.11.
+    strategies).  With one stage, n maximises Eq 4.11.  ``screening`` gets one
+    stage open to as many candidates as tests, whatever ``stages`` says.
 
     Parameters
     ----------
@@ -468,6 +469,9 @@ def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: flo
         raise UsageError(f"{budget_left} tests cannot fill {stages} stages")
     sigma0_sq = max(float(sigma0_sq), 1e-12)
     mean_var = max(float(mean_var), 0.0)
+    if strategy == "screening":
+        # it decides itself between new candidates and more tests: one stage, open pool
+        return [StageSpec("stage 1", strategy, budget_left, budget_left)]
     if stages == 1:
         n = best_single_stage(budget_left, sigma0_sq=sigma0_sq, sigma_sq=mean_var)
         return [StageSpec("stage 1", strategy, budget_left, n)]

@@ -64,3 +64,25 @@ def test_teacher_normality_reads_a_mapping(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "Table 6.5 counterpart" in out and "Geary" in out
     assert main(["normality", str(tmp_path / "missing.json")]) == 2
+
+
+def test_teacher_normality_and_replay_read_a_store(tmp_path, capsys):
+    from knowledge_base.store import Store
+
+    rng = np.random.default_rng(3)
+    path = tmp_path / "teacher.db"
+    with Store.open(path) as store:
+        run = store.new_run(seed=0, algorithm="test", config={})
+        seq = 0
+        for cid in range(1, 9):
+            store.add_candidate(run, cid, f"C{cid}", 1, "seed")
+            for k in range(12):
+                seq += 1
+                store.add_result(run, seq=seq, cid=cid, image=f"img{k}", stage=1,
+                                 quality=float(rng.normal(0.02 + 0.002 * cid, 0.003)),
+                                 seconds=1.0, components={}, diagnostics={}, failure=None)
+        store.flush()
+    assert main(["normality", str(path)]) == 0
+    assert "8 candidates" in capsys.readouterr().out
+    assert main(["simulate", "--replay", str(path), "--deadlines", "40", "--reps", "20"]) == 0
+    assert "Table 6.4 counterpart" in capsys.readouterr().out

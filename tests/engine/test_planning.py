@@ -130,3 +130,8 @@ def test_plan_stages_spends_the_budget_and_ends_with_the_strategy(stages):
 def test_plan_stages_rejects_unknown_strategies():
     with pytest.raises(UsageError, match="round-robin"):
         planning.plan_stages(100, mu0=0, sigma0_sq=1, mean_var=1, strategy="nope")
+
+
+def test_screening_gets_one_open_stage():
+    specs = planning.plan_stages(90, mu0=0, sigma0_sq=1, mean_var=1, strategy="screening")
+    assert specs == [StageSpec("stage 1", "screening", 90, 90)]
