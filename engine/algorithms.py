@@ -245,7 +245,8 @@ class CallableEvaluator:
 
         t0 = time.perf_counter()
         try:
-            out = self._target.evaluate(self.values(params), image)
+            values = self.values(params)
+            out = self._target.evaluate(values, image)
         except Exception as exc:  # the user's algorithm failed on this test
             text = f"{type(exc).__name__}: {exc}".splitlines()[0]
             return Measurement.failed(f"{image}: {text}", time.perf_counter() - t0)
