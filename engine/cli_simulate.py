@@ -246,9 +246,12 @@ def _figure_4_3(args, pool, plots) -> None:
     _table(f"Fig 4.3  single- vs two-stage round-robin, T={T}",
            ["strategy", "Eq 4.11 / 4.14", "Eq 4.13 (numeric)", "Monte Carlo", "/ bound"], rows,
            "Eq 4.14 treats the survivors' stage-1 tests as fresh; Eq 4.13 carries them "
-           "(both assume survivors are independent draws from f(k:n)).\n"
-           f"winner's sample mean {two.selected_mean.mean():.4f} vs honest E[mu|xbar] "
-           f"(Eq 4.10) {two.selected_shrunk.mean():.4f} vs true {two.mean:.4f} (two-stage RR)")
+           "(both assume survivors are independent draws from f(k:n)).\n" + (
+               f"winner's sample mean {two.selected_mean.mean():.4f} vs honest E[mu|xbar] "
+               f"(Eq 4.10) {two.selected_shrunk.mean():.4f} vs true {two.mean:.4f} "
+               "(two-stage RR)" if args.design == "random" else
+               "blocked design: paired statistics rank the candidates; their absolute "
+               "level still carries the shared image sample, so no Eq 4.10 estimate is shown"))
     if plots:
         grid = np.linspace(-3, 5, 400)
         plots.hist("fig4_3_distributions", {
