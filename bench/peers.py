@@ -278,6 +278,110 @@ def run_smac(problem: Problem, ledger: Ledger, seed: int) -> str:
     return to_params(incumbent)[1]
 
 
+# crace launches a target-runner command per experiment.  Ours is a stdlib-only
+# script that asks this process for the subtest over a Unix socket, so crace is
+# charged through the same Ledger (and cache) as everyone else and pays only a
+# bare interpreter start per subtest, not a fresh database and matcher.
+CRACE_RUNNER = """#!{python}
+import socket, sys
+args = sys.argv[1:]
+tile, kv = args[3], dict(zip(args[4::2], args[5::2]))
+k = int(kv["--channels"])
+chans = "/".join("{{}} {{}} {{}}".format(kv["--sigma_%d" % i], kv["--low_%d" % i], kv["--high_%d" % i])
+                 for i in range(k))
+s = socket.socket(socket.AF_UNIX)
+s.connect({sock!r})
+s.sendall((chans + "\\t" + tile + "\\n").encode())
+print(s.makefile().readline().strip())
+"""
+
+
+def _crace_files(problem: Problem, work: Path, budget: int, seed: int) -> Path:
+    space = problem.space
+    sigma, low, high = space.channel
+    counts = list(range(space.min_channels, space.max_channels + 1))
+    lines = [f'channels "--channels " c ({",".join(map(str, counts))})']
+    for i in range(space.max_channels):
+        later = [str(k) for k in counts if k > i]
+        cond = f' | channels in "({",".join(later)})"' if i >= space.min_channels else ""
+        for p in (sigma, low, high):
+            lines.append(f'{p.name}_{i} "--{p.name}_{i} " r ({p.low}, {p.high}){cond}')
+    (work / "parameters.txt").write_text("\n".join(lines) + "\n")
+    names = ["channels"] + [f"{p.name}_{i}" for i in range(space.max_channels)
+                            for p in (sigma, low, high)]
+    rows = [" ".join(names)]
+    for text in problem.seeds.values():
+        pt = space.parse(text)
+        vals = [str(pt.n_channels)]
+        for i in range(space.max_channels):
+            vals += [f"{v:g}" for v in pt.channels[i]] if i < pt.n_channels else ["NA"] * 3
+        rows.append(" ".join(vals))
+    (work / "default.txt").write_text("\n".join(rows) + "\n")
+    (work / "instances.txt").write_text("\n".join(problem.tune_tiles) + "\n")
+    (work / "arena").mkdir()
+    scenario = work / "scenario.txt"
+    scenario.write_text("\n".join([
+        f'execDir = "{work / "arena"}"', f'parameterFile = "{work / "parameters.txt"}"',
+        f'configurationsFile = "{work / "default.txt"}"', f'targetRunner = "{work / "runner"}"',
+        f'trainInstancesFile = "{work / "instances.txt"}"', 'trainInstancesDir = ""',
+        f"maxExperiments = {budget}", "deterministic = 1", f"seed = {seed + 1}", ""]))
+    return scenario
+
+
+def run_crace(problem: Problem, ledger: Ledger, seed: int) -> str:
+    import re
+    import socket
+    import subprocess
+    import threading
+
+    import crace
+
+    main = Path(crace.__file__).parent / "scripts" / "main.py"
+    with tempfile.TemporaryDirectory(prefix="teacher-peers-crace-") as d:
+        work = Path(d)
+        sock = str(work / "subtest.sock")
+        runner = work / "runner"
+        runner.write_text(CRACE_RUNNER.format(python=sys.executable, sock=sock))
+        runner.chmod(0o755)
+        scenario = _crace_files(problem, work, ledger.budget, seed)
+        server = socket.socket(socket.AF_UNIX)
+        server.bind(sock)
+        server.listen(4)
+
+        def serve() -> None:
+            while True:
+                try:
+                    conn, _ = server.accept()
+                except OSError:
+                    return
+                with conn, conn.makefile("rw") as fh:
+                    chans, tile = fh.readline().rstrip("\n").split("\t")
+                    raw = tuple(tuple(float(v) for v in c.split()) for c in chans.split("/"))
+                    p, text = problem.canonical(Params(tuple((s, min(lo, hi), hi)
+                                                             for s, lo, hi in raw)))
+                    try:
+                        cost = 1.0 - ledger.subtest(p, text, tile).quality  # crace minimises
+                    except BudgetSpent:
+                        cost = 1.0
+                    fh.write(f"{cost!r}\n")
+
+        thread = threading.Thread(target=serve, daemon=True)
+        thread.start()
+        try:
+            out = subprocess.run([sys.executable, str(main), "--scenario", str(scenario)],
+                                 capture_output=True, text=True, cwd=work, check=False).stdout
+        finally:
+            server.close()
+    found = re.findall(r"# Description of the final best configuration \d+:\s*\n(.*)", out)
+    if not found:
+        raise RuntimeError("crace printed no final configuration:\n" + out[-2000:])
+    kv = dict(zip(found[-1].split()[0::2], found[-1].split()[1::2]))
+    k = int(kv["--channels"])
+    chans = tuple((float(kv[f"--sigma_{i}"]), float(kv[f"--low_{i}"]), float(kv[f"--high_{i}"]))
+                  for i in range(k))
+    return problem.canonical(Params(tuple((s, min(lo, hi), hi) for s, lo, hi in chans)))[1]
+
+
 CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None),
     "teacher-rr": lambda pb, lg, s: run_teacher(pb, lg, s, strategy="round-robin"),
@@ -286,9 +390,10 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),
     "optuna-hyperband": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="hyperband"),
     "smac": run_smac,
+    "crace": run_crace,
 }
 DEFAULT_CONTENDERS = ("teacher", "teacher-rr", "random", "optuna-wilcoxon", "optuna-sha",
-                      "optuna-hyperband", "smac")
+                      "optuna-hyperband", "smac", "crace")
 
 
 def pool_best(problem: Problem, ledger: Ledger, top: int) -> float:
