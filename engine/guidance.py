@@ -24,9 +24,13 @@ screening
     Ours (beyond the thesis): see ``Screening``.
 
 A strategy below its ``min_samples`` on some candidate falls back to
-round-robin, so every strategy can run a stage from scratch.  A strategy may
-define ``select(n, mean, var) -> int`` to replace the goodness function at the
-end of its stage; the multistage framework uses it when present.
+round-robin, so every strategy can run a stage from scratch.  Untested
+candidates are interchangeable: every strategy takes the lowest-indexed one.
+A strategy may define ``select(n, mean, var) -> int`` (and ``select_many``) to
+replace the goodness function at the end of its stage; the multistage
+framework uses it when present.  A strategy with a ``prior`` attribute
+(``screening``) takes (mu0, sigma0^2, sigma^2) -- known, or the presample's
+estimates -- and otherwise estimates them from the pool it is shown.
 """
 
 from __future__ import annotations

@@ -184,7 +184,7 @@ class SimulationResult:
 
     selected_mu: np.ndarray       # population mean of the selected candidate
     selected_mean: np.ndarray     # its sample mean (biased upward: it won)
-    selected_shrunk: np.ndarray   # E[mu | xbar] of Eq 4.10, the honest estimate
+    selected_shrunk: np.ndarray   # E[mu | xbar] of Eq 4.10, the honest estimate (random design)
     selected_n: np.ndarray        # tests it received
     tests: int
 
