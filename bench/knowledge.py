@@ -35,14 +35,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from scipy import stats  # noqa: E402
+from scipy import stats
 
-from engine.build import engine_class  # noqa: E402
-from engine.evaluators import DatabaseSpec  # noqa: E402
-from engine.stereo_shared import MatcherStereoEvaluator  # noqa: E402
-from engine.tuning import TuneConfig, Tuner  # noqa: E402
-from knowledge_base.store import Store  # noqa: E402
-from stereo import Objective  # noqa: E402
+from engine.build import engine_class
+from engine.evaluators import DatabaseSpec
+from engine.stereo_shared import MatcherStereoEvaluator
+from engine.tuning import TuneConfig, Tuner
+from knowledge_base.store import Store
+from stereo import Objective
 
 DATA = ROOT.parent / "shared" / "data" / "middlebury"
 ARMS = ("table 5.2 alone", "table 5.2 + domain")

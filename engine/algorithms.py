@@ -237,7 +237,7 @@ class CallableEvaluator:
     def values(self, params: Params) -> dict[str, float]:
         """The user's view of a point: name -> value (int for integer parameters)."""
         ch = params.channels[0]
-        return {p.name: (int(round(v)) if p.integer else float(v))
+        return {p.name: (round(v) if p.integer else float(v))
                 for p, v in zip(self.space.channel, ch)}
 
     def evaluate(self, params: Params, image: str) -> Measurement:
@@ -247,7 +247,7 @@ class CallableEvaluator:
         try:
             values = self.values(params)
             out = self._target.evaluate(values, image)
-        except Exception as exc:  # the user's algorithm failed on this test
+        except Exception as exc:  # noqa: BLE001 - the user's algorithm may raise anything
             text = f"{type(exc).__name__}: {exc}".splitlines()[0]
             return Measurement.failed(f"{image}: {text}", time.perf_counter() - t0)
         return _as_measurement(out, time.perf_counter() - t0)
@@ -292,7 +292,7 @@ def load_object(spec: str):
             module = importlib.import_module(module_part)
     except UsageError:
         raise
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever the user's module raises on import
         raise UsageError(f"--evaluator {spec!r}: cannot import {module_part}: "
                          f"{type(exc).__name__}: {exc}".splitlines()[0]) from None
     obj = module
@@ -309,7 +309,7 @@ def load_evaluator(spec: str):
     if isinstance(obj, type):
         try:
             obj = obj()
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - the user's constructor
             raise UsageError(f"--evaluator {spec!r}: {obj.__name__}() failed: {exc}") from None
     if isinstance(getattr(obj, "space", None), ParameterSpace) and callable(
             getattr(obj, "evaluate", None)) and callable(getattr(obj, "images", None)):

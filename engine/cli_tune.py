@@ -117,6 +117,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("rules", help="list every loaded rule: file, rank, docstring")
     p.add_argument("--rules", metavar="DIR", action="append", default=[])
+    p.add_argument("--facts", action="store_true",
+                   help="print the facts a rule can match (generated from knowledge_base/facts.py)")
     p.set_defaults(func=cmd_rules)
 
     p = sub.add_parser("runs", help="list the runs in a store")
@@ -249,6 +251,11 @@ def cmd_why(args) -> int:
 
 
 def cmd_rules(args) -> int:
+    if getattr(args, "facts", False):
+        from engine.facts_doc import facts_text
+
+        sys.stdout.write(facts_text())
+        return 0
     _, infos = engine_class(args.rules)
     table = Table(title=f"{len(infos)} rules, highest rank fires first")
     for col in ("rank", "rule", "file", "what it knows"):

@@ -126,7 +126,7 @@ class SgbmEvaluator:
         return self.db.ids()
 
     def matcher(self, params: Params, search: int):
-        block, p1, p2, uniq, sw, sr, d12, cap = (int(round(v)) for v in params.channels[0])
+        block, p1, p2, uniq, sw, sr, d12, cap = (round(v) for v in params.channels[0])
         size = 2 * block + 1
         return cv2.StereoSGBM_create(
             minDisparity=0, numDisparities=16 * math.ceil(search / 16), blockSize=size,

@@ -58,7 +58,7 @@ class MatcherStereoEvaluator(StereoEvaluator):
         except StereoInputError as exc:
             raise UsageError(str(exc)) from None
         window = values.pop("window")
-        values["vertical"] = int(round(values["vertical"]))
+        values["vertical"] = round(values["vertical"])
         opts.update(values, search=max(1.0, window * search))
         return opts
 

@@ -80,7 +80,7 @@ def test_benign_diagnostics_leave_the_episode_to_table_5_2(engine_cls):
 
 def test_no_advice_for_a_candidate_that_is_not_well_tested(engine_cls):
     d = benign() | {"time": 0.02}
-    eng, c = episode(engine_cls, d, well_tested=False)
+    _, c = episode(engine_cls, d, well_tested=False)
     assert c is None or not c["origin"].startswith("domain_")
 
 
@@ -189,14 +189,22 @@ def test_a_rule_file_in_a_folder_is_loaded_and_fires(tmp_path):
     assert made, "the user's rule never made a candidate"
     # `teacher why` reads the store's firings: the rule's note is there, on its candidate.
     firings = store.firings(outcome.run, cid=made[0]["parent"], rule_prefix="my_sharp")
-    assert firings and "my rule: sharpen" in firings[0].note
+    assert firings and "my rule: set" in firings[0].note
     assert store.candidate(outcome.run, made[0]["cid"]).origin == "my_sharp_finest_channel"
     store.close()
 
 
 def test_teacher_rules_lists_a_rule_folder():
     out = subprocess.run([sys.executable, "-m", "engine.cli", "rules", "--rules",
-                          str(EXAMPLE_RULES)], capture_output=True, text=True, cwd=REPO,
+                          str(EXAMPLE_RULES)], capture_output=True, text=True, check=False, cwd=REPO,
                          env={"COLUMNS": "200", "PATH": ""}, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "my_sharp_finest_channel" in out.stdout and "domain_drop_idle_finest" in out.stdout
+
+
+def test_the_guide_lists_the_facts_as_the_classes_define_them():
+    from engine.facts_doc import block, embedded
+
+    text = (REPO / "docs" / "rules.md").read_text()
+    assert embedded(text) == block(), (
+        "docs/rules.md's facts are stale: run python -m engine.facts_doc --write docs/rules.md")

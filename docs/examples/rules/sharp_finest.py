@@ -1,4 +1,4 @@
-"""My knowledge: a finest channel blurred more than 1 px throws the fine detail away.
+"""My knowledge: on my cameras the finest channel works best at sigma = 1 px.
 
 The worked example of docs/rules.md.  Put this file in a folder of your own
 and run ``teacher tune --rules FOLDER``: the engine composes it with the
@@ -20,12 +20,13 @@ class SharpFinestChannel:
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref),
         Candidate(cid=MATCH.ref, well_tested=True, params=MATCH.params),
-        TEST(lambda params: params.n_channels > 0 and params.channels[-1][0] > FINEST_SIGMA),
+        TEST(lambda params: params.n_channels > 0
+             and abs(params.channels[-1][0] - FINEST_SIGMA) >= 0.1),
         salience=rank("my_sharp_finest_channel", 71),
     )
     def my_sharp_finest_channel(self, ep, eid, ref, params):
-        """My rule: a finest channel blurred more than 1 px loses fine detail; propose C_ref
-        with its finest channel at sigma = 1 px."""
+        """My rule: the finest channel works best at sigma = 1 px on my cameras; propose C_ref
+        with its finest channel there."""
         finest = (FINEST_SIGMA,) + tuple(params.channels[-1][1:])
         point = Params(params.channels[:-1] + (finest,), params.shared)
         if point in self.known_points():
@@ -33,6 +34,6 @@ class SharpFinestChannel:
         self.retract(ep)  # this episode's outcome is decided: no loop
         self.assert_fact(Proposal(
             eid=eid, params=point, parent=ref, rule="my_sharp_finest_channel",
-            because=f"C{ref}'s finest channel is blurred {params.channels[-1][0]:g} px"))
-        self.note(f"my rule: sharpen C{ref}'s finest channel to sigma {FINEST_SIGMA:g} px",
+            because=f"C{ref}'s finest channel has sigma {params.channels[-1][0]:g} px"))
+        self.note(f"my rule: set C{ref}'s finest channel to sigma {FINEST_SIGMA:g} px",
                   cids=[ref], episode=eid)
