@@ -216,7 +216,12 @@ class ProcessBackend:
         return self.pool
 
     def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
-        return self._ensure().submit(subtest, self.ref, params, image, timeout)
+        try:
+            return self._ensure().submit(subtest, self.ref, params, image, timeout)
+        except cf.BrokenExecutor:
+            # A worker died before any future told us; the tests in flight report it.
+            self.reset()
+            return self._ensure().submit(subtest, self.ref, params, image, timeout)
 
     def stop(self, futures) -> bool:
         """Kill the pool (no other way to stop a running call); every test in it is lost."""
