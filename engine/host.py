@@ -26,7 +26,7 @@ import numpy as np
 from engine.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
-from knowledge_base.facts import Candidate, FactError, Pool
+from knowledge_base.facts import Candidate, FactError, Pending, Pool
 from knowledge_base.space import Params, ParameterSpace
 
 
@@ -108,6 +108,8 @@ class TeacherEngine(KnowledgeEngine):
         self.next_episode = 1
         self.tests_issued = 0
         self.rule_files: dict[str, str] = {}
+        self._by_class = {}
+        self._by_cid = {}
 
     # ------------------------------------------------------------ firing
 
@@ -218,27 +220,52 @@ class TeacherEngine(KnowledgeEngine):
             raise FactError(f"{type(fact).__name__} change made a duplicate: {values}")
         return new
 
+    # experta keeps facts in one dict; rules ask "all Pending", "the Deadline",
+    # "candidate 17" many times per test, so the engine keeps an index by class
+    # (and candidates by cid), updated on every declare and retract.
+
+    def reset(self, **kwargs):
+        self._by_class: dict[type, dict[int, object]] = {}
+        self._by_cid: dict[int, object] = {}
+        super().reset(**kwargs)
+
+    def declare(self, *facts):
+        out = super().declare(*facts)
+        index = self.__dict__.setdefault("_by_class", {})
+        for f in facts:
+            fid = f.get("__factid__")
+            if fid is not None and self.facts.get(fid) is f:
+                index.setdefault(type(f), {})[fid] = f
+                if type(f) is Candidate:
+                    self._by_cid[f["cid"]] = f
+        return out
+
+    def retract(self, idx_or_declared_fact):
+        f = idx_or_declared_fact
+        if isinstance(f, int):
+            f = self.facts.get(f)
+        out = super().retract(idx_or_declared_fact)
+        if f is not None:
+            self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
+            if type(f) is Candidate and self._by_cid.get(f["cid"]) is f:
+                del self._by_cid[f["cid"]]
+        return out
+
     def all_facts(self, cls) -> Iterator:
-        for f in list(self.facts.values()):
-            if type(f) is cls:
-                yield f
+        yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
 
     def one_fact(self, cls):
-        for f in self.facts.values():
-            if type(f) is cls:
-                return f
+        for f in self.__dict__.get("_by_class", {}).get(cls, {}).values():
+            return f
         return None
 
     def candidates(self, *, alive: bool | None = None) -> list:
-        out = [f for f in self.all_facts(Candidate) if alive is None or f["alive"] == alive]
+        out = [f for f in self._by_cid.values() if alive is None or f["alive"] == alive]
         out.sort(key=lambda f: f["cid"])
         return out
 
     def candidate(self, cid: int):
-        for f in self.facts.values():
-            if type(f) is Candidate and f["cid"] == cid:
-                return f
-        return None
+        return self.__dict__.get("_by_cid", {}).get(cid)
 
     # --------------------------------------------------------- candidates
 
@@ -292,6 +319,4 @@ class TeacherEngine(KnowledgeEngine):
         return self.images[k % len(self.images)]
 
     def pending_for(self, cid: int) -> int:
-        from knowledge_base.facts import Pending
-
         return sum(1 for f in self.all_facts(Pending) if f["cid"] == cid)

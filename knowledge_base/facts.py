@@ -115,8 +115,10 @@ class Stage(Checked):
     """A stage G_i(g_i, t_i, n_i) of multistage testing (thesis 4.2).
 
     ``index`` 0 is the presample; ``tests`` is the stage's share of the budget
-    (t_i), ``n`` the candidates it works with (n_i), ``spent`` the tests issued
-    in it so far, ``start_pool`` the candidates it began with.
+    (t_i), ``n`` the candidates it works with (n_i), ``opened`` the tests
+    issued when it began (the tests it has spent are Deadline.issued minus
+    ``opened``: one fact changes per test instead of two), ``start_pool`` the
+    candidates it began with.
     """
 
     index = Field(int, mandatory=True)
@@ -124,12 +126,12 @@ class Stage(Checked):
     guidance = Field(str, mandatory=True)
     tests = Field(int, mandatory=True)
     n = Field(int, mandatory=True)
-    spent = Field(int, default=0)
+    opened = Field(int, default=0)
     start_pool = Field(int, default=0)
     last = Field(bool, default=False)
     _types = {
         "index": int, "name": str, "guidance": str, "tests": int, "n": int,
-        "spent": int, "start_pool": int, "last": bool,
+        "opened": int, "start_pool": int, "last": bool,
     }
     _checks = {"tests": (_nonneg, ">= 0"), "n": (lambda v: v >= 1, ">= 1")}
 

@@ -14,18 +14,20 @@ from __future__ import annotations
 import math
 
 from knowledge_base.expert import AS, MATCH, Rule
-from knowledge_base.facts import Action, Candidate, Deadline, Pending, Result
+from knowledge_base.facts import Action, Deadline, Pending, Result
 from knowledge_base.ranks import rank
 
 
 class Evaluation:
     @Rule(
         AS.action << Action(kind="test", cid=MATCH.cid, image=MATCH.image, seq=MATCH.seq),
-        Candidate(cid=MATCH.cid, params=MATCH.params),
         salience=rank("run_test"),
     )
-    def run_test(self, action, cid, image, seq, params):
+    def run_test(self, action, cid, image, seq):
         """Hand the candidate and its next image to the evaluator; the test is now pending."""
+        # The candidate is looked up by cid, not joined in the pattern: a join would
+        # scan every candidate in working memory for every test.
+        params = self.candidate(cid)["params"]
         self.retract(action)
         self.assert_fact(Pending(cid=cid, image=image, seq=seq))
         self.tests.submit(cid=cid, params=params, image=image, seq=seq)
@@ -33,14 +35,14 @@ class Evaluation:
     @Rule(
         AS.result << Result(cid=MATCH.cid, image=MATCH.image, quality=MATCH.q, seq=MATCH.seq,
                             failure=MATCH.failure),
-        AS.cand << Candidate(cid=MATCH.cid),
         AS.pending << Pending(cid=MATCH.cid, seq=MATCH.seq),
         AS.deadline << Deadline(free=MATCH.free),
         salience=rank("fold_result"),
     )
-    def fold_result(self, result, cand, pending, deadline, cid, image, q, seq, failure, free):
+    def fold_result(self, result, pending, deadline, cid, image, q, seq, failure, free):
         """Fold a committed result into its candidate's running mean, variance and score
         (its quality on the average image, discounting which images it has seen)."""
+        cand = self.candidate(cid)
         n = cand["n"] + 1
         d = q - cand["mean"]
         mean = cand["mean"] + d / n

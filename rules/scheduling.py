@@ -52,10 +52,13 @@ def _out_of_budget(used, budget) -> bool:
 class Scheduling:
     # ------------------------------------------------------------ decide
 
+    # Patterns that change with every test (Deadline) come last, so that their
+    # changes reach only the last join of each rule, not a chain of NOT nodes.
+
     @Rule(
-        Deadline(used=MATCH.used, budget=MATCH.budget),
         NOT(Action()), NOT(Pending()), NOT(Selected()), NOT(Episode()), NOT(Proposal()),
         NOT(Result()),
+        Deadline(used=MATCH.used, budget=MATCH.budget),
         TEST(_out_of_budget),
         salience=rank("decide_terminate"),
     )
@@ -64,45 +67,50 @@ class Scheduling:
         self.assert_fact(Action(kind="terminate", reason=f"deadline reached ({used:g} of {budget:g})"))
 
     @Rule(
-        Stage(index=MATCH.index, spent=MATCH.spent, tests=MATCH.tests, last=False),
         NOT(Action()), NOT(Pending()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
-        TEST(lambda spent, tests: spent >= tests),
+        Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
+        Deadline(issued=MATCH.issued),
+        TEST(lambda issued, opened, tests: issued - opened >= tests),
         salience=rank("decide_advance"),
     )
-    def decide_advance(self, index, spent, tests):
+    def decide_advance(self, index, issued, opened, tests):
         """When a stage has spent its share of the budget and its tests are back, close it."""
+        spent = issued - opened
         self.assert_fact(Action(kind="advance", reason=f"stage {index} spent {spent} of {tests} tests"))
 
     @Rule(
-        Stage(n=MATCH.n, start_pool=MATCH.start, spent=MATCH.spent, tests=MATCH.tests),
-        Pool(size=MATCH.size, barren=MATCH.barren),
-        Deadline(used=MATCH.used, budget=MATCH.budget),
         NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        Stage(n=MATCH.n, start_pool=MATCH.start, opened=MATCH.opened, tests=MATCH.tests),
+        Pool(size=MATCH.size, barren=MATCH.barren),
+        Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
         TEST(lambda used, budget: used < budget),
-        TEST(lambda size, n, start, spent, tests, barren:
-             barren < BARREN_LIMIT and size < wanted_pool(n, start, spent, tests)),
+        TEST(lambda size, n, start, issued, opened, tests, barren:
+             barren < BARREN_LIMIT and size < wanted_pool(n, start, issued - opened, tests)),
         salience=rank("decide_generate"),
     )
-    def decide_generate(self, n, size, start, spent, tests):
+    def decide_generate(self, n, size, start, issued, opened, tests):
         """While the stage wants more candidates than the pool holds, generate one."""
-        want = wanted_pool(n, start, spent, tests)
+        want = wanted_pool(n, start, issued - opened, tests)
         self.assert_fact(Action(kind="generate",
                                 reason=f"stage wants {want} of its n={n}, pool holds {size}"))
 
     @Rule(
-        AS.stage << Stage(index=MATCH.index, guidance=MATCH.guidance, spent=MATCH.spent,
-                          tests=MATCH.tests),
-        AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free),
         NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        AS.stage << Stage(index=MATCH.index, guidance=MATCH.guidance, opened=MATCH.opened,
+                          tests=MATCH.tests),
+        AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free,
+                                issued=MATCH.issued),
         TEST(lambda free: free > 0),
-        TEST(lambda spent, tests, used, budget: spent < tests and used < budget),
+        TEST(lambda issued, opened, tests, used, budget:
+             issued - opened < tests and used < budget),
         salience=rank("decide_test"),
     )
-    def decide_test(self, stage, deadline, index, guidance, spent, tests):
+    def decide_test(self, stage, deadline, index, guidance, issued, opened, tests):
         """Test the candidate the stage's guidance strategy picks (thesis 4.2)."""
+        spent = issued - opened
         pool = self.candidates(alive=True)
         if not pool:
-            self.change(stage, spent=tests)
+            self.change(stage, tests=spent)
             self.note(f"stage {index} has no candidates left; closing it")
             return
         pending = {}
@@ -120,7 +128,6 @@ class Scheduling:
         self.current.cids.add(chosen["cid"])
         self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image, seq=seq,
                                 reason=f"{guidance} in stage {index}"))
-        self.change(stage, spent=spent + 1)
         used = deadline["used"] + 1 if deadline["unit"] == "tests" else deadline["used"]
         self.change(deadline, used=used, issued=deadline["issued"] + 1,
                     free=deadline["free"] - 1)
@@ -160,7 +167,7 @@ class Scheduling:
         self.retract(stage)
         self.assert_fact(Stage(index=index + 1, name=nxt.name, guidance=nxt.guidance,
                                tests=nxt.tests, n=nxt.n, start_pool=len(keep),
-                               last=nxt.last))
+                               last=nxt.last, opened=self.tests_issued))
         if self.store is not None:
             self.store.add_stage(self.run_id, index + 1, nxt.name, nxt.guidance, nxt.tests,
                                  nxt.n, self.tests_issued)
