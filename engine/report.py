@@ -32,6 +32,25 @@ def _stats(values: list[float]) -> tuple[int, float, float]:
     return n, mean, var
 
 
+def _add_scores(results, rows) -> None:
+    """Each row's score: quality on the average image, from the additive model."""
+    from engine.blocked import fit_additive
+
+    cids = sorted({r.cid for r in results})
+    images = sorted({r.image for r in results})
+    ci = {c: i for i, c in enumerate(cids)}
+    ii = {m: i for i, m in enumerate(images)}
+    mu = np.array([])
+    if results:
+        mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
+                             np.array([ii[r.image] for r in results]),
+                             np.array([r.quality for r in results]),
+                             n_cand=len(cids), n_image=len(images))
+    for row in rows:
+        k = ci.get(row["cid"])
+        row["score"] = float(mu[k]) if k is not None and np.isfinite(mu[k]) else row["mean"]
+
+
 def run_report(store: Store, run: int, *, top: int = 10) -> dict:
     rec = store.run(run)
     cfg = rec.config
@@ -57,10 +76,11 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
             "failures": failures.get(cid, 0),
             "components": {k: float(np.mean(v)) for k, v in comps[cid].items()},
         })
+    _add_scores(store.results(run), rows)
     tested = [r for r in rows if r["n"] > 0]
-    tested.sort(key=lambda r: (-r["mean"], r["cid"]))
+    tested.sort(key=lambda r: (-r["score"], r["cid"]))
     seeds = [r for r in tested if r["origin"].startswith(("seed", "from:"))]
-    best_seed = max(seeds, key=lambda r: (r["mean"], r["n"])) if seeds else None
+    best_seed = max(seeds, key=lambda r: (r["score"], r["n"])) if seeds else None
     selected = next((r for r in rows if r["cid"] == rec.selected), None)
     summary = rec.summary or {}
     generated = Counter(r["origin"] for r in rows if not r["origin"].startswith(("seed", "from:")))
@@ -69,22 +89,24 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         spent[r.stage] += 1
     stages = [{"index": s[0], "name": s[1], "guidance": s[2], "tests": s[3], "n": s[4],
                "spent": spent.get(s[0], 0)} for s in store.stages(run)]
-    estimate = selected["mean"] if selected else math.nan
+    # The estimate is the selected candidate's score: its quality on the average
+    # image of the database (engine/blocked.py), what a full evaluation measures.
+    estimate = selected["score"] if selected else math.nan
     shrunk = math.nan
     if selected and len(tested) >= 3:
-        means = np.array([r["mean"] for r in tested])
+        means = np.array([r["score"] for r in tested])
         vars_ = np.array([np.var(per[r["cid"]], ddof=1) if r["n"] >= 2 else np.nan
                           for r in tested])
         mu0, s0 = float(np.mean(means)), float(np.var(means, ddof=1))
         mv = float(np.nanmean(vars_)) if np.isfinite(vars_).any() else 0.0
         # Eq 4.10: the posterior mean of the winner's population mean given its sample mean.
         noise = mv / max(selected["n"], 1)
-        shrunk = (s0 * selected["mean"] + noise * mu0) / (s0 + noise) if s0 + noise > 0 else estimate
+        shrunk = (s0 * estimate + noise * mu0) / (s0 + noise) if s0 + noise > 0 else estimate
     final_pool = _final_pool(store, run, tested)
     p_best = {}
     if final_pool:
         n_ = np.array([r["n"] for r in final_pool], dtype=float)
-        m_ = np.array([r["mean"] for r in final_pool])
+        m_ = np.array([r["score"] for r in final_pool])
         v_ = np.array([np.var(per[r["cid"]], ddof=1) if r["n"] >= 2 else np.nan
                        for r in final_pool])
         p = probability_best(n_, m_, v_)
@@ -103,10 +125,11 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
     versus_seed = []
     for r in versus:
         row = {"cid": r["cid"], "text": r["text"], "origin": r["origin"], "n": r["n"],
-               "mean": r["mean"], "seed": bool(best_seed) and r["cid"] == best_seed["cid"],
+               "mean": r["mean"], "score": r["score"],
+               "seed": bool(best_seed) and r["cid"] == best_seed["cid"],
                "selected": r["cid"] == rec.selected,
-               "vs_seed": (r["mean"] / best_seed["mean"] - 1)
-               if best_seed and best_seed["mean"] else math.nan}
+               "vs_seed": (r["score"] / best_seed["score"] - 1)
+               if best_seed and best_seed["score"] else math.nan}
         for k in COMPONENTS:
             row[k] = r["components"].get(k, r["mean"] if k == "q" else math.nan)
         versus_seed.append(row)
@@ -123,6 +146,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "selected_cid": rec.selected,
         "selected_reason": summary.get("selected_reason"),
         "estimate": estimate,
+        "sample_mean": selected["mean"] if selected else math.nan,
         "estimate_ci95": selected["ci95"] if selected else math.nan,
         "estimate_tests": selected["n"] if selected else 0,
         "shrunk_estimate": shrunk,
@@ -166,10 +190,10 @@ def print_report(console: Console, rep: dict) -> None:
                   f"{rep['seed']}): {rep['tests']} tests, {rep['candidates']} candidates")
     if sel:
         console.print(
-            f"[bold green]Selected C{rep['selected_cid']}[/] {sel}: mean "
+            f"[bold green]Selected C{rep['selected_cid']}[/] {sel}: score "
             f"{_fmt(rep['estimate'])} ± {_fmt(rep['estimate_ci95'], '.2g')} (95%, "
-            f"{rep['estimate_tests']} tests); shrunk estimate (Eq 4.10) "
-            f"{_fmt(rep['shrunk_estimate'])}"
+            f"{rep['estimate_tests']} tests; sample mean {_fmt(rep['sample_mean'])}); "
+            f"shrunk estimate (Eq 4.10) {_fmt(rep['shrunk_estimate'])}"
         )
         if rep.get("selected_reason"):
             console.print(f"  why: {rep['selected_reason']}")
@@ -181,26 +205,29 @@ def print_report(console: Console, rep: dict) -> None:
         console.print("[bold red]No candidate selected[/]")
     bs = rep["best_seed"]
     if bs:
-        ratio = rep["estimate"] / bs["mean"] if bs["mean"] else math.nan
-        console.print(f"Best seed: C{bs['cid']} {bs['text']} ({bs['origin']}) mean "
-                      f"{_fmt(bs['mean'])} over {bs['n']} tests; selected/seed = {_fmt(ratio, '.3f')}")
+        ratio = rep["estimate"] / bs["score"] if bs["score"] else math.nan
+        console.print(f"Best seed: C{bs['cid']} {bs['text']} ({bs['origin']}) score "
+                      f"{_fmt(bs['score'])} over {bs['n']} tests; selected/seed = {_fmt(ratio, '.3f')}")
+    console.print("  (score: quality on the average test image, from a candidate + image "
+                  "model of all results; sample means depend on which images a candidate saw)")
     table = Table(title="Top of the pool", show_lines=False)
-    for col in ("cid", "candidate", "origin", "tests", "mean", "±95%", "well-tested",
+    for col in ("cid", "candidate", "origin", "tests", "score", "mean", "±95%", "well-tested",
                 "density", "error", "time"):
         table.add_column(col, justify="right" if col not in ("candidate", "origin") else "left")
     for r in rep["top"]:
         c = r["components"]
-        table.add_row(f"C{r['cid']}", r["text"], r["origin"], str(r["n"]), _fmt(r["mean"]),
+        table.add_row(f"C{r['cid']}", r["text"], r["origin"], str(r["n"]), _fmt(r["score"]),
+                      _fmt(r["mean"]),
                       _fmt(r["ci95"], ".2g"), "yes" if r["well_tested"] else "",
                       _fmt(c.get("density")), _fmt(c.get("error")), _fmt(c.get("time")))
     console.print(table)
     if rep.get("versus_seed"):
         vs = Table(title="Best candidates against the best seed")
-        for col in ("cid", "candidate", "tests", "mean", "vs seed", *COMPONENTS):
+        for col in ("cid", "candidate", "tests", "score", "vs seed", *COMPONENTS):
             vs.add_column(col, justify="left" if col == "candidate" else "right")
         for r in rep["versus_seed"]:
             mark = " (seed)" if r["seed"] else (" (selected)" if r["selected"] else "")
-            vs.add_row(f"C{r['cid']}", r["text"] + mark, str(r["n"]), _fmt(r["mean"]),
+            vs.add_row(f"C{r['cid']}", r["text"] + mark, str(r["n"]), _fmt(r["score"]),
                        _pct(r["vs_seed"]), *(_fmt(r[k]) for k in COMPONENTS),
                        style="bold" if r["selected"] else None)
         console.print(vs)
