@@ -6,15 +6,21 @@ algorithm); the result comes back as a Result fact only after the store has
 committed it, and is folded at once into the candidate's running statistics
 (Welford's mean and variance) and its diagnostics, then retracted, so working
 memory holds summaries, never raw results.  A failed subtest counts as
-quality 0, and the candidate's failure count goes up.
+quality 0, and the candidate's failure count goes up; a candidate that fails
+on most of its images leaves the pool.
 """
 
 from __future__ import annotations
 
 import math
 
-from knowledge_base.expert import AS, MATCH, Rule
-from knowledge_base.facts import Action, Deadline, Pending, Result
+from knowledge_base.expert import AS, MATCH, TEST, Rule
+from knowledge_base.facts import Action, Candidate, Deadline, Pending, Result
+
+# A candidate whose tests failed on more than this share of at least
+# FAILING_MIN_TESTS images is dropped: its statistics say nothing about its quality.
+FAILING_SHARE = 0.5
+FAILING_MIN_TESTS = 4
 from knowledge_base.ranks import rank
 
 
@@ -62,3 +68,12 @@ class Evaluation:
         self.change(cand, n=n, mean=mean, m2=m2, var=var, score=self.scores.score(cid, mean),
                     failures=cand["failures"] + (1 if failure else 0),
                     diagnostics=values or None)
+
+    @Rule(
+        AS.cand << Candidate(alive=True, n=MATCH.n, failures=MATCH.failures),
+        TEST(lambda n, failures: n >= FAILING_MIN_TESTS and failures > FAILING_SHARE * n),
+        salience=rank("drop_failing_candidate"),
+    )
+    def drop_failing_candidate(self, cand, n, failures):
+        """A candidate that fails on most images is dropped from the pool, saying so."""
+        self.retire(cand, f"its tests failed on {failures} of {n} images")

@@ -153,3 +153,92 @@ def test_store_refuses_a_file_that_is_not_a_store(tmp_path):
 
     with pytest.raises(StoreError, match="not a TEACHER store"):
         Store.open(p)
+
+
+def test_candidate_failing_on_most_images_is_dropped(space, store):
+    from engine.analytic import AnalyticEvaluator
+
+    class FailsForOneChannel(AnalyticEvaluator):
+        def evaluate(self, params, image):
+            from knowledge_base.evaluator import Measurement
+
+            if params.n_channels == 1:
+                return Measurement.failed("one-channel candidates crash this algorithm")
+            return super().evaluate(params, image)
+
+    t = Tuner(TuneConfig(budget=100, seed=0), FailsForOneChannel(space), store)
+    out = t.run()
+    drops = [f for f in store.firings(out.run) if f.rule == "drop_failing_candidate"]
+    assert drops and all("failed on" in f.note for f in drops)
+    dropped = {c for f in drops for c in f.cids}
+    for cid in dropped:
+        assert t.engine.candidate(cid)["params"].n_channels == 1
+        assert not t.engine.candidate(cid)["alive"]
+    assert store.candidate(out.run, out.selected).channels > 1
+
+
+def test_a_rule_that_raises_stops_the_run_cleanly(analytic, store, tmp_path):
+    from engine.host import RuleFailure
+
+    rules = tmp_path / "rules"
+    rules.mkdir()
+    (rules / "broken.py").write_text(
+        "from knowledge_base.expert import AS, MATCH, TEST, Rule\n"
+        "from knowledge_base.facts import Candidate\n\n"
+        "class Broken:\n"
+        "    @Rule(Candidate(n=MATCH.n), TEST(lambda n: n == 3), salience=71)\n"
+        "    def divide_by_tests(self, n):\n"
+        "        '''Breaks on purpose.'''\n"
+        "        return 1 / 0\n")
+    t = Tuner(TuneConfig(budget=80, seed=0, rules_dirs=[str(rules)]), analytic, store)
+    with pytest.raises(RuleFailure) as info:
+        t.run()
+    msg = str(info.value)
+    assert "divide_by_tests" in msg and "broken.py" in msg and "ZeroDivisionError" in msg
+    assert "Candidate(" in msg
+    assert not t.engine.running
+    run = store.latest_run()
+    assert run.status == "failed"
+    assert store.count_results(run.run) > 0  # what was measured is kept
+
+
+def test_every_rule_test_uses_only_variables_bound_before_it():
+    """Lint (EXPERTA.md defect 3): a TEST before the pattern that binds its variables
+    never fires."""
+    import inspect as insp
+
+    from engine.build import load_rules
+    from knowledge_base.expert import AND, NOT, TEST, Fact
+
+    def bound_by(ce, acc):
+        if isinstance(ce, Fact):
+            for v in ce.values():
+                name = getattr(v, "__bind__", None)
+                if name:
+                    acc.add(name)
+            if ce.__bind__:
+                acc.add(ce.__bind__)
+        elif isinstance(ce, AND):
+            for sub in ce:
+                bound_by(sub, acc)
+
+    mixins, _ = load_rules()
+    checked = 0
+    for cls in mixins:
+        for name, rule in vars(cls).items():
+            if not hasattr(rule, "_wrapped") or not isinstance(rule, tuple):
+                continue
+            bound: set[str] = set()
+            for ce in rule:
+                if isinstance(ce, TEST):
+                    params = set(insp.signature(ce[0]).parameters)
+                    missing = params - bound
+                    assert not missing, f"{cls.__name__}.{name}: TEST uses unbound {missing}"
+                    checked += 1
+                elif isinstance(ce, NOT):
+                    continue
+                else:
+                    bound_by(ce, bound)
+            fn_params = set(insp.signature(rule._wrapped).parameters) - {"self"}
+            assert fn_params <= bound, f"{cls.__name__}.{name}: action wants {fn_params - bound}"
+    assert checked > 10
