@@ -58,13 +58,18 @@ class Scheduling:
     @Rule(
         NOT(Action()), NOT(Pending()), NOT(Selected()), NOT(Episode()), NOT(Proposal()),
         NOT(Result()),
-        Deadline(used=MATCH.used, budget=MATCH.budget),
-        TEST(_out_of_budget),
+        Stage(opened=MATCH.opened, tests=MATCH.tests, last=MATCH.last),
+        Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
+        TEST(lambda used, budget, last, issued, opened, tests:
+             _out_of_budget(used, budget) or (last and issued - opened >= tests)),
         salience=rank("decide_terminate"),
     )
-    def decide_terminate(self, used, budget):
-        """At the deadline, with no test in flight, decide to terminate and select."""
-        self.assert_fact(Action(kind="terminate", reason=f"deadline reached ({used:g} of {budget:g})"))
+    def decide_terminate(self, used, budget, last, issued, opened, tests):
+        """At the deadline (or when the last stage can spend no more), with no test in
+        flight, decide to terminate and select."""
+        why = (f"deadline reached ({used:g} of {budget:g})" if _out_of_budget(used, budget)
+               else f"the last stage closed after {issued - opened} tests")
+        self.assert_fact(Action(kind="terminate", reason=why))
 
     @Rule(
         NOT(Action()), NOT(Pending()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
@@ -108,14 +113,30 @@ class Scheduling:
     def decide_test(self, stage, deadline, index, guidance, issued, opened, tests):
         """Test the candidate the stage's guidance strategy picks (thesis 4.2)."""
         spent = issued - opened
-        pool = self.candidates(alive=True)
-        if not pool:
+        alive = self.candidates(alive=True)
+        if not alive:
             self.change(stage, tests=spent)
             self.note(f"stage {index} has no candidates left; closing it")
             return
         pending = {}
         for p in self.all_facts(Pending):
             pending[p["cid"]] = pending.get(p["cid"], 0) + 1
+        # A candidate that has seen every image of the database is known exactly
+        # (the objective is the mean over the database): another test would only
+        # repeat one.  Spend the budget on new candidates instead.
+        images = len(self.images)
+        pool = [c for c in alive if c["n"] + pending.get(c["cid"], 0) < images]
+        if not pool:
+            barren = self.one_fact(Pool)["barren"]
+            if barren < BARREN_LIMIT:
+                self.change(stage, n=max(stage["n"], len(alive) + 1), start_pool=len(alive))
+                self.note(f"every candidate of stage {index} has seen all {images} images; "
+                          "the stage asks for one more candidate")
+            else:
+                self.change(stage, tests=spent)
+                self.note(f"every candidate of stage {index} has seen all {images} images "
+                          "and generation is barren; closing the stage")
+            return
         # Pending tests count as taken, so parallel decisions spread out.
         n = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
         mean, var = self.pool_statistics(pool)

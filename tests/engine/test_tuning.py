@@ -242,3 +242,17 @@ def test_every_rule_test_uses_only_variables_bound_before_it():
             fn_params = set(insp.signature(rule._wrapped).parameters) - {"self"}
             assert fn_params <= bound, f"{cls.__name__}.{name}: action wants {fn_params - bound}"
     assert checked > 10
+
+
+def test_no_candidate_repeats_an_image_it_has_seen(space, store):
+    from collections import Counter
+
+    from engine.analytic import AnalyticEvaluator
+
+    ev = AnalyticEvaluator(space, n_images=6)
+    out = Tuner(TuneConfig(budget=160, seed=1), ev, store).run()
+    pairs = Counter((r.cid, r.image) for r in store.results(out.run))
+    assert max(pairs.values()) == 1
+    assert len(store.results(out.run)) <= 160
+    notes = " ".join(f.note for f in store.firings(out.run, rule_prefix="decide_test"))
+    assert "has seen all 6 images" in notes
