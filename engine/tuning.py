@@ -183,7 +183,9 @@ class Tuner:
             left = self.config.budget - issued
         else:
             per = float(np.mean(self.test_seconds)) if self.test_seconds else 1.0
-            left = max(1, int((self.config.deadline_seconds - self.elapsed()) / max(per, 1e-6)))
+            width = int(getattr(self.runner, "width", 1))  # tests run side by side
+            left = max(1, int(width * (self.config.deadline_seconds - self.elapsed())
+                              / max(per, 1e-6)))
         specs: list = []
         if tested and left >= 2:
             mu0, s0, mv = planning.presample_estimates(
