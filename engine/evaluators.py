@@ -69,7 +69,27 @@ def _quiet_threads() -> None:
     cv2.setNumThreads(1)
 
 
-class StereoEvaluator:
+class TiledEvaluator:
+    """What every evaluator on the tiled stereo database shares: its tiles.
+
+    ``database`` is a DatabaseSpec (opened lazily, once per process) or an
+    open Database.
+    """
+
+    database: DatabaseSpec | Database
+
+    @property
+    def db(self) -> Database:
+        if isinstance(self.database, Database):
+            return self.database
+        return self.database.open()
+
+    def images(self) -> Sequence[str]:
+        """Tile ids (``scene@x,y``) in database order."""
+        return self.db.ids()
+
+
+class StereoEvaluator(TiledEvaluator):
     """The edgel matcher on a tiled stereo database, scored by Eq 5.1-5.3.
 
     Parameters
@@ -112,16 +132,6 @@ class StereoEvaluator:
         self.space: ParameterSpace = stereo_space()
 
     # ----------------------------------------------------------- protocol
-
-    @property
-    def db(self) -> Database:
-        if isinstance(self.database, Database):
-            return self.database
-        return self.database.open()
-
-    def images(self) -> Sequence[str]:
-        """Tile ids (``scene@x,y``) in database order."""
-        return self.db.ids()
 
     def evaluate(self, params: Params, image: str) -> Measurement:
         """Match ``image`` with ``params`` and score it; a matcher failure is a failed Measurement."""

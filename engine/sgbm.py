@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from engine.evaluators import DatabaseSpec
+from engine.evaluators import DatabaseSpec, TiledEvaluator
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import Parameter, ParameterSpace, Params
@@ -98,7 +97,7 @@ def _gray8(img: np.ndarray) -> np.ndarray:
     return np.clip(a, 0, 255).astype(np.uint8)
 
 
-class SgbmEvaluator:
+class SgbmEvaluator(TiledEvaluator):
     """StereoSGBM on a tiled stereo database, scored by Eq 5.1-5.3.
 
     Measurement.components: density, error (px), accuracy, time, penalty, q.
@@ -115,15 +114,6 @@ class SgbmEvaluator:
         self.database = database
         self.objective = objective if objective is not None else Objective()
         self.space = sgbm_space()
-
-    @property
-    def db(self) -> Database:
-        if isinstance(self.database, Database):
-            return self.database
-        return self.database.open()
-
-    def images(self) -> Sequence[str]:
-        return self.db.ids()
 
     def matcher(self, params: Params, search: int):
         block, p1, p2, uniq, sw, sr, d12, cap = (round(v) for v in params.channels[0])
