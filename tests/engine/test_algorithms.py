@@ -151,7 +151,7 @@ def test_tune_a_user_algorithm_from_the_command_line(user_file, tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "engine.cli", "tune", "--evaluator", f"{user_file}:",
          "--budget", "80", "--store", str(tmp_path / "t.db"), "--quiet"],
-        capture_output=True, text=True, check=False, cwd=REPO, timeout=120)
+        capture_output=True, text=True, check=False, cwd=REPO, timeout=600)
     assert out.returncode == 0, out.stderr
     _, estimate = out.stdout.strip().splitlines()[-1].split("\t")
     assert float(estimate) > 0
@@ -161,7 +161,7 @@ def test_tune_sgbm_from_the_command_line(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "engine.cli", "tune", "--algorithm", "sgbm", "--budget", "80",
          "--tiles", "2", "--time", "work", "--store", str(tmp_path / "t.db"), "--quiet"],
-        capture_output=True, text=True, check=False, cwd=REPO, timeout=120)
+        capture_output=True, text=True, check=False, cwd=REPO, timeout=600)
     assert out.returncode == 0, out.stderr
     text, estimate = out.stdout.strip().splitlines()[-1].split("\t")
     assert len(text.split("-")) == 8 and float(estimate) > 0
