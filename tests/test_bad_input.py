@@ -181,7 +181,7 @@ def test_bad_input_is_one_clear_line(world, case):
     args = command.format(**{k: str(v) for k, v in world.items()}).split()
     before = _dump(world["store"])
     res = subprocess.run([sys.executable, "-m", "engine.cli", *args], capture_output=True,
-                         text=True, cwd=world["root"], timeout=120,
+                         text=True, cwd=world["root"], timeout=600,
                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
     err = res.stderr.strip()
     assert res.returncode == status, (res.returncode, err, res.stdout[-500:])

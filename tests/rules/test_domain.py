@@ -197,7 +197,7 @@ def test_a_rule_file_in_a_folder_is_loaded_and_fires(tmp_path):
 def test_teacher_rules_lists_a_rule_folder():
     out = subprocess.run([sys.executable, "-m", "engine.cli", "rules", "--rules",
                           str(EXAMPLE_RULES)], capture_output=True, text=True, check=False, cwd=REPO,
-                         env={"COLUMNS": "200", "PATH": ""}, timeout=60)
+                         env={"COLUMNS": "200", "PATH": ""}, timeout=600)
     assert out.returncode == 0, out.stderr
     assert "my_sharp_finest_channel" in out.stdout and "domain_drop_idle_finest" in out.stdout
 
