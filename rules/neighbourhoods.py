@@ -2,9 +2,11 @@
 
 Knowledge held here: generation follows the transforms between nearby
 candidates (thesis 5.5), so when a candidate becomes well-tested it is linked
-to every other well-tested candidate of the same channel count within the
-run's radius (normalised distance, knowledge_base.space).  Only these pairs
-are kept, never the full candidates-squared relation.
+to the nearest well-tested candidates of the same channel count within the
+run's radius (normalised distance, knowledge_base.space), at most
+MAX_NEIGHBOURS of them.  Only these pairs are kept, never the full
+candidates-squared relation: working memory grows with the candidates, not
+with their square.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from __future__ import annotations
 from knowledge_base.expert import AS, MATCH, Rule
 from knowledge_base.facts import Neighbor, NewlyWellTested, Policy
 from knowledge_base.ranks import rank
+
+MAX_NEIGHBOURS = 8
 
 
 class Neighbourhoods:
@@ -21,21 +25,24 @@ class Neighbourhoods:
         salience=rank("link_neighbourhood"),
     )
     def link_neighbourhood(self, news, cid, radius):
-        """Link a newly well-tested candidate to its well-tested neighbours."""
+        """Link a newly well-tested candidate to its nearest well-tested neighbours."""
         self.retract(news)
         me = self.candidate(cid)
-        linked = {(f["a"], f["b"]) for f in self.all_facts(Neighbor)}
-        found = []
+        linked = {(f["a"], f["b"]) for f in self.all_facts(Neighbor) if cid in (f["a"], f["b"])}
+        near = []
         for other in self.candidates():
             o = other["cid"]
             if o == cid or not other["well_tested"]:
                 continue
             d = self.space.distance(me["params"], other["params"])
             if d <= radius:
-                for a, b in ((cid, o), (o, cid)):
-                    if (a, b) not in linked:
-                        self.assert_fact(Neighbor(a=a, b=b, distance=float(d)))
-                found.append(o)
+                near.append((d, o))
+        near.sort()
+        found = [o for _, o in near[:MAX_NEIGHBOURS]]
+        for d, o in near[:MAX_NEIGHBOURS]:
+            for a, b in ((cid, o), (o, cid)):
+                if (a, b) not in linked:
+                    self.assert_fact(Neighbor(a=a, b=b, distance=float(d)))
         if found:
             self.note(f"C{cid} neighbours: " + ", ".join(f"C{o}" for o in found),
                       cids=[cid, *found])
