@@ -415,7 +415,8 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
     try:
         text = CONTENDERS[name](problem, ledger, seed)
     except ImportError as exc:
-        raise SystemExit(f"{name}: {exc}; install the bench extra: pip install -e '.[bench]'")
+        raise SystemExit(
+            f"{name}: {exc}; install the bench extra: pip install -e '.[bench]'") from None
     wall = time.perf_counter() - t0
     if ledger.refused:
         note = f"asked {ledger.refused} subtests past the budget"

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from knowledge_base.evaluator import Measurement
-from knowledge_base.space import Params, ParameterSpace
+from knowledge_base.space import ParameterSpace, Params
 
 
 def _unit(text: str) -> float:

@@ -27,8 +27,7 @@ from engine.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Candidate, FactError, Pending, Pool
-from knowledge_base.space import Params, ParameterSpace
-
+from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/test_crash_resume.py); unset in normal use.

@@ -352,7 +352,8 @@ def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
 
     def best_for_r(r_: float) -> tuple[float, int, int]:
         top1 = max(2, int(r_ * T))
-        top2_of = lambda n1: max(1, min(n1 - 1, int((1 - r_) * T)))
+        def top2_of(n1: int) -> int:
+            return max(1, min(n1 - 1, int((1 - r_) * T)))
 
         def v(n1: int, n2: int) -> float:
             return value(T, r_, n1, n2, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)

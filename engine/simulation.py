@@ -214,7 +214,8 @@ def round_robin_allocation(n: np.ndarray, tests: int) -> np.ndarray:
     n = np.asarray(n, dtype=np.int64)
     lo = n.min(axis=-1)
     hi = n.min(axis=-1) + tests + 1
-    need = lambda level: np.maximum(level[..., None] - n, 0).sum(axis=-1)
+    def need(level):
+        return np.maximum(level[..., None] - n, 0).sum(axis=-1)
     while True:  # largest level L with need(L) <= tests, by bisection
         open_ = hi - lo > 1
         if not open_.any():

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
-from knowledge_base.space import Params, ParameterSpace
+from knowledge_base.space import ParameterSpace, Params
 
 
 @dataclass(frozen=True)

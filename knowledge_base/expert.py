@@ -29,18 +29,18 @@ from experta import (  # noqa: E402
     AS,
     EXISTS,
     FORALL,
-    L,
     MATCH,
     NOT,
     OR,
-    P,
     TEST,
-    W,
     DefFacts,
     Fact,
     Field,
     KnowledgeEngine,
+    L,
+    P,
     Rule,
+    W,
 )
 from experta.activation import Activation  # noqa: E402
 from experta.conditionalelement import ConditionalElement  # noqa: E402

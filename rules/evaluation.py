@@ -16,12 +16,12 @@ import math
 
 from knowledge_base.expert import AS, MATCH, TEST, Rule
 from knowledge_base.facts import Action, Candidate, Deadline, Pending, Result
+from knowledge_base.ranks import rank
 
 # A candidate whose tests failed on more than this share of at least
 # FAILING_MIN_TESTS images is dropped: its statistics say nothing about its quality.
 FAILING_SHARE = 0.5
 FAILING_MIN_TESTS = 4
-from knowledge_base.ranks import rank
 
 
 class Evaluation:

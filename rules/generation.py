@@ -32,7 +32,7 @@ import numpy as np
 from knowledge_base.expert import AS, EXISTS, MATCH, NOT, TEST, Rule
 from knowledge_base.facts import Candidate, Episode, Neighbor, Policy, Pool, Proposal, Survey
 from knowledge_base.ranks import rank
-from knowledge_base.space import Params, ParameterSpace, Transform
+from knowledge_base.space import ParameterSpace, Params, Transform
 
 # Rule 7: the first random channel transform has this magnitude (in scales),
 # grows by GROWTH after every rejection, and gives up after MAX_TRIES.

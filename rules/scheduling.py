@@ -18,7 +18,6 @@ import numpy as np
 from knowledge_base.expert import AS, MATCH, NOT, TEST, Rule
 from knowledge_base.facts import (
     Action,
-    Candidate,
     Deadline,
     Episode,
     Pending,

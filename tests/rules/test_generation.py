@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from engine.build import engine_class
-from knowledge_base.facts import Candidate, Episode, Neighbor, Policy, Pool, Proposal
+from knowledge_base.facts import Candidate, Episode, Neighbor, Policy, Pool
 
 CLS, _ = engine_class()
 
