@@ -303,6 +303,31 @@ def goodness(n, mean, var) -> int:
     return int(np.argmax(np.where(n > 0, mean, -np.inf)))
 
 
+def posterior_goodness(n, mean, var) -> int:
+    """The candidate whose population mean is highest in expectation (Eq 4.10).
+
+    Each sample mean is shrunk towards the pool's mean by how little it has
+    been tested: E[mu | xbar] = (s0 xbar + (s2 / n) mu0) / (s0 + s2 / n), with
+    mu0 and s0 the pool's mean and the spread of its population means (the
+    spread of sample means less the test noise), and s2 the pooled test
+    variance.  So a candidate lucky on one or two tests does not win against
+    one known well; with equal test counts it picks the highest sample mean.
+    """
+    n, mean, var = _as_pool(n, mean, var)
+    tested = n > 0
+    if not tested.any():
+        raise ValueError("goodness needs at least one tested candidate")
+    enough = tested & (n >= 2) & np.isfinite(var)
+    s2 = float(np.mean(var[enough])) if enough.any() else 0.0
+    m = mean[tested]
+    mu0 = float(m.mean())
+    noise = np.where(tested, s2 / np.maximum(n, 1), 0.0)
+    s0 = float(m.var()) - float(noise[tested].mean()) if m.size > 1 else 0.0
+    s0 = max(s0, 1e-12 * max(1.0, mu0 * mu0))
+    post = (s0 * mean + noise * mu0) / (s0 + noise)
+    return int(np.argmax(np.where(tested, post, -np.inf)))
+
+
 class MinimumRisk(_Batched):
     """One-step look-ahead minimum-risk guidance (Eq 4.15-4.19).
 

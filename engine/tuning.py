@@ -20,7 +20,7 @@ from engine import planning
 from engine.blocked import BlockedScores
 from engine.build import engine_class
 from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
-from engine.guidance import get_guidance, goodness
+from engine.guidance import get_guidance, posterior_goodness
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
 from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
@@ -238,7 +238,7 @@ class Tuner:
         eng.run_id = self.run_id
         eng.rng = self.rng
         eng.guidance_for = get_guidance
-        eng.goodness = goodness
+        eng.goodness = posterior_goodness
         eng.next_stage = self.next_stage
         eng.tests = self.runner
         eng.images = self.images

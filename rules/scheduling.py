@@ -214,9 +214,10 @@ class Scheduling:
         mean, var = self.pool_statistics(alive)
         k = int(self.goodness(n, mean, var))
         best = alive[k]
-        reason = (f"best by the goodness function among the {len(alive)} candidates of the "
-                  f"last stage: score {mean[k]:.5g} on the average image (sample mean "
-                  f"{best['mean']:.5g}) over {best['n']} tests")
+        reason = (f"highest expected quality (Eq 4.10, sample means shrunk by how little they "
+                  f"are tested) among the {len(alive)} candidates of the last stage: score "
+                  f"{mean[k]:.5g} on the average image (sample mean {best['mean']:.5g}) over "
+                  f"{best['n']} tests")
         self.assert_fact(Selected(cid=best["cid"], reason=reason))
         self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]])
         self.halt()

@@ -177,3 +177,15 @@ def test_screening_opens_a_new_candidate_when_the_tested_ones_look_poor():
     n = np.array([3, 3, 0, 0])
     mean = np.array([-1.5, -2.0, 0.0, 0.0])
     assert s.choose(n, mean, np.ones(4), rng=np.random.default_rng(0), remaining=50) == 2
+
+
+def test_posterior_goodness_does_not_crown_a_lucky_newcomer():
+    from engine.guidance import posterior_goodness
+
+    n = np.array([15, 15, 15, 1])
+    mean = np.array([0.070, 0.066, 0.060, 0.075])
+    var = np.array([4e-4, 4e-4, 4e-4, np.nan])
+    assert posterior_goodness(n, mean, var) == 0
+    # with equal test counts it is the highest sample mean
+    assert posterior_goodness(np.array([9, 9, 9]), mean[:3], var[:3]) == 0
+    assert posterior_goodness(np.array([9, 9, 9]), mean[[2, 1, 0]], var[:3]) == 2

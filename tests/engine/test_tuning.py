@@ -76,12 +76,17 @@ def test_table_5_2_rules_fire_in_order_within_an_episode(analytic, store):
     assert seen_rule1
 
 
-def test_selected_is_the_best_score_of_the_last_stage(analytic, store):
+def test_selected_is_the_best_expected_score_of_the_last_stage(analytic, store):
+    import numpy as np
+
+    from engine.guidance import posterior_goodness
+
     t = Tuner(TuneConfig(budget=150, seed=2), analytic, store)
     out = t.run()
     alive = [c for c in t.engine.candidates(alive=True) if c["n"] > 0]
-    mean, _ = t.engine.pool_statistics(alive)
-    assert out.selected == alive[int(mean.argmax())]["cid"]
+    mean, var = t.engine.pool_statistics(alive)
+    n = np.array([c["n"] for c in alive])
+    assert out.selected == alive[posterior_goodness(n, mean, var)]["cid"]
 
 
 def test_scores_discount_the_images_a_candidate_has_seen():
