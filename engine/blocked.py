@@ -25,13 +25,18 @@ ROUNDS = 6
 
 
 def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: int,
-                 n_image: int, rounds: int = ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+                 n_image: int, rounds: int = ROUNDS,
+                 start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Backfit q = mu[cand] + beta[image]; beta is centred (mean 0 over seen images).
 
-    Returns (mu, beta); entries of candidates or images without data are nan / 0.
+    ``start`` is a previous beta to begin from (a refit after a few more results
+    needs only a round or two).  Returns (mu, beta); entries of candidates or
+    images without data are nan / 0.
     """
     mu = np.zeros(n_cand)
     beta = np.zeros(n_image)
+    if start is not None:
+        beta[: min(len(start), n_image)] = start[:n_image]
     c_count = np.bincount(cand, minlength=n_cand).astype(float)
     i_count = np.bincount(image, minlength=n_image).astype(float)
     c_seen = c_count > 0
@@ -48,16 +53,27 @@ def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: 
     return mu, beta
 
 
+# A refit warm-started from the last one needs few rounds.
+WARM_ROUNDS = 2
+
+
 @dataclass
 class BlockedScores:
-    """The run's additive model, refitted as results arrive."""
+    """The run's additive model, refitted as results arrive.
+
+    Results are kept in numpy arrays that grow by doubling, and each refit
+    starts from the previous image effects, so a refit costs a few bincounts
+    over the results, whatever the run's length.
+    """
 
     images: list[str]
-    _cand: list[int] = field(default_factory=list)
-    _image: list[int] = field(default_factory=list)
-    _q: list[float] = field(default_factory=list)
+    _n: int = 0
+    _cand: np.ndarray = field(default_factory=lambda: np.zeros(64, dtype=np.int64))
+    _image: np.ndarray = field(default_factory=lambda: np.zeros(64, dtype=np.int64))
+    _q: np.ndarray = field(default_factory=lambda: np.zeros(64))
     _cids: dict[int, int] = field(default_factory=dict)
     _mu: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    _beta: np.ndarray | None = None
     _resid_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
     _dirty: bool = False
 
@@ -66,28 +82,34 @@ class BlockedScores:
 
     def add(self, cid: int, image: str, quality: float) -> None:
         idx = self._cids.setdefault(cid, len(self._cids))
-        self._cand.append(idx)
-        self._image.append(self._image_index[image])
-        self._q.append(float(quality))
+        if self._n == len(self._q):
+            grow = 2 * len(self._q)
+            self._cand = np.resize(self._cand, grow)
+            self._image = np.resize(self._image, grow)
+            self._q = np.resize(self._q, grow)
+        self._cand[self._n] = idx
+        self._image[self._n] = self._image_index[image]
+        self._q[self._n] = float(quality)
+        self._n += 1
         self._dirty = True
 
     def _refit(self) -> None:
         if not self._dirty:
             return
-        cand = np.asarray(self._cand, dtype=int)
-        image = np.asarray(self._image, dtype=int)
-        q = np.asarray(self._q, dtype=float)
+        k = self._n
+        cand, image, q = self._cand[:k], self._image[:k], self._q[:k]
         n_c = len(self._cids)
-        mu, beta = fit_additive(cand, image, q, n_cand=n_c, n_image=len(self.images))
+        rounds = ROUNDS if self._beta is None else WARM_ROUNDS
+        mu, beta = fit_additive(cand, image, q, n_cand=n_c, n_image=len(self.images),
+                                rounds=rounds, start=self._beta)
         resid = q - beta[image] - mu[cand]
         count = np.bincount(cand, minlength=n_c).astype(float)
         ss = np.bincount(cand, weights=resid**2, minlength=n_c)
         # One degree of freedom per candidate goes to its mean.
         with np.errstate(invalid="ignore", divide="ignore"):
             var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
-        self._mu, self._resid_var = mu, var
+        self._mu, self._beta, self._resid_var = mu, beta, var
         self._dirty = False
-
     def score(self, cid: int, fallback: float) -> float:
         """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
         self._refit()
