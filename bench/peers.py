@@ -120,12 +120,15 @@ class TimedLedger(Ledger):
 
 # ------------------------------------------------------------------ contenders
 
+# Rule files or folders given with --teacher-rules, composed into every TEACHER contender.
+TEACHER_RULES: list[str] = []
+
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None) -> str:
     from engine.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
-    cfg = TuneConfig(budget=ledger.budget, seed=seed)
+    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES))
     if strategy is not None:
         cfg.strategy = strategy
     with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
@@ -484,7 +487,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tile-size", type=int, default=None, metavar="PX",
                     help="side of a tile in pixels (default the product's, 128)")
     ap.add_argument("--answers", type=Path, default=None, help="write every answer here (TSV)")
+    ap.add_argument("--teacher-rules", action="append", default=[], metavar="PATH",
+                    help="also load this rule file or folder into the TEACHER contenders "
+                         "(as teacher tune --rules), e.g. docs/examples/rules/model_proposals.py")
     args = ap.parse_args(argv)
+    TEACHER_RULES[:] = [str(Path(r).resolve()) for r in args.teacher_rules]
     budgets = ([int(b) for b in args.budgets.split(",")] if args.budgets
                else [args.budget or 400])
     names = args.only.split(",") if args.only else list(DEFAULT_CONTENDERS)

@@ -21,6 +21,9 @@ RANK: dict[str, int] = {
     "lower_well_tested": 92,
     "raise_well_tested": 91,
     "link_neighbourhood": 85,
+    # opt-in (docs/examples/rules/model_proposals.py): a generation episode's first step,
+    # ahead of Table 5.2's rule 1
+    "model_propose_from_good_density": 80,
     # domain knowledge (rules/domain.py); 71 is left for a user's first rule
     "domain_drop_finest_over_limit": 79,
     "domain_drop_idle_finest": 78,
