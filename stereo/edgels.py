@@ -118,7 +118,10 @@ def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     return blurred, gx, gy
 
 
-def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -> Edgels:
+def detect_edgels(
+    image: np.ndarray, *, sigma: float, low: float, high: float,
+    roi: tuple[int, int, int, int] | None = None,
+) -> Edgels:
     """Find the edgels of ``image`` for one channel.
 
     Parameters
@@ -133,11 +136,16 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
         pixel at least ``high`` strong.
     high : float
         High hysteresis threshold (intensity/pixel), 1-255, ``high >= low``.
+    roi : (x0, y0, x1, y1), optional
+        Box (pixels) whose edgels are returned; default the whole image.  Columns
+        more than ``3 sigma + 3`` pixels left of it are dropped before filtering,
+        as context the blur hardly reaches; contours are followed (hysteresis,
+        chains) over everything that is filtered.
 
     Returns
     -------
     Edgels
-        Sorted by row, then column.
+        Sorted by row, then column; in the coordinates of ``image``.
 
     Notes
     -----
@@ -150,17 +158,34 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
         raise StereoInputError(f"sigma = {sigma} px: the blur width must be positive")
     if low > high:
         raise StereoInputError(f"low threshold {low} is above high threshold {high}")
-    blurred, dx, dy = gradients(image, sigma)
+    gray = as_gray(image)
+    cx0 = 0
+    if roi is not None:
+        cx0 = max(0, int(roi[0]) - int(3 * sigma) - 3)
+        if cx0:
+            gray = gray[:, cx0:]
+    blurred, dx, dy = gradients(gray, sigma)
     h, w = dx.shape
     edges = cv2.Canny(dx, dy, max(low, 1e-3) * _FIXED, high * _FIXED, L2gradient=True)
     edges[0, :] = edges[-1, :] = 0
     edges[:, 0] = edges[:, -1] = 0
     _, labels = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
+    if roi is not None:
+        # Chains are labelled over the whole context; only the box's edgels are kept.
+        x0, y0, x1, y1 = (int(v) for v in roi)
+        edges[:y0] = 0
+        edges[y1:] = 0
+        edges[:, :max(x0 - cx0, 0)] = 0
+        edges[:, max(x1 - cx0, 0):] = 0
     points = cv2.findNonZero(edges)  # (x, y) in raster order; much faster than np.nonzero
     points = np.zeros((0, 2), np.int32) if points is None else points.reshape(-1, 2)
     xs, ys = points[:, 0], points[:, 1]
-    gx = dx[ys, xs].astype(np.float32)
-    gy = dy[ys, xs].astype(np.float32)
+    # Flat indices: one take() per gathered quantity is several times cheaper than
+    # indexing with (row, column) pairs.
+    at = ys.astype(np.intp) * w + xs
+    dxf, dyf = dx.ravel(), dy.ravel()
+    gx = dxf.take(at).astype(np.float32)
+    gy = dyf.take(at).astype(np.float32)
     mag = np.sqrt(gx * gx + gy * gy)
     # The NMS axis of each edgel: step (sx, sy) towards the neighbour after it.
     ax, ay = np.abs(gx), np.abs(gy)
@@ -169,32 +194,38 @@ def detect_edgels(image: np.ndarray, *, sigma: float, low: float, high: float) -
     falling = (gx * gy) > 0
     sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
     sy = np.where(horizontal, 0, 1)
-    before = _magnitude_at(dx, dy, ys - sy, xs - sx)
-    after = _magnitude_at(dx, dy, ys + sy, xs + sx)
+    step = sy * w + sx
+    before = _magnitude_at(dxf, dyf, at - step)
+    after = _magnitude_at(dxf, dyf, at + step)
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
     slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
     dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
     reach = int(np.ceil(sigma)) + 1
+    flat_blur = blurred.ravel()
+    x = (xs + dxrow).astype(np.float32)
+    if cx0:
+        x += np.float32(cx0)
     return Edgels(
-        x=(xs + dxrow).astype(np.float32),
+        x=x,
         y=ys.astype(np.int32),
-        col=xs.astype(np.int32),
+        col=xs + np.int32(cx0),
         y_sub=(ys + s * sy).astype(np.float32),
         gx=gx / _FIXED,
         gy=gy / _FIXED,
         magnitude=mag / _FIXED,
         orientation=np.degrees(np.arctan2(gy, gx)).astype(np.float32),
-        chain=labels[ys, xs],
-        side_left=blurred[ys, np.maximum(xs - reach, 0)],
-        side_right=blurred[ys, np.minimum(xs + reach, w - 1)],
-        shape=(h, w),
+        chain=labels.ravel().take(at),
+        side_left=flat_blur.take(at - np.minimum(xs, reach)),
+        side_right=flat_blur.take(at + np.minimum(w - 1 - xs, reach)),
+        shape=(h, w + cx0),
     )
 
 
-def _magnitude_at(dx: np.ndarray, dy: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    gx = dx[ys, xs].astype(np.float32)
-    gy = dy[ys, xs].astype(np.float32)
+def _magnitude_at(dx: np.ndarray, dy: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Gradient magnitude (1/16 intensity/pixel) at flat indices ``at`` of raveled dx, dy."""
+    gx = dx.take(at).astype(np.float32)
+    gy = dy.take(at).astype(np.float32)
     return np.sqrt(gx * gx + gy * gy)
 
 

@@ -255,14 +255,8 @@ def match_pair(
     for k, channel in enumerate(channels):
         sigma, low, high = (float(v) for v in channel)
         t0 = time.perf_counter()
-        # The left view is needed only around the roi: context for the blur.
-        cx0 = max(0, x0 - int(3 * sigma) - 3)
-        le = detect_edgels(lg[:, cx0:] if cx0 else lg, sigma=sigma, low=low, high=high)
+        le = detect_edgels(lg, sigma=sigma, low=low, high=high, roi=(x0, y0, x1, y1))
         re = detect_edgels(rg, sigma=sigma, low=low, high=high)
-        if cx0:
-            le = le.shifted(cx0)
-        inside = (le.col >= x0) & (le.col < x1) & (le.y >= y0) & (le.y < y1)
-        le = le.select(inside)
         n = len(le)
         lo = np.full(n, min_disparity, dtype=np.float32)
         hi = np.full(n, search, dtype=np.float32)
