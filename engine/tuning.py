@@ -291,7 +291,7 @@ class Tuner:
         rec = self.store.run(run)
         if rec.status == "finished":
             raise UsageError(f"run {run} is finished; there is nothing to resume "
-                             "(`teacher show {run}` prints its report)")
+                             f"(`teacher show {run}` prints its report)")
         if int(rec.config.get("workers", 1)) != int(getattr(self.runner, "width", 1)):
             raise UsageError(
                 f"run {run} ran {rec.config.get('workers', 1)} tests at a time; resume it with "
