@@ -85,17 +85,18 @@ class TeacherEngine(KnowledgeEngine):
 
     __strategy__ = TotalOrderStrategy
 
-    # Services, injected by engine.build.build_engine before reset().
+    # Services, injected by engine.tuning.Tuner before reset().
     space: ParameterSpace
     store = None
     run_id: int = 0
     rng: np.random.Generator
-    guidance_for: Callable
-    goodness: Callable
-    planner = None
-    tests = None            # the test runner: submit(cid, params, image, seq)
+    guidance_for: Callable   # strategy name -> Guidance (engine/guidance.py)
+    goodness: Callable       # (n, mean, var) -> index selected at the end
+    next_stage: Callable     # stage index -> the planned stage after it
+    scores = None            # engine.blocked.BlockedScores
+    tests = None             # the test runner: submit(cid=, params=, image=, seq=)
     clock: Callable[[], float]
-    images: list[str]
+    images: list[str]        # the run's common image order
     on_event: Callable[[str, dict], None] = staticmethod(lambda kind, data: None)
 
     def __init__(self) -> None:
