@@ -172,7 +172,8 @@ class Scheduling:
         salience=rank("carry_out_advance"),
     )
     def carry_out_advance(self, action, stage, index):
-        """Close the stage: keep the top n of the next stage by sample mean (thesis 4.2).
+        """Close the stage: keep the top n of the next stage (thesis 4.2), ranked by score,
+        the sample mean discounted for the images each candidate happened to see.
 
         After the presample, plan the remaining stages from its estimates.
         """
@@ -183,7 +184,7 @@ class Scheduling:
         ranked = sorted(pool, key=lambda c: (-score[c["cid"]], c["cid"]))
         keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked
         for c in ranked[len(keep):]:
-            self.retire(c, f"not in the top {nxt.n} by sample mean at the end of stage {index}")
+            self.retire(c, f"not in the top {nxt.n} by score at the end of stage {index}")
         self.retract(stage)
         self.assert_fact(Stage(index=index + 1, name=nxt.name, guidance=nxt.guidance,
                                tests=nxt.tests, n=nxt.n, start_pool=len(keep),
