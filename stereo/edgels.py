@@ -10,6 +10,7 @@ whole-array numpy/OpenCV; there is no loop over edgels or rows.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -109,13 +110,31 @@ def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     3x3 Sobel kernel has a gain of 8, so a ramp of slope s reads 16 s).
     """
     gray = as_gray(image)
-    blurred = cv2.GaussianBlur(gray, (0, 0), sigmaX=float(sigma), borderType=cv2.BORDER_REPLICATE)
-    scale = _FIXED / 8.0
-    gx = cv2.Sobel(blurred, cv2.CV_16S, 1, 0, ksize=3, scale=scale,
-                   borderType=cv2.BORDER_REPLICATE)
-    gy = cv2.Sobel(blurred, cv2.CV_16S, 0, 1, ksize=3, scale=scale,
-                   borderType=cv2.BORDER_REPLICATE)
+    blurred = np.empty_like(gray)
+    gx = np.empty(gray.shape, np.int16)
+    gy = np.empty(gray.shape, np.int16)
+    _filter_into(gray, sigma, blurred, gx, gy)
     return blurred, gx, gy
+
+
+def _filter_into(
+    gray: np.ndarray, sigma: float, blurred: np.ndarray, gx: np.ndarray, gy: np.ndarray
+) -> None:
+    """:func:`gradients` written into given arrays (views of a canvas are fine)."""
+    cv2.GaussianBlur(gray, (0, 0), sigmaX=float(sigma), dst=blurred,
+                     borderType=cv2.BORDER_REPLICATE)
+    scale = _FIXED / 8.0
+    cv2.Sobel(blurred, cv2.CV_16S, 1, 0, dst=gx, ksize=3, scale=scale,
+              borderType=cv2.BORDER_REPLICATE)
+    cv2.Sobel(blurred, cv2.CV_16S, 0, 1, dst=gy, ksize=3, scale=scale,
+              borderType=cv2.BORDER_REPLICATE)
+
+
+def _check_channel(sigma: float, low: float, high: float) -> None:
+    if not sigma > 0:
+        raise StereoInputError(f"sigma = {sigma} px: the blur width must be positive")
+    if low > high:
+        raise StereoInputError(f"low threshold {low} is above high threshold {high}")
 
 
 def detect_edgels(
@@ -154,35 +173,109 @@ def detect_edgels(
     parabola through the magnitudes along the gradient, moved along the
     contour back to the edgel's row.
     """
-    if not sigma > 0:
-        raise StereoInputError(f"sigma = {sigma} px: the blur width must be positive")
-    if low > high:
-        raise StereoInputError(f"low threshold {low} is above high threshold {high}")
-    gray = as_gray(image)
-    cx0 = 0
-    if roi is not None:
-        cx0 = max(0, int(roi[0]) - int(3 * sigma) - 3)
-        if cx0:
-            gray = gray[:, cx0:]
-    blurred, dx, dy = gradients(gray, sigma)
-    h, w = dx.shape
-    edges = cv2.Canny(dx, dy, max(low, 1e-3) * _FIXED, high * _FIXED, L2gradient=True)
-    edges[0, :] = edges[-1, :] = 0
-    edges[:, 0] = edges[:, -1] = 0
+    _check_channel(sigma, low, high)
+    return _detect([(as_gray(image), float(sigma), float(low), float(high), roi)])[0]
+
+
+def detect_channels(
+    left: np.ndarray, right: np.ndarray, channels: Sequence[Sequence[float]], *,
+    roi: tuple[int, int, int, int] | None = None,
+) -> list[tuple[Edgels, Edgels]]:
+    """The edgels of both views in every channel: :func:`detect_edgels` in one pass.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W) or (H, W, 3)
+        The two views, intensities 0-255.
+    channels : sequence of (sigma, low, high)
+        As the keywords of :func:`detect_edgels` (pixels, intensity/pixel).
+    roi : (x0, y0, x1, y1), optional
+        Box of the *left* view whose edgels are returned (``detect_edgels``'s
+        ``roi``); the right view's are all returned.
+
+    Returns
+    -------
+    list of (Edgels, Edgels)
+        (left, right) per channel, in the order given; each exactly what
+        :func:`detect_edgels` returns for that view and channel.
+    """
+    lg, rg = as_gray(left), as_gray(right)
+    jobs = []
+    for channel in channels:
+        sigma, low, high = (float(v) for v in channel)
+        _check_channel(sigma, low, high)
+        jobs += [(lg, sigma, low, high, roi), (rg, sigma, low, high, None)]
+    found = _detect(jobs)
+    return [(found[i], found[i + 1]) for i in range(0, len(found), 2)]
+
+
+def _detect(
+    jobs: Sequence[tuple[np.ndarray, float, float, float, tuple[int, int, int, int] | None]],
+) -> list[Edgels]:
+    """The edgels of every (gray image, sigma, low, high, roi) job.
+
+    The per-call costs of OpenCV and numpy outweigh the per-pixel work on tile-sized
+    images, so every job's gradients become one band of a single canvas, one zero
+    row apart.  Canny reads outside its input as zero gradient and a zero-gradient
+    pixel is never an edgel, so each band is thinned, thresholded and labelled
+    exactly as it would be alone; columns keep their image coordinates (a job's
+    cropped-off left part stays zero).
+    """
+    if not jobs:
+        return []
+    bands = []  # (gray, sigma, low, high, roi, first row, first column)
+    row = 0
+    for gray, sigma, low, high, roi in jobs:
+        cx0 = 0 if roi is None else max(0, int(roi[0]) - int(3 * sigma) - 3)
+        bands.append((gray, sigma, low, high, roi, row, cx0))
+        row += gray.shape[0] + 1
+    width = max(b[0].shape[1] for b in bands)
+    shape = (row - 1, width)
+    blurred = np.empty(shape, np.float32)  # read only inside the bands
+    dx = np.zeros(shape, np.int16)
+    dy = np.zeros(shape, np.int16)
+    edges = np.zeros(shape, np.uint8)
+    for gray, sigma, _, _, _, r0, c0 in bands:
+        h, w = gray.shape
+        box = (slice(r0, r0 + h), slice(c0, w))
+        _filter_into(gray[:, c0:] if c0 else gray, sigma, blurred[box], dx[box], dy[box])
+    # One Canny per run of bands with equal thresholds (the separators between
+    # runs stay zero).
+    start = 0
+    for k in range(1, len(bands) + 1):
+        if k == len(bands) or bands[k][2:4] != bands[start][2:4]:
+            low, high = bands[start][2:4]
+            rows = slice(bands[start][5], bands[k - 1][5] + bands[k - 1][0].shape[0])
+            cv2.Canny(dx[rows], dy[rows], max(low, 1e-3) * _FIXED, high * _FIXED,
+                      edges=edges[rows], L2gradient=True)
+            start = k
+    for gray, _, _, _, _, r0, c0 in bands:
+        h, w = gray.shape
+        edges[r0, c0:w] = edges[r0 + h - 1, c0:w] = 0
+        edges[r0:r0 + h, c0] = edges[r0:r0 + h, w - 1] = 0
     _, labels = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
-    if roi is not None:
-        # Chains are labelled over the whole context; only the box's edgels are kept.
-        x0, y0, x1, y1 = (int(v) for v in roi)
-        edges[:y0] = 0
-        edges[y1:] = 0
-        edges[:, :max(x0 - cx0, 0)] = 0
-        edges[:, max(x1 - cx0, 0):] = 0
+    for gray, _, _, _, roi, r0, _ in bands:
+        if roi is not None:
+            # Chains are labelled over the whole context; only the box's edgels are kept.
+            h, w = gray.shape
+            x0, y0, x1, y1 = (int(v) for v in roi)
+            edges[r0:r0 + max(y0, 0), :w] = 0
+            edges[r0 + min(y1, h):r0 + h, :w] = 0
+            edges[r0:r0 + h, :max(x0, 0)] = 0
+            edges[r0:r0 + h, min(x1, w):w] = 0
     points = cv2.findNonZero(edges)  # (x, y) in raster order; much faster than np.nonzero
     points = np.zeros((0, 2), np.int32) if points is None else points.reshape(-1, 2)
     xs, ys = points[:, 0], points[:, 1]
+    # Points come band after band; per-band constants are spread over their edgels.
+    bounds = np.searchsorted(ys, [b[5] for b in bands] + [shape[0]])
+    counts = np.diff(bounds)
+    r0s = np.repeat(np.array([b[5] for b in bands], np.int32), counts)
+    c0s = np.repeat(np.array([b[6] for b in bands], np.int32), counts)
+    last = np.repeat(np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
+    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
     # Flat indices: one take() per gathered quantity is several times cheaper than
     # indexing with (row, column) pairs.
-    at = ys.astype(np.intp) * w + xs
+    at = ys.astype(np.intp) * width + xs
     dxf, dyf = dx.ravel(), dy.ravel()
     gx = dxf.take(at).astype(np.float32)
     gy = dyf.take(at).astype(np.float32)
@@ -194,32 +287,32 @@ def detect_edgels(
     falling = (gx * gy) > 0
     sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
     sy = np.where(horizontal, 0, 1)
-    step = sy * w + sx
+    step = sy * width + sx
     before = _magnitude_at(dxf, dyf, at - step)
     after = _magnitude_at(dxf, dyf, at + step)
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
     slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
     dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
-    reach = int(np.ceil(sigma)) + 1
+    local_x = xs - c0s  # column in the cropped image a job's edgels were found in
+    y = ys - r0s
     flat_blur = blurred.ravel()
-    x = (xs + dxrow).astype(np.float32)
-    if cx0:
-        x += np.float32(cx0)
-    return Edgels(
-        x=x,
-        y=ys.astype(np.int32),
-        col=xs + np.int32(cx0),
-        y_sub=(ys + s * sy).astype(np.float32),
-        gx=gx / _FIXED,
-        gy=gy / _FIXED,
-        magnitude=mag / _FIXED,
-        orientation=np.degrees(np.arctan2(gy, gx)).astype(np.float32),
-        chain=labels.ravel().take(at),
-        side_left=flat_blur.take(at - np.minimum(xs, reach)),
-        side_right=flat_blur.take(at + np.minimum(w - 1 - xs, reach)),
-        shape=(h, w + cx0),
-    )
+    x = (local_x + dxrow).astype(np.float32) + c0s.astype(np.float32)
+    y_sub = (y + s * sy).astype(np.float32)
+    gx_out, gy_out, mag_out = gx / _FIXED, gy / _FIXED, mag / _FIXED
+    orientation = np.degrees(np.arctan2(gy, gx)).astype(np.float32)
+    chain = labels.ravel().take(at)
+    side_left = flat_blur.take(at - np.minimum(local_x, reach))
+    side_right = flat_blur.take(at + np.minimum(last - xs, reach))
+    out = []
+    for k, band in enumerate(bands):
+        a, b = bounds[k], bounds[k + 1]
+        out.append(Edgels(
+            x=x[a:b], y=y[a:b], col=xs[a:b], y_sub=y_sub[a:b], gx=gx_out[a:b], gy=gy_out[a:b],
+            magnitude=mag_out[a:b], orientation=orientation[a:b], chain=chain[a:b],
+            side_left=side_left[a:b], side_right=side_right[a:b], shape=band[0].shape,
+        ))
+    return out
 
 
 def _magnitude_at(dx: np.ndarray, dy: np.ndarray, at: np.ndarray) -> np.ndarray:

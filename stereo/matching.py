@@ -39,7 +39,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from stereo.edgels import Edgels, as_gray, detect_edgels
+from stereo.edgels import Edgels, as_gray, detect_channels
 from stereo.errors import StereoInputError
 
 # Work-count weights (see MatchResult.work): nominal seconds per elementary
@@ -252,11 +252,13 @@ def match_pair(
     parts: list[tuple[np.ndarray, ...]] = []
     diags: list[ChannelDiagnostics] = []
     work = 0.0
-    for k, channel in enumerate(channels):
+    t0 = time.perf_counter()
+    views = detect_channels(lg, rg, channels, roi=(x0, y0, x1, y1))
+    # Detection is shared: each channel's time is its share of it plus its matching.
+    detect_share = (time.perf_counter() - t0) / len(views)
+    for k, (channel, (le, re)) in enumerate(zip(channels, views)):
         sigma, low, high = (float(v) for v in channel)
-        t0 = time.perf_counter()
-        le = detect_edgels(lg, sigma=sigma, low=low, high=high, roi=(x0, y0, x1, y1))
-        re = detect_edgels(rg, sigma=sigma, low=low, high=high)
+        t0 = time.perf_counter() - detect_share
         n = len(le)
         lo = np.full(n, min_disparity, dtype=np.float32)
         hi = np.full(n, search, dtype=np.float32)
