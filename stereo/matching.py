@@ -324,19 +324,31 @@ def _prediction(
     kx, ky, kd = known
     keys = ky.astype(np.float64) * stride + kx
     n = len(le)
-    votes = np.empty((n, 6), dtype=np.float32)
     base = le.y.astype(np.float64) * stride + le.x
     last = keys.size - 1
-    for j, dv in enumerate((-1, 0, 1)):
+    inf = np.float32(np.inf)
+    votes = []  # missing votes are +inf, so they sort last
+    count = np.zeros(n, dtype=np.int64)
+    for dv in (-1, 0, 1):
         q = base + dv * stride
         right = np.searchsorted(keys, q)
-        for side, idx in enumerate((np.maximum(right - 1, 0), np.minimum(right, last))):
+        for idx in (np.maximum(right - 1, 0), np.minimum(right, last)):
             near = np.abs(keys[idx] - q) <= reach
-            votes[:, 2 * j + side] = np.where(near, kd[idx], np.nan)
-    votes.sort(axis=1)  # NaN sorts last
-    count = 6 - np.isnan(votes).sum(axis=1)
-    middle = votes[np.arange(n), np.maximum(count - 1, 0) // 2]
+            votes.append(np.where(near, kd[idx], inf))
+            count += near
+    # The six votes sorted by an optimal sorting network (12 exchanges): far cheaper
+    # than a row-wise sort of an (n, 6) array.
+    for i, j in _SORT6:
+        votes[i], votes[j] = np.minimum(votes[i], votes[j]), np.maximum(votes[i], votes[j])
+    # The lower median: vote (count - 1) // 2 of the sorted ones.
+    middle = np.where(count >= 5, votes[2], np.where(count >= 3, votes[1], votes[0]))
+    middle[count == 0] = np.nan
     return middle, count > 0
+
+
+# Optimal sorting network for 6 values (12 comparators, depth 5).
+_SORT6 = ((0, 5), (1, 3), (2, 4), (1, 2), (3, 4), (0, 3), (2, 5), (0, 1), (2, 3), (4, 5),
+          (1, 2), (3, 4))
 
 
 def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
@@ -351,8 +363,11 @@ def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ..
 def _candidate_pairs(
     keys: np.ndarray, lx: np.ndarray, ly: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     stride: float, rows: Sequence[int], subset: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(left index, right index, row offset) of every right edgel in the windows of ``subset``."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(left index, right index, row offset) of every right edgel in the windows of ``subset``.
+
+    The row offset is None when ``rows`` holds only the edgel's own row.
+    """
     starts, counts, lefts, offsets = [], [], [], []
     x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
     for dv in rows:
@@ -366,33 +381,72 @@ def _candidate_pairs(
     c_all = np.concatenate(counts)
     total = int(c_all.sum())
     li = np.repeat(np.concatenate(lefts), c_all)
-    first = np.repeat(np.cumsum(c_all) - c_all, c_all)
-    ri = np.repeat(np.concatenate(starts), c_all) + (np.arange(total) - first)
+    # Pair k of window j is right edgel starts[j] + (k - first pair of window j).
+    ri = np.arange(total)
+    ri += np.repeat(np.concatenate(starts) - (np.cumsum(c_all) - c_all), c_all)
+    if not any(rows):
+        return li, ri, None
     dv = np.repeat(np.concatenate(offsets), c_all)
     return li, ri, dv
 
 
 def _similar(
-    le: Edgels, re: Edgels, li: np.ndarray, ri: np.ndarray, dv: np.ndarray, gradient: float,
-    orientation: float, intensity: float,
+    le: Edgels, re: Edgels, li: np.ndarray, ri: np.ndarray, dv: np.ndarray | None,
+    gradient: float, orientation: float, intensity: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The pairs passing both similarity thresholds, their disparity and cost."""
+    """The pairs passing both similarity thresholds, their disparity and cost.
+
+    ``dv`` is each pair's row offset, None if all are on the left edgel's row.
+    """
     dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
-    dang = np.abs((le.orientation[li] - re.orientation[ri] + 180.0) % 360.0 - 180.0)
+    dang = _angle_difference(le.orientation[li], re.orientation[ri])
     ok = (dmag <= gradient) & (dang <= orientation)
     if intensity > 0:
         ok &= np.abs(le.side_left[li] - re.side_left[ri]) <= intensity
         ok &= np.abs(le.side_right[li] - re.side_right[ri]) <= intensity
-    li, ri, dv = li[ok], ri[ok], dv[ok].astype(np.float32)
+    li, ri = li[ok], ri[ok]
     d = le.x[li] - re.x[ri]
+    cost = dmag[ok] / gradient + dang[ok] / orientation
+    if dv is None:
+        return li, ri, d.astype(np.float32), cost
+    dv = dv[ok].astype(np.float32)
     if (dv != 0).any():
         # A partner on another row is moved along its contour back to the left
         # row, so one slanted contour seen on three rows gives one disparity.
         gxr = re.gx[ri]
         slope = np.clip(re.gy[ri] / np.where(np.abs(gxr) > 1e-6, gxr, 1e-6), -2.0, 2.0)
         d = d - slope * dv
-    cost = dmag[ok] / gradient + dang[ok] / orientation + 0.5 * np.abs(dv)
+    cost = cost + 0.5 * np.abs(dv)
     return li, ri, d.astype(np.float32), cost
+
+
+def _angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|a - b| wrapped to [0, 180] degrees, for directions in (-180, 180].
+
+    Bit for bit ``|(a - b + 180) % 360 - 180|``: the difference lies in
+    (-360, 360), so one conditional 360 replaces the (slow) float remainder.
+    """
+    u = a - b + np.float32(180.0)
+    np.subtract(u, np.float32(360.0), out=u, where=u >= 360.0)
+    np.add(u, np.float32(360.0), out=u, where=u < 0.0)
+    u -= np.float32(180.0)
+    return np.abs(u, out=u)
+
+
+def _run_heads(a: np.ndarray) -> np.ndarray:
+    """Start index of each run of equal values in ``a``."""
+    change = np.empty(a.size, dtype=bool)
+    change[:1] = True
+    np.not_equal(a[1:], a[:-1], out=change[1:])
+    return np.flatnonzero(change)
+
+
+def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
+    """Lengths of the runs starting at ``heads`` in an array of ``size`` elements."""
+    sizes = np.empty_like(heads)
+    np.subtract(heads[1:], heads[:-1], out=sizes[:-1])
+    sizes[-1:] = size - heads[-1:]
+    return sizes
 
 
 def _match_channel(
@@ -439,7 +493,7 @@ def _match_channel(
     # edgels at different disparities cannot vouch for any of them.
     r_order = np.argsort(ri, kind="stable")
     rs, rd = ri[r_order], d[r_order]
-    rheads = np.flatnonzero(np.r_[True, rs[1:] != rs[:-1]])
+    rheads = _run_heads(rs)
     rspread = np.maximum.reduceat(rd, rheads) - np.minimum.reduceat(rd, rheads)
     r_amb = np.zeros(len(re), dtype=bool)
     r_amb[rs[rheads[rspread > SAME_FEATURE_PX]]] = True
@@ -460,12 +514,11 @@ def _match_channel(
 
 def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Start index and cheapest member of each run of equal ``owner`` values."""
-    heads = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    sizes = np.diff(np.r_[heads, owner.size])
+    heads = _run_heads(owner)
+    sizes = _run_sizes(heads, owner.size)
     cheapest = np.repeat(np.minimum.reduceat(cost, heads), sizes)
     idx = np.flatnonzero(cost <= cheapest)
-    firsts = np.r_[True, owner[idx[1:]] != owner[idx[:-1]]]
-    return heads, idx[firsts]
+    return heads, idx[_run_heads(owner[idx])]
 
 
 def _continuity(
@@ -480,8 +533,8 @@ def _continuity(
     # Disparities lie in 0..search (< 1024 px): one float key sorts by chain, then disparity.
     order = np.argsort(chains * 1024.0 + disp[matched])
     cs, ds = chains[order], disp[matched][order]
-    heads = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-    sizes = np.diff(np.r_[heads, cs.size])
+    heads = _run_heads(cs)
+    sizes = _run_sizes(heads, cs.size)
     medians = ds[heads + sizes // 2]
     chain_ids = cs[heads]
     # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
@@ -512,7 +565,12 @@ def _enforce_one_to_one(
     if matched.size < 2:
         return
     key = partner[matched] * 65536 + le.y[matched].astype(np.int64)
-    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-    clash = matched[counts[inverse] > 1]
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    same = ks[1:] == ks[:-1]
+    shared = np.zeros(matched.size, dtype=bool)
+    shared[1:] = same
+    shared[:-1] |= same
+    clash = matched[order[shared]]
     status[clash] = _AMBIGUOUS
     disp[clash] = np.nan
