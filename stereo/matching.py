@@ -67,7 +67,8 @@ class ChannelDiagnostics:
     resolved     ambiguous edgels rescued by figural continuity (included in matched)
     predicted    left edgels whose window a coarser channel narrowed
     pairs        candidate pairs compared
-    seconds      wall time of the channel (seconds)
+    seconds      wall time of the channel (seconds), with an equal share of the
+                 detection all channels run together
     """
 
     sigma: float
