@@ -70,22 +70,6 @@ class Edgels:
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
-    def shifted(self, dx: int) -> Edgels:
-        """The same edgels in the coordinates of an image ``dx`` columns wider on the left."""
-        return Edgels(
-            self.x + np.float32(dx), self.y, self.col + np.int32(dx), self.y_sub, self.gx,
-            self.gy, self.magnitude, self.orientation, self.chain, self.side_left,
-            self.side_right, (self.shape[0], self.shape[1] + dx),
-        )
-
-    def select(self, keep: np.ndarray) -> Edgels:
-        """The edgels where boolean (or index) array ``keep`` selects them."""
-        return Edgels(
-            self.x[keep], self.y[keep], self.col[keep], self.y_sub[keep], self.gx[keep],
-            self.gy[keep], self.magnitude[keep], self.orientation[keep], self.chain[keep],
-            self.side_left[keep], self.side_right[keep], self.shape,
-        )
-
 
 def as_gray(image: np.ndarray) -> np.ndarray:
     """A float32 single-channel copy of ``image`` (RGB is converted by luminance)."""

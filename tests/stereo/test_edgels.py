@@ -59,3 +59,24 @@ def test_bad_options_are_input_errors(image):
         detect_edgels(image, sigma=1.0, low=6.0, high=5.0)
     with pytest.raises(StereoInputError):
         detect_edgels(image, sigma=0.0, low=1.0, high=5.0)
+
+
+def test_one_pass_over_all_channels_finds_what_each_channel_finds_alone():
+    from stereo.edgels import detect_channels
+
+    scene = textured_plane()
+    channels = [(2.4, 2.0, 5.0), (1.7, 3.0, 6.0), (1.0, 2.0, 5.0)]
+    roi = (20, 4, 180, 120)
+    together = detect_channels(scene.left, scene.right, channels, roi=roi)
+    assert len(together) == len(channels)
+    for (sigma, low, high), pair in zip(channels, together):
+        # the roi crops the left view; the right view's edgels are all returned
+        for view, box, got in zip((scene.left, scene.right), (roi, None), pair):
+            alone = detect_edgels(view, sigma=sigma, low=low, high=high, roi=box)
+            assert len(got) == len(alone) > 0
+            for field in ("x", "y", "col", "y_sub", "gx", "gy", "magnitude", "orientation"):
+                np.testing.assert_array_equal(getattr(got, field), getattr(alone, field))
+            # chains are numbered across the canvas: compare the partition, not the ids
+            _, a = np.unique(got.chain, return_inverse=True)
+            _, b = np.unique(alone.chain, return_inverse=True)
+            assert (a[:, None] == a[None, :]).sum() == (b[:, None] == b[None, :]).sum()
