@@ -36,9 +36,11 @@ from knowledge_base.store import Store
 from stereo import Objective
 
 
-def one_run(make_runner, evaluator, store, budget: int, seed: int) -> dict:
+def one_run(make_runner, evaluator, store, budget: int, seed: int,
+            width: int | None = None) -> dict:
     runner = make_runner()
-    tuner = Tuner(TuneConfig(budget=budget, seed=seed), evaluator, store, runner=runner)
+    tuner = Tuner(TuneConfig(budget=budget, seed=seed, width=width), evaluator, store,
+                  runner=runner)
     cpu0, t0 = time.process_time(), time.perf_counter()
     out = tuner.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
@@ -56,6 +58,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", default="1,2", help="local pool sizes, comma-separated")
     ap.add_argument("--dask", type=int, default=2, help="LocalCluster workers (0: skip)")
+    ap.add_argument("--width", type=int, default=None,
+                    help="pin the tests decided ahead of results for every configuration "
+                         "(default: each runner's own number of workers)")
     ap.add_argument("--unordered", action="store_true",
                     help="also run the largest pool with results handed back as they come")
     args = ap.parse_args(argv)
@@ -86,7 +91,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         store = Store.open(Path(tmp) / "scaling.db")
         for name, make in configs:
-            runs = [one_run(make, evaluator, store, args.budget, args.seed)
+            runs = [one_run(make, evaluator, store, args.budget, args.seed, args.width)
                     for _ in range(args.repeats)]
             rows.append((name, max(runs, key=lambda r: r["rate"]), runs))
         store.close()

@@ -85,6 +85,10 @@ def register(sub) -> None:
                         "local:N to start N single-thread workers here")
     p.add_argument("--test-timeout", metavar="DURATION", default=None,
                    help="a test longer than this (e.g. 2min) is recorded as failed")
+    p.add_argument("--width", type=int, default=None, metavar="K",
+                   help="tests decided ahead of their results (default: the number of "
+                        "workers); the same --seed and --width give the same tests whatever "
+                        "runs them, e.g. --workers 0 --width 2 repeats a 2-worker run")
     p.add_argument("--resume", nargs="?", type=int, const=-1, default=None, metavar="RUN",
                    help="go on with an unfinished run of the store (default: the latest one); "
                         "its configuration, seed and database are the run's own")
@@ -172,8 +176,6 @@ def _resume(args) -> int:
     config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
     ns = argparse.Namespace(**config.evaluator)
     evaluator = algorithms.evaluator_for(ns)
-    if args.workers is None and not args.dask:
-        args.workers = config.workers
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
@@ -187,7 +189,8 @@ def cmd_tune(args) -> int:
     config = TuneConfig(budget=budget, deadline_seconds=deadline, seeds=_seeds(args.seeds),
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
-                        rules_dirs=list(args.rules), from_run=args.from_run)
+                        rules_dirs=list(args.rules), from_run=args.from_run,
+                        width=args.width)
     config.check()
     config.evaluator = _evaluator_options(args)
     evaluator = algorithms.evaluator_for(args)

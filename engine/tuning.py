@@ -53,6 +53,9 @@ class TuneConfig:
     rules_dirs: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
+    # Tests decided ahead of their results (None: as many as the runner runs at once).
+    # The same seed and width give the same tests whatever executes them.
+    width: int | None = None
     # How the command line built the evaluator (algorithm, database, objective), so
     # that `teacher tune --resume` can build the same one again.
     evaluator: dict = field(default_factory=dict)
@@ -72,6 +75,8 @@ class TuneConfig:
             raise UsageError(f"--radius {self.radius}: give a positive distance")
         if self.stages < 1:
             raise UsageError(f"--stages {self.stages}: give at least 1")
+        if self.width is not None and self.width < 1:
+            raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
         get_guidance(self.strategy)
 
 
@@ -183,7 +188,7 @@ class Tuner:
             left = self.config.budget - issued
         else:
             per = float(np.mean(self.test_seconds)) if self.test_seconds else 1.0
-            width = int(getattr(self.runner, "width", 1))  # tests run side by side
+            width = min(int(getattr(self.runner, "width", 1)), int(self.config.width or 1))
             left = max(1, int(width * (self.config.deadline_seconds - self.elapsed())
                               / max(per, 1e-6)))
         specs: list = []
@@ -227,8 +232,13 @@ class Tuner:
         cfg = self.config
         cfg.workers = int(getattr(self.runner, "width", 1))
         if self.resume is not None:
+            # A resumed run keeps its own width, whatever runs its tests now.
+            stored = self.store.run(self.resume).config
+            cfg.width = int(stored.get("width") or stored.get("workers", 1))
             self._reopen(self.resume)
         else:
+            if cfg.width is None:
+                cfg.width = cfg.workers
             self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
                                              config=asdict(cfg))
         eng = self.cls()
@@ -251,7 +261,10 @@ class Tuner:
         eng.reset()
         unit = "tests" if cfg.budget is not None else "seconds"
         budget = cfg.budget if cfg.budget is not None else cfg.deadline_seconds
-        width = int(getattr(self.runner, "width", 1))
+        # The rules decide up to ``width`` tests ahead of their results; the runner
+        # queues what its workers cannot start yet, and hands results back in test
+        # order, so the decisions depend on the width, not on the workers.
+        width = int(cfg.width)
         eng.assert_fact(Deadline(budget=budget, used=0, unit=unit, issued=0, free=width,
                                  width=width))
         eng.assert_fact(Policy(delta=cfg.delta, gamma=cfg.gamma, radius=cfg.radius))
@@ -292,10 +305,6 @@ class Tuner:
         if rec.status == "finished":
             raise UsageError(f"run {run} is finished; there is nothing to resume "
                              f"(`teacher show {run}` prints its report)")
-        if int(rec.config.get("workers", 1)) != int(getattr(self.runner, "width", 1)):
-            raise UsageError(
-                f"run {run} ran {rec.config.get('workers', 1)} tests at a time; resume it with "
-                f"--workers {rec.config.get('workers', 1)} so that it replays exactly")
         recorded = self.store.results(run)
         self.store.reopen_run(run)
         self.run_id = run

@@ -261,3 +261,19 @@ def test_no_candidate_repeats_an_image_it_has_seen(space, store):
     assert len(store.results(out.run)) <= 160
     notes = " ".join(f.note for f in store.firings(out.run, rule_prefix="decide_test"))
     assert "has seen all 6 images" in notes
+
+
+def test_same_seed_and_width_give_the_same_tests_whatever_runs_them(space, tmp_path):
+    from engine.analytic import AnalyticEvaluator
+    from engine.executors import InlineRunner, process_runner
+
+    ev = AnalyticEvaluator(space)
+    outcomes = []
+    for i, make in enumerate((lambda: InlineRunner(ev), lambda: process_runner(ev, 1),
+                              lambda: process_runner(ev, 2))):
+        store = Store.open(tmp_path / f"w{i}.db")
+        out = Tuner(TuneConfig(budget=140, seed=6, width=2), ev, store, runner=make()).run()
+        outcomes.append(([(r.seq, r.cid, r.image) for r in store.results(out.run)],
+                         out.selected))
+        store.close()
+    assert outcomes[0][0] and outcomes[0] == outcomes[1] == outcomes[2]
