@@ -169,6 +169,7 @@ CASES = [
     ("strategy-unknown", T + " --strategy bogus --store {store}", 2, ["bogus"]),
     ("gamma-out-of-range", T + " --gamma 1.5 --store {store}", 2, ["gamma"]),
     ("candidate-id-malformed", "why banana --store {store}", 2, ["banana"]),
+    ("width-zero", T + " --width 0 --store {store}", 2, ["--width 0"]),
     ("resume-unknown-run", "tune --resume 99 --store {store}", 2, ["run 99"]),
     ("resume-finished-run", "tune --resume 1 --store {store}", 2, ["finished"]),
     ("resume-without-store", "tune --resume --store {missing}.db", 2, ["does not exist"]),
