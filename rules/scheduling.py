@@ -22,8 +22,6 @@ from knowledge_base.facts import (
     Episode,
     Pending,
     Pool,
-    Proposal,
-    Result,
     Selected,
     Stage,
 )
@@ -51,12 +49,18 @@ def _out_of_budget(used, budget) -> bool:
 class Scheduling:
     # ------------------------------------------------------------ decide
 
+    # Deciding rules hold the lowest ranks of the rule base (knowledge_base/ranks.py):
+    # they fire only when no Result waits to be folded, no Action to be carried out
+    # and no generation episode is under way, because every rule that consumes those
+    # facts ranks above them.  So they need no NOT(Action()), NOT(Result()),
+    # NOT(Episode()) patterns of their own, which each fact change of every test would
+    # otherwise run through (a quarter of the matcher's work).  They wait explicitly
+    # only for what no rule consumes: tests in flight (Pending) and the selection.
     # Patterns that change with every test (Deadline) come last, so that their
-    # changes reach only the last join of each rule, not a chain of NOT nodes.
+    # changes reach only the last join of each rule.
 
     @Rule(
-        NOT(Action()), NOT(Pending()), NOT(Selected()), NOT(Episode()), NOT(Proposal()),
-        NOT(Result()),
+        NOT(Pending()), NOT(Selected()),
         Stage(opened=MATCH.opened, tests=MATCH.tests, last=MATCH.last),
         Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
         TEST(lambda used, budget, last, issued, opened, tests:
@@ -71,7 +75,7 @@ class Scheduling:
         self.assert_fact(Action(kind="terminate", reason=why))
 
     @Rule(
-        NOT(Action()), NOT(Pending()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
+        NOT(Pending()),
         Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
         Deadline(issued=MATCH.issued),
         TEST(lambda issued, opened, tests: issued - opened >= tests),
@@ -83,7 +87,6 @@ class Scheduling:
         self.assert_fact(Action(kind="advance", reason=f"stage {index} spent {spent} of {tests} tests"))
 
     @Rule(
-        NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
         Stage(n=MATCH.n, start_pool=MATCH.start, opened=MATCH.opened, tests=MATCH.tests),
         Pool(size=MATCH.size, barren=MATCH.barren),
         Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
@@ -99,7 +102,6 @@ class Scheduling:
                                 reason=f"stage wants {want} of its n={n}, pool holds {size}"))
 
     @Rule(
-        NOT(Action()), NOT(Episode()), NOT(Proposal()), NOT(Result()),
         AS.stage << Stage(index=MATCH.index, guidance=MATCH.guidance, opened=MATCH.opened,
                           tests=MATCH.tests),
         AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free,
