@@ -348,7 +348,7 @@ def best_two_stage(T: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
 def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
     if value is None:
         def value(*args, **kw):  # a coarser grid is plenty for comparing plans
-            return two_stage_rr_value(*args, points=101, **kw)
+            return two_stage_rr_value(*args, points=61, **kw)
 
     def best_for_r(r_: float) -> tuple[float, int, int]:
         top1 = max(2, int(r_ * T))
