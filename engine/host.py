@@ -125,6 +125,8 @@ class TeacherEngine(KnowledgeEngine):
         both lists.
         """
         added, removed = self.facts.changes
+        if not added and not removed:
+            return [], []  # nothing changed: no conflict-set node has news
         born = {id(f) for f in added}
         transient = {id(f) for f in removed if id(f) in born}
         if transient:
