@@ -11,15 +11,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from engine.algorithms import stereo_space
 from engine.analytic import AnalyticEvaluator
 from engine.build import engine_class
 from engine.tuning import TuneConfig, Tuner
-from knowledge_base.facts import Episode, Policy, Pool
+from knowledge_base.facts import Episode
 from knowledge_base.store import Store
+from tests.rules.working_memory import bare_engine
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE_RULES = REPO / "docs" / "examples" / "rules"
@@ -49,11 +49,7 @@ def benign() -> dict:
 def episode(engine_cls, diag, *, text=TWO, space=None, known=(), well_tested=True):
     """Run one generation episode from C1 = ``text``; return the engine and the new candidate."""
     space = space or stereo_space()
-    eng = engine_cls()
-    eng.space, eng.rng, eng.store, eng.images = space, np.random.default_rng(0), None, []
-    eng.reset()
-    eng.assert_fact(Policy(delta=0.25, gamma=0.8, radius=1.5))
-    eng.assert_fact(Pool(size=0))
+    eng = bare_engine(engine_cls, space)
     ref = eng.add_candidate(space.parse(text), origin="seed")
     for k in known:
         eng.add_candidate(space.parse(k), origin="seed")

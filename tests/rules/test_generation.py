@@ -2,29 +2,19 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from engine.build import engine_class
-from knowledge_base.facts import Candidate, Episode, Neighbor, Policy, Pool
+from knowledge_base.facts import Episode, Neighbor
+from tests.rules.working_memory import bare_engine, candidate_seen
 
 CLS, _ = engine_class()
 
 
 def _engine(space, cands, neighbours=(), seed=0, var=0.001):
-    eng = CLS()
-    eng.space = space
-    eng.rng = np.random.default_rng(seed)
-    eng.store = None
-    eng.images = ["a"]
-    eng.reset()
-    eng.assert_fact(Policy(delta=0.25, gamma=0.8, radius=3.0))
-    eng.assert_fact(Pool(size=len(cands), barren=0))
+    eng = bare_engine(CLS, space, seed=seed, radius=3.0, pool=len(cands))
     for cid, text, mean, wt in cands:
-        p = space.parse(text)
-        eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
-                                  n=8, mean=mean, m2=7 * var, var=var, well_tested=wt,
-                                  score=mean))
+        candidate_seen(eng, space, cid, text, mean, var=var, well_tested=wt)
     for a, b in neighbours:
         eng.assert_fact(Neighbor(a=a, b=b, distance=1.0))
         eng.assert_fact(Neighbor(a=b, b=a, distance=1.0))

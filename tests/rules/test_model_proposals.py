@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from engine.build import engine_class
-from knowledge_base.facts import Candidate, Episode, Policy, Pool
+from knowledge_base.facts import Episode
+from tests.rules.working_memory import bare_engine, candidate_seen
 
 RULE_FILE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rules" / "model_proposals.py"
 _spec = importlib.util.spec_from_file_location("example_model_proposals", RULE_FILE)
@@ -33,19 +34,9 @@ POOL = [
 
 
 def _engine(space, pool=POOL, seed=0):
-    eng = CLS()
-    eng.space = space
-    eng.rng = np.random.default_rng(seed)
-    eng.store = None
-    eng.images = ["a"]
-    eng.reset()
-    eng.assert_fact(Policy(delta=0.25, gamma=0.8, radius=RADIUS))
-    eng.assert_fact(Pool(size=len(pool), barren=0))
+    eng = bare_engine(CLS, space, seed=seed, radius=RADIUS, pool=len(pool))
     for cid, text, score in pool:
-        p = space.parse(text)
-        eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
-                                  n=8, mean=score, m2=7e-7, var=1e-7, well_tested=True,
-                                  score=score))
+        candidate_seen(eng, space, cid, text, score, var=1e-7)
     eng.next_cid = 100
     return eng
 
@@ -150,7 +141,7 @@ def test_rule_is_not_built_in():
     assert "model_propose_from_good_density" not in {r.name for r in engine_class()[1]}
 
 
-def test_rule_waits_for_enough_tested_candidates(space):
+def test_rule_waits_for_enough_candidate_seens(space):
     eng = _engine(space, pool=POOL[: MIN_SCORED - 1])
     eng.assert_fact(Episode(eid=EVERY, step="select"))
     eng.run(steps=2)

@@ -1,0 +1,29 @@
+"""Working memory built by hand for rule tests: an engine with its services and policy."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from knowledge_base.facts import Candidate, Policy, Pool
+
+
+def bare_engine(cls, space, *, seed: int = 0, radius: float = 1.5, pool: int = 0):
+    """A reset engine of rule class ``cls`` with a Policy and a Pool, and no store."""
+    eng = cls()
+    eng.space = space
+    eng.rng = np.random.default_rng(seed)
+    eng.store = None
+    eng.images = ["a"]
+    eng.reset()
+    eng.assert_fact(Policy(delta=0.25, gamma=0.8, radius=radius))
+    eng.assert_fact(Pool(size=pool, barren=0))
+    return eng
+
+
+def candidate_seen(eng, space, cid: int, text: str, score: float, *, var: float,
+                     well_tested: bool = True, n: int = 8):
+    """Assert candidate ``cid`` as if tested ``n`` times with sample mean = score."""
+    p = space.parse(text)
+    return eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
+                                     n=n, mean=score, m2=(n - 1) * var, var=var,
+                                     well_tested=well_tested, score=score))
