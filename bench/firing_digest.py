@@ -10,7 +10,9 @@ agree fired the same rules on the same facts and measured the same numbers.
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py --seeds 0,1,2 --budget 120
 
-It imports only ``engine.cli.main`` (the console script's entry point), so the
+Every clock reading (time.perf_counter, time.process_time) is replaced by a
+counter while a run goes (see _TickClock), so the digest does not depend on
+the machine's load.  It imports only ``engine.cli.main`` (the console script's entry point), so the
 same file measures the code before and after files move.
 """
 
@@ -20,14 +22,41 @@ import argparse
 import contextlib
 import hashlib
 import io
+import re
 import sqlite3
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from engine.cli import main as teacher  # noqa: E402
+
+
+class _TickClock:
+    """A clock that advances 100 us per reading: the stand-in for perf_counter/process_time.
+
+    One domain rule picks a candidate's slowest channel by measured seconds, so on a
+    loaded machine the same seed can fire differently from run to run.  With every
+    clock reading replaced by this counter, a run's decisions depend only on its code.
+    """
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        self.now += 1e-4
+        return self.now
+
+
+# Measured clocks inside diagnostics (CPU and wall seconds) differ from run to run
+# even with --time work; they are masked so the digest compares decisions.
+_CLOCKS = re.compile(r"('(?:cpu|wall|ch\d+\.seconds)': )[-+0-9.e]+")
+
+
+def _masked(facts: str) -> str:
+    return _CLOCKS.sub(r"\1~", facts)
 
 
 def run_digest(seed: int, budget: int, extra: list[str]) -> tuple[str, str, int]:
@@ -36,15 +65,21 @@ def run_digest(seed: int, budget: int, extra: list[str]) -> tuple[str, str, int]
         store = str(Path(tmp) / "digest.db")
         argv = ["tune", "--budget", str(budget), "--time", "work", "--workers", "0",
                 "--seed", str(seed), "--store", store, "--quiet", *extra]
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            status = teacher(argv)
+        clock = _TickClock()
+        saved = time.perf_counter, time.process_time
+        time.perf_counter = time.process_time = clock
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                status = teacher(argv)
+        finally:
+            time.perf_counter, time.process_time = saved
         if status != 0:
             raise SystemExit(f"teacher {' '.join(argv)} exited {status}")
         con = sqlite3.connect(store)
         fir = con.execute("SELECT rule, facts FROM firings ORDER BY run, fire").fetchall()
         res = con.execute("SELECT cid, image, quality FROM results ORDER BY run, seq").fetchall()
         con.close()
-    h_fire = hashlib.sha256("\n".join(f"{r}\t{f}" for r, f in fir).encode()).hexdigest()
+    h_fire = hashlib.sha256("\n".join(f"{r}\t{_masked(f)}" for r, f in fir).encode()).hexdigest()
     h_res = hashlib.sha256("\n".join(f"{c}\t{i}\t{q!r}" for c, i, q in res).encode()).hexdigest()
     return h_fire, h_res, len(fir)
 
@@ -53,13 +88,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--budget", type=int, default=120)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run each seed this many times and say whether the runs agree")
     ap.add_argument("extra", nargs="*", help="more `teacher tune` options (after --)")
     a = ap.parse_args()
     total = hashlib.sha256()
     for s in (int(x) for x in a.seeds.split(",")):
-        hf, hr, n = run_digest(s, a.budget, a.extra)
+        runs = [run_digest(s, a.budget, a.extra) for _ in range(a.repeat)]
+        hf, hr, n = runs[0]
         total.update(f"{hf}{hr}".encode())
-        print(f"seed {s}: {n} firings  firings {hf[:16]}  results {hr[:16]}")
+        same = "" if a.repeat == 1 else ("  (repeats agree)" if len(set(runs)) == 1
+                                         else f"  (UNSTABLE: {len(set(runs))} outcomes)")
+        print(f"seed {s}: {n} firings  firings {hf[:16]}  results {hr[:16]}{same}")
     print(f"all: {total.hexdigest()}")
     return 0
 
