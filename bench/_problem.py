@@ -1,6 +1,6 @@
 """The one tuning problem every contender of bench/peers.py is given.
 
-Same parameter space (``engine.algorithms.stereo_space``: per channel σ, low,
+Same parameter space (``engine.algorithms.registry.stereo_space``: per channel σ, low,
 high, 1-5 channels, low <= high), same tuning tiles, same objective (Eq 5.1-5.3
 with the deterministic work timer, so no contender wins by a noisy clock), and
 the same budget counted in subtests: one candidate on one tile.  A contender
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.evaluators import DatabaseSpec, StereoEvaluator
-from engine.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
+from engine.algorithms.stereo import DatabaseSpec, StereoEvaluator
+from engine.cli.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import ParameterSpace, Params
 from stereo import Objective
@@ -183,7 +183,7 @@ def build_problem(*, data: Path = DATA, tune_scenes: Sequence[str] = TUNE_SCENES
     """Symlink the two scene sets into a temp dir (the data stay where they are) and open them.
 
     ``tiles`` keeps that many tuning tiles (and as many test tiles), spread evenly.
-    The objective's t0, q and e_max default to the product's (``engine.options``).
+    The objective's t0, q and e_max default to the product's (``engine.cli.options``).
     """
     work = Path(tempfile.mkdtemp(prefix="teacher-peers-"))
     for part, names in (("tune", tune_scenes), ("test", test_scenes)):

@@ -37,10 +37,10 @@ sys.path.insert(0, str(ROOT))
 
 from scipy import stats
 
-from engine.build import engine_class
-from engine.evaluators import DatabaseSpec
-from engine.stereo_shared import MatcherStereoEvaluator
-from engine.tuning import TuneConfig, Tuner
+from engine.algorithms.stereo import DatabaseSpec
+from engine.algorithms.stereo_matcher import MatcherStereoEvaluator
+from engine.inference.loader import engine_class
+from engine.run.tuning import TuneConfig, Tuner
 from knowledge_base.store import Store
 from stereo import Objective
 

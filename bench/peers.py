@@ -125,7 +125,7 @@ TEACHER_RULES: list[str] = []
 
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None) -> str:
-    from engine.tuning import TuneConfig, Tuner
+    from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
     cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES))

@@ -29,9 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.evaluators import StereoEvaluator
-from engine.executors import dask_runner, process_runner
-from engine.tuning import TuneConfig, Tuner
+from engine.algorithms.stereo import StereoEvaluator
+from engine.run.tuning import TuneConfig, Tuner
+from engine.runners.executors import dask_runner, process_runner
 from knowledge_base.store import Store
 from stereo import Objective
 

@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from engine import planning
-from engine.guidance import MinimumRisk
-from engine.planning import StageSpec, upper_bound_expectation
-from engine.simulation import simulate, successive_halving_plan
+from engine.statistics import planning
+from engine.statistics.guidance import MinimumRisk
+from engine.statistics.planning import StageSpec, upper_bound_expectation
+from engine.statistics.simulation import simulate, successive_halving_plan
 
 DEADLINES = (100, 200, 300, 400, 500)
 

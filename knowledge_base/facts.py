@@ -146,7 +146,7 @@ class Candidate(Checked):
     evaluator's internal numbers (``edgels``, ``ambiguous``, ``ch1.matched``
     ...) to their running means over the candidate's successful tests; domain
     rules read it.  ``score`` is the candidate's quality on the average image
-    (engine/blocked.py): what rules compare candidates by, because candidates
+    (engine/statistics/blocked.py): what rules compare candidates by, because candidates
     with different test counts have seen different images.
     """
 

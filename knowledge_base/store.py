@@ -377,7 +377,7 @@ class Store:
         """Make a run resumable: keep its results, forget what replay will redo.
 
         Candidates, stages and firings are regenerated identically when the run
-        is replayed from its results (engine/resume.py).
+        is replayed from its results (engine/run/resume.py).
         """
         self._pending_firings.clear()
         self._tx([

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from engine.algorithms import stereo_space
-from engine.analytic import AnalyticEvaluator
+from engine.algorithms.analytic import AnalyticEvaluator
+from engine.algorithms.registry import stereo_space
 from knowledge_base.store import Store
 
 REPO = Path(__file__).resolve().parent.parent

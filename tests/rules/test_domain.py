@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from engine.algorithms import stereo_space
-from engine.analytic import AnalyticEvaluator
-from engine.build import engine_class
-from engine.tuning import TuneConfig, Tuner
+from engine.algorithms.analytic import AnalyticEvaluator
+from engine.algorithms.registry import stereo_space
+from engine.inference.loader import engine_class
+from engine.run.tuning import TuneConfig, Tuner
 from knowledge_base.facts import Episode
 from knowledge_base.store import Store
 from tests.rules.working_memory import bare_engine
@@ -155,7 +155,7 @@ def test_explored_advice_passes_to_table_5_2_and_says_so(engine_cls):
 
 
 def test_domain_rules_are_silent_for_another_algorithm(engine_cls):
-    from engine.sgbm import sgbm_space
+    from engine.algorithms.sgbm import sgbm_space
 
     d = benign() | {"channels": 1.0, "time": 0.02, "ch1.edgels": 9000.0}
     origin, _ = made_by(engine_cls, d, space=sgbm_space(), text="bench")
@@ -199,8 +199,8 @@ def test_teacher_rules_lists_a_rule_folder():
 
 
 def test_the_guide_lists_the_facts_as_the_classes_define_them():
-    from engine.facts_doc import block, embedded
+    from engine.cli.facts_doc import block, embedded
 
     text = (REPO / "docs" / "rules.md").read_text()
     assert embedded(text) == block(), (
-        "docs/rules.md's facts are stale: run python -m engine.facts_doc --write docs/rules.md")
+        "docs/rules.md's facts are stale: run python -m engine.cli.facts_doc --write docs/rules.md")

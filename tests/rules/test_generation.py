@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from engine.build import engine_class
+from engine.inference.loader import engine_class
 from knowledge_base.facts import Episode, Neighbor
 from tests.rules.working_memory import bare_engine, candidate_seen
 

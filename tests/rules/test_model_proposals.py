@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.build import engine_class
+from engine.inference.loader import engine_class
 from knowledge_base.facts import Episode
 from tests.rules.working_memory import bare_engine, candidate_seen
 

@@ -1,0 +1,1 @@
+"""The algorithms TEACHER tunes (stereo, sgbm, analytic, a user's callable) and one builder."""

@@ -1,0 +1,198 @@
+"""`teacher compare`, `teacher picture`, `teacher plots`: convince yourself the result is better.
+
+    teacher compare A B [--db PATH] [objective options] [--store FILE --run RUN] [--json]
+    teacher picture CANDIDATE [--vs OTHER] [--tile ID] [--out DIR] [--db PATH]
+    teacher plots [RUN] [--store FILE] [--out DIR] [--t0 10ms --q 300]
+
+A candidate is a seed name (``seed5``), a candidate string
+(``2.4-2.0-5.0/1.7-2.0-5.0``) or ``C41``, a candidate of a run in the store
+(the latest run unless ``--run`` is given).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy import stats
+
+from engine.cli import options
+from knowledge_base.errors import UsageError
+from knowledge_base.space import Params
+from knowledge_base.store import Store
+
+DEFAULT_STORE = "teacher.db"
+_CID = re.compile(r"^[Cc](\d+)$")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="test two candidates on every tile; paired test",
+                       description="Evaluate A and B on every tile of the database and print "
+                                   "the per-tile difference of q with a paired t-test and a "
+                                   "Wilcoxon signed-rank test.")
+    p.add_argument("a", metavar="A", help="seed name, candidate string or C<id> from the store")
+    p.add_argument("b", metavar="B", help="the other candidate")
+    _candidate_source(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    options.add_database_arguments(p)
+    options.add_objective_arguments(p)
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("picture", help="pictures of what the matcher saw on one tile (6.1)",
+                       description="Write PNGs of the stereo pair, the edge maps of every "
+                                   "channel, the matched edgels by disparity, their error and "
+                                   "the nearest-neighbour disparity map.")
+    p.add_argument("candidate", metavar="CANDIDATE")
+    p.add_argument("--vs", metavar="OTHER", default=None, help="draw another candidate beside it")
+    p.add_argument("--tile", metavar="ID", default=None,
+                   help="tile id, e.g. motorcycle@64,128 (default: the first; see `teacher db`)")
+    p.add_argument("--out", metavar="DIR", default="pictures", help="output folder (default pictures)")
+    _candidate_source(p)
+    options.add_database_arguments(p)
+    options.add_objective_arguments(p)
+    p.set_defaults(func=cmd_picture)
+
+    p = sub.add_parser("plots", help="plots of a run: progress, budget, penalty, fig 4.6/4.7",
+                       description="Write PNG plots of a run in the store.")
+    p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN")
+    p.add_argument("--store", metavar="FILE", default=DEFAULT_STORE)
+    p.add_argument("--out", metavar="DIR", default="plots", help="output folder (default plots)")
+    p.add_argument("--replications", type=int, default=400,
+                   help="Monte Carlo replications per point of the strategy plot (default 400)")
+    options.add_objective_arguments(p)
+    p.set_defaults(func=cmd_plots)
+
+
+def _candidate_source(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--store", metavar="FILE", default=DEFAULT_STORE,
+                   help=f"where C<id> candidates are looked up (default {DEFAULT_STORE})")
+    p.add_argument("--run", type=int, default=None, help="run of C<id> (default: the latest)")
+
+
+def resolve(text: str, space, args) -> tuple[str, Params]:
+    """A label and the point for ``text``: a seed name, a candidate string or C<id>."""
+    m = _CID.match(text.strip())
+    if m:
+        store = Store.open(args.store, create=False)
+        try:
+            rec = store.run(args.run) if args.run is not None else store.latest_run()
+            cand = store.candidate(rec.run, int(m.group(1)))
+        finally:
+            store.close()
+        return f"C{cand.cid} {cand.text}", space.parse(cand.text)
+    params = space.parse(text)
+    return text if text in space.named else space.format(params), params
+
+
+def paired_tests(a: np.ndarray, b: np.ndarray) -> dict:
+    """Mean difference a - b with a paired t-test and a Wilcoxon signed-rank test."""
+    d = a - b
+    out = {"pairs": int(d.size), "mean_difference": float(d.mean()) if d.size else math.nan,
+           "t": math.nan, "t_p": math.nan, "wilcoxon": math.nan, "wilcoxon_p": math.nan}
+    if d.size >= 2 and np.any(d != d[0]):
+        t = stats.ttest_rel(a, b)
+        out["t"], out["t_p"] = float(t.statistic), float(t.pvalue)
+    if d.size >= 1 and np.any(d != 0):
+        w = stats.wilcoxon(a, b)
+        out["wilcoxon"], out["wilcoxon_p"] = float(w.statistic), float(w.pvalue)
+    return out
+
+
+def cmd_compare(args) -> int:
+    evaluator = options.evaluator_from_args(args)
+    (la, pa), (lb, pb) = (resolve(args.a, evaluator.space, args),
+                          resolve(args.b, evaluator.space, args))
+    rows = []
+    for tile in evaluator.images():
+        ma, mb = evaluator.evaluate(pa, tile), evaluator.evaluate(pb, tile)
+        rows.append({"tile": tile, "a": ma.quality, "b": mb.quality,
+                     "difference": ma.quality - mb.quality,
+                     "failure": ma.failure or mb.failure})
+    qa = np.array([r["a"] for r in rows])
+    qb = np.array([r["b"] for r in rows])
+    test = paired_tests(qa, qb)
+    if args.json:
+        print(json.dumps(_clean({"a": la, "b": lb, "per_tile": rows, "objective_a": float(qa.mean()),
+                                 "objective_b": float(qb.mean()), **test}), sort_keys=True))
+        return 0
+    console = Console(highlight=False)
+    table = Table(title=f"A = {la}   B = {lb}")
+    for col in ("tile", "q(A)", "q(B)", "A − B"):
+        table.add_column(col, justify="left" if col == "tile" else "right")
+    for r in rows:
+        d = r["difference"]
+        table.add_row(r["tile"], f"{r['a']:.4g}", f"{r['b']:.4g}", f"{d:+.4g}",
+                      style="green" if d > 0 else ("red" if d < 0 else None))
+    console.print(table)
+    wins = int((qa > qb).sum())
+    console.print(f"O(A) = {qa.mean():.4g}, O(B) = {qb.mean():.4g}; mean difference "
+                  f"{test['mean_difference']:+.4g} over {test['pairs']} tiles "
+                  f"(A better on {wins}, B on {int((qb > qa).sum())})")
+    console.print(f"paired t-test: t = {_f(test['t'])}, p = {_f(test['t_p'])}; "
+                  f"Wilcoxon signed-rank: W = {_f(test['wilcoxon'])}, p = {_f(test['wilcoxon_p'])}")
+    return 0
+
+
+def cmd_picture(args) -> int:
+    from engine.report.pictures import tile_pictures
+
+    evaluator = options.evaluator_from_args(args)
+    chosen = [resolve(args.candidate, evaluator.space, args)]
+    if args.vs:
+        chosen.append(resolve(args.vs, evaluator.space, args))
+    tiles = evaluator.images()
+    tile = args.tile or tiles[0]
+    if tile not in tiles:
+        raise UsageError(f"no tile {tile!r} in this database; tiles: {', '.join(tiles[:6])}"
+                         + (" …" if len(tiles) > 6 else ""))
+    for path in tile_pictures(evaluator, tile, chosen, args.out):
+        print(path)
+    return 0
+
+
+def cmd_plots(args) -> int:
+    from engine.report import plots
+
+    store = Store.open(args.store, create=False)
+    try:
+        run = args.run if args.run is not None else store.latest_run().run
+        store.run(run)
+        objective = options.objective_from_args(args)
+        times = []
+        for r in store.results(run, store.run(run).selected) if store.run(run).selected else []:
+            times.append(r.components.get("time", math.nan))
+        out = args.out
+        paths = [
+            plots.plot_progress(store, run, f"{out}/run{run}_progress.png"),
+            plots.plot_budget(store, run, f"{out}/run{run}_budget.png"),
+            plots.plot_penalty(objective.t0, objective.q, f"{out}/run{run}_penalty.png",
+                               times=[float(np.nanmean(times))] if times else [],
+                               labels=[f"C{store.run(run).selected}"] if times else []),
+            plots.plot_distribution(store, run, f"{out}/run{run}_distribution.png"),
+            plots.plot_strategies(f"{out}/run{run}_strategies.png", plots.pool_from_run(store, run),
+                                  replications=args.replications),
+        ]
+    finally:
+        store.close()
+    for p in paths:
+        print(p)
+    return 0
+
+
+def _f(v: float) -> str:
+    return "–" if not math.isfinite(v) else f"{v:.3g}"
+
+
+def _clean(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_clean(v) for v in obj]
+    return obj

@@ -1,0 +1,306 @@
+"""`teacher tune`, `teacher why`, `teacher rules`, `teacher runs`, `teacher show`."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from engine.algorithms import builder
+from engine.algorithms.registry import ALGORITHMS
+from engine.cli import options
+from engine.inference.loader import engine_class
+from engine.report.live import observer_for
+from engine.report.summary import print_report, run_report, why_tree
+from engine.run.tuning import (
+    DEFAULT_DELTA,
+    DEFAULT_GAMMA,
+    DEFAULT_RADIUS,
+    DEFAULT_STRATEGY,
+    TuneConfig,
+    Tuner,
+)
+from engine.runners.executors import runner_for
+from knowledge_base.errors import UsageError
+from knowledge_base.store import Store
+
+DEFAULT_STORE = "teacher.db"
+
+
+def _store_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--store", metavar="FILE", default=DEFAULT_STORE,
+                   help=f"the SQLite knowledge base (default {DEFAULT_STORE} here)")
+
+
+def _console(args=None) -> Console:
+    # Off a terminal rich would wrap tables at 80 columns; reports are wider.
+    probe = Console()
+    return Console(highlight=False, width=None if probe.is_terminal else 160)
+
+
+def _clean(obj):
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tune", help="tune the algorithm's parameters to a deadline",
+                       description="Generate and test candidates until the deadline; report the best.")
+    limit = p.add_mutually_exclusive_group()
+    limit.add_argument("--budget", type=int, metavar="N", default=None,
+                       help="deadline as a number of tests (default 200)")
+    limit.add_argument("--deadline", metavar="DURATION", default=None,
+                       help="deadline as a duration, e.g. 90s, 5min")
+    p.add_argument("--seeds", metavar="NAMES", default=None,
+                   help="comma-separated seed names (seed1..seed7) or candidate strings "
+                        "(default: all of table 6.1); separate strings with ','")
+    p.add_argument("--seed", type=int, default=0, metavar="K", help="random seed (default 0)")
+    p.add_argument("--strategy", default=DEFAULT_STRATEGY,
+                   help=f"guidance of the last stage (default {DEFAULT_STRATEGY})")
+    p.add_argument("--stages", type=int, default=2, help="stages after the presample (default 2)")
+    p.add_argument("--delta", type=float, default=DEFAULT_DELTA,
+                   help=f"well-tested tolerance, relative to the mean (default {DEFAULT_DELTA})")
+    p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
+                   help=f"well-tested confidence (default {DEFAULT_GAMMA})")
+    p.add_argument("--radius", type=float, default=DEFAULT_RADIUS,
+                   help=f"neighbourhood radius in parameter scales (default {DEFAULT_RADIUS})")
+    p.add_argument("--rules", metavar="DIR", action="append", default=[],
+                   help="also load the rule files in DIR (repeatable)")
+    p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
+                   help="also seed with the best candidates of an earlier run in the store")
+    p.add_argument("--workers", type=int, metavar="N", default=None,
+                   help="test in N local processes (default: this machine's cores; "
+                        "0 = in this process)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="test on a Dask cluster: a scheduler address (tcp://host:8786) or "
+                        "local:N to start N single-thread workers here")
+    p.add_argument("--test-timeout", metavar="DURATION", default=None,
+                   help="a test longer than this (e.g. 2min) is recorded as failed")
+    p.add_argument("--width", type=int, default=None, metavar="K",
+                   help="tests decided ahead of their results (default: the number of "
+                        "workers); the same --seed and --width give the same tests whatever "
+                        "runs them, e.g. --workers 0 --width 2 repeats a 2-worker run")
+    p.add_argument("--resume", nargs="?", type=int, const=-1, default=None, metavar="RUN",
+                   help="go on with an unfinished run of the store (default: the latest one); "
+                        "its configuration, seed and database are the run's own")
+    p.add_argument("--json", action="store_true",
+                   help="events as JSON lines on stderr; end with one JSON object")
+    p.add_argument("--quiet", action="store_true", help="print only the result")
+    p.add_argument("--plain", action="store_true",
+                   help="one line per event instead of the live view on a terminal")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="also write the report as a self-contained HTML page in DIR")
+    _store_arg(p)
+    options.add_database_arguments(p)
+    options.add_objective_arguments(p)
+    g = p.add_argument_group("algorithm under tuning (engine/algorithms/registry.py)")
+    g.add_argument("--algorithm", choices=ALGORITHMS, default="stereo",
+                   help="built-in algorithm: the edgel matcher (default) or OpenCV StereoSGBM")
+    g.add_argument("--evaluator", metavar="MODULE:OBJECT", default=None,
+                   help="tune your own algorithm: package.module:object or file.py:object "
+                        "(see docs/rules.md)")
+    g.add_argument("--tune-matcher", action="store_true",
+                   help="also tune the matcher's similarity thresholds and search window "
+                        "(shared parameters :gradient=,orientation=,vertical=,window=)")
+    p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
+    p.add_argument("cid", metavar="CID", help="candidate id, e.g. C41 or 41")
+    p.add_argument("--run", type=int, default=None, help="run (default: the latest)")
+    _store_arg(p)
+    p.set_defaults(func=cmd_why)
+
+    p = sub.add_parser("rules", help="list every loaded rule: file, rank, docstring")
+    p.add_argument("--rules", metavar="DIR", action="append", default=[])
+    p.add_argument("--facts", action="store_true",
+                   help="print the facts a rule can match (generated from knowledge_base/facts.py)")
+    p.set_defaults(func=cmd_rules)
+
+    p = sub.add_parser("runs", help="list the runs in a store")
+    _store_arg(p)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_runs)
+
+    p = sub.add_parser("show", help="re-print a run's report from the store")
+    p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN")
+    p.add_argument("--json", action="store_true")
+    _store_arg(p)
+    p.set_defaults(func=cmd_show)
+
+
+def _seeds(text: str | None) -> list[str]:
+    if not text:
+        return []
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
+                  "q", "emax", "time", "probes")
+
+
+def _evaluator_options(args) -> dict:
+    """The options that built the evaluator, JSON-able, for the run record."""
+    out = {}
+    for k, v in vars(args).items():
+        if k in EVALUATOR_KEYS or k.startswith("matcher_"):
+            if k == "db" and v:
+                v = str(Path(v).resolve())
+            if isinstance(v, (str, int, float, bool, type(None))):
+                out[k] = v
+    return out
+
+
+def _resume(args) -> int:
+    store = Store.open(args.store, create=False)
+    store.lock()
+    if args.resume == -1:
+        unfinished = store.unfinished_runs()
+        if not unfinished:
+            raise UsageError(f"store {args.store} holds no unfinished run; nothing to resume")
+        run = unfinished[-1]
+    else:
+        run = store.run(args.resume)
+    if run.status == "finished":
+        raise UsageError(f"run {run.run} is finished; there is nothing to resume "
+                         f"(`teacher show {run.run}` prints its report)")
+    known = {f.name for f in dataclasses.fields(TuneConfig)}
+    config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
+    ns = argparse.Namespace(**config.evaluator)
+    evaluator = builder.evaluator_for(ns)
+    return _drive(args, config, evaluator, store, resume=run.run)
+
+
+def cmd_tune(args) -> int:
+    if args.resume is not None:
+        return _resume(args)
+    budget = args.budget
+    deadline = options.parse_duration(args.deadline) if args.deadline else None
+    if budget is None and deadline is None:
+        budget = 200
+    config = TuneConfig(budget=budget, deadline_seconds=deadline, seeds=_seeds(args.seeds),
+                        seed=args.seed, strategy=args.strategy, stages=args.stages,
+                        delta=args.delta, gamma=args.gamma, radius=args.radius,
+                        rules_dirs=list(args.rules), from_run=args.from_run,
+                        width=args.width)
+    config.check()
+    config.evaluator = _evaluator_options(args)
+    evaluator = builder.evaluator_for(args)
+    store = Store.open(args.store)
+    store.lock()
+    waiting = store.unfinished_runs()
+    if waiting and not (args.quiet or args.json):
+        print(f"teacher: store {args.store} holds unfinished run {waiting[-1].run}; resume it "
+              f"with `teacher tune --resume {waiting[-1].run} --store {args.store}`",
+              file=sys.stderr)
+    return _drive(args, config, evaluator, store)
+
+
+def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
+    console = _console(args)
+    observer = observer_for(args)
+    try:
+        tuner = Tuner(config, evaluator, store, on_event=observer,
+                      algorithm=builder.describe(evaluator), resume=resume)
+        # Worker processes start only once the run's setup is known to be sound.
+        tuner.runner = runner_for(args, evaluator)
+        outcome = tuner.run()
+    finally:
+        observer.close()
+    rep = run_report(store, outcome.run)
+    page = None
+    if args.report:
+        from engine.report.html import write_html_report
+
+        page = write_html_report(args.report, store, outcome.run, evaluator=evaluator)
+    store.close()
+    if args.json:
+        print(json.dumps(_clean(rep), sort_keys=True))
+    elif args.quiet:
+        print(f"{rep['selected']}\t{rep['estimate']:.6g}")
+    else:
+        print_report(console, rep)
+        console.print(f"Trace a candidate: teacher why C{rep['selected_cid']} --store {args.store}")
+    if page is not None and not args.quiet:
+        print(f"report: {page}", file=sys.stderr)
+    return 0
+
+
+def _latest(store: Store, run: int | None) -> int:
+    return store.run(run).run if run is not None else store.latest_run().run
+
+
+def _cid(text: str) -> int:
+    t = text.strip().upper().lstrip("C")
+    if not t.isdigit():
+        raise UsageError(f"candidate id {text!r} is not like C41; see `teacher show`")
+    return int(t)
+
+
+def cmd_why(args) -> int:
+    store = Store.open(args.store, create=False)
+    run = _latest(store, args.run)
+    tree = why_tree(store, run, _cid(args.cid))
+    _console().print(tree)
+    return 0
+
+
+def cmd_rules(args) -> int:
+    if getattr(args, "facts", False):
+        from engine.cli.facts_doc import facts_text
+
+        sys.stdout.write(facts_text())
+        return 0
+    _, infos = engine_class(args.rules)
+    table = Table(title=f"{len(infos)} rules, highest rank fires first")
+    for col in ("rank", "rule", "file", "what it knows"):
+        table.add_column(col)
+    for r in infos:
+        table.add_row(str(r.salience), r.name, r.file.rsplit("/", 1)[-1],
+                      " ".join(r.doc.split()))
+    _console().print(table)
+    return 0
+
+
+def cmd_runs(args) -> int:
+    store = Store.open(args.store, create=False)
+    runs = store.runs()
+    if args.json:
+        print(json.dumps([{"run": r.run, "status": r.status, "seed": r.seed,
+                           "algorithm": r.algorithm, "selected": r.selected,
+                           "tests": store.count_results(r.run)} for r in runs]))
+        return 0
+    table = Table(title=f"runs in {args.store}")
+    for col in ("run", "status", "seed", "tests", "selected", "algorithm"):
+        table.add_column(col)
+    for r in runs:
+        sel = store.candidate(r.run, r.selected).text if r.selected else "–"
+        table.add_row(str(r.run), r.status, str(r.seed), str(store.count_results(r.run)),
+                      f"C{r.selected} {sel}" if r.selected else "–", r.algorithm)
+    _console().print(table)
+    return 0
+
+
+def cmd_show(args) -> int:
+    store = Store.open(args.store, create=False)
+    run = _latest(store, args.run)
+    rep = run_report(store, run)
+    if args.json:
+        print(json.dumps(_clean(rep), sort_keys=True))
+    else:
+        print_report(_console(), rep)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(0)

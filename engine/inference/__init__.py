@@ -1,0 +1,1 @@
+"""The experta host: the loader of rule files, the engine class and its agenda."""

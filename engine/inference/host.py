@@ -1,0 +1,324 @@
+"""The inference host: the experta engine every rule file is composed into.
+
+It owns what rule actions use at run time and are given from outside —
+the evaluator's test runner, the guidance strategies, the store, the random
+source, the clock — and the defences against experta's defects:
+
+* a conflict-resolution strategy with a total order and exact removal
+  (engine/inference/agenda.py);
+* a run loop that records every firing (rule, activating facts, bindings,
+  and the note the rule left) for `teacher why`, and leaves the engine in a
+  clean state when an action raises (RuleFailure names the rule and facts);
+* ``assert_fact`` / ``change``, which refuse the silent ``None`` experta
+  returns for a duplicate fact.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.inference.agenda import TotalOrderStrategy
+from knowledge_base.errors import TeacherError
+from knowledge_base.expert import KnowledgeEngine
+from knowledge_base.facts import Candidate, FactError, Pending, Pool
+from knowledge_base.space import ParameterSpace, Params
+
+# TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
+# (tests/system/test_crash_resume.py); unset in normal use.
+_KILL_AT_FIRING = int(os.environ.get("TEACHER_KILL_AT_FIRING", "0") or 0)
+
+
+class RuleFailure(TeacherError):
+    """A rule's action raised; the run stopped cleanly after it."""
+
+
+@dataclass
+class Firing:
+    fire: int
+    rule: str
+    facts: list
+    bindings: dict
+    notes: list = field(default_factory=list)
+    cids: set = field(default_factory=set)
+    episode: int = 0
+
+
+def _fact_summary(f) -> dict:
+    out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    for k, v in f.items():
+        if isinstance(k, str) and k.startswith("__"):
+            continue
+        if isinstance(v, Params):
+            continue
+        if isinstance(v, float):
+            v = None if not math.isfinite(v) else round(v, 6)
+        elif not isinstance(v, (int, str, bool, type(None))):
+            v = repr(v) if not hasattr(v, "text") else v.text()
+        out[str(k)] = v
+    return out
+
+
+def _binding_summary(context: dict) -> dict:
+    out = {}
+    for k, v in context.items():
+        if k.startswith("__"):
+            continue
+        if hasattr(v, "__factid__") and isinstance(v, dict):
+            out[k] = f"f-{v.get('__factid__')}"
+        elif isinstance(v, float):
+            out[k] = round(v, 6) if math.isfinite(v) else None
+        elif isinstance(v, (int, str, bool, type(None))):
+            out[k] = v
+        else:
+            out[k] = repr(v)
+    return out
+
+
+class TeacherEngine(KnowledgeEngine):
+    """Base of every composed engine.  Rule mixins come before it in the MRO."""
+
+    __strategy__ = TotalOrderStrategy
+
+    # Services, injected by engine.tuning.Tuner before reset().
+    space: ParameterSpace
+    store = None
+    run_id: int = 0
+    rng: np.random.Generator
+    guidance_for: Callable   # strategy name -> Guidance (engine/statistics/guidance.py)
+    goodness: Callable       # (n, mean, var) -> index selected at the end
+    next_stage: Callable     # stage index -> the planned stage after it
+    scores = None            # engine.blocked.BlockedScores
+    tests = None             # the test runner: submit(cid=, params=, image=, seq=)
+    clock: Callable[[], float]
+    images: list[str]        # the run's common image order
+    on_event: Callable[[str, dict], None] = staticmethod(lambda kind, data: None)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.fire_count = 0
+        self.current: Firing | None = None
+        self.firings: list[Firing] = []
+        self.next_cid = 1
+        self.next_episode = 1
+        self.tests_issued = 0
+        self.rule_files: dict[str, str] = {}
+        self._by_class = {}
+        self._by_cid = {}
+
+    # ------------------------------------------------------------ firing
+
+    def get_activations(self):
+        """Pass this firing's fact changes to the matcher, minus the transient ones.
+
+        experta hands the matcher every fact removed since the last match
+        before every fact added.  A fact both declared and retracted within one
+        action (``modify`` twice, or assert-then-retract) then reaches the Rete
+        network as the removal of a token it never saw, which corrupts its
+        memories (KeyError in NotNode, or silent stale matches).  Such a fact
+        never existed as far as matching is concerned, so it is dropped from
+        both lists.
+        """
+        added, removed = self.facts.changes
+        if not added and not removed:
+            return [], []  # nothing changed: no conflict-set node has news
+        born = {id(f) for f in added}
+        transient = {id(f) for f in removed if id(f) in born}
+        if transient:
+            added = [f for f in added if id(f) not in transient]
+            removed = [f for f in removed if id(f) not in transient]
+        return self.matcher.changes(added, removed)
+
+    def run(self, steps: float = math.inf) -> None:
+        """Fire activations until the agenda is empty, halt() or ``steps``."""
+        self.running = True
+        try:
+            while steps > 0 and self.running:
+                added, removed = self.get_activations()
+                self.strategy.update_agenda(self.agenda, added, removed)
+                activation = self.agenda.get_next()
+                if activation is None:
+                    break
+                steps -= 1
+                self._fire(activation)
+        finally:
+            self.running = False
+
+    def _fire(self, activation) -> None:
+        self.fire_count += 1
+        if self.fire_count == _KILL_AT_FIRING:
+            # Fault injection for the crash tests: die as a power cut would, mid-run.
+            os.kill(os.getpid(), signal.SIGKILL)
+        rule = activation.rule
+        name = rule._wrapped.__name__ if rule._wrapped else "?"
+        facts = sorted(activation.facts, key=lambda f: f["__factid__"])
+        self.current = Firing(self.fire_count, name, [_fact_summary(f) for f in facts],
+                              _binding_summary(activation.context))
+        for f in facts:
+            if isinstance(f, Candidate):
+                self.current.cids.add(f["cid"])
+        try:
+            rule(self, **{k: v for k, v in activation.context.items() if not k.startswith("__")})
+        except TeacherError:
+            raise
+        except Exception as exc:
+            where = self.rule_files.get(name, "")
+            facts_text = "; ".join(
+                f"{d['fact']}({', '.join(f'{k}={v}' for k, v in d.items() if k not in ('fact', 'id'))})"
+                for d in self.current.facts
+            )
+            raise RuleFailure(
+                f"rule {name}{' (' + where + ')' if where else ''} failed on "
+                f"[{facts_text[:300]}]: {type(exc).__name__}: {exc}"
+            ) from exc
+        finally:
+            self._record_firing(self.current)
+            self.current = None
+
+    def _record_firing(self, firing: Firing) -> None:
+        self.firings.append(firing)
+        if len(self.firings) > 200:
+            del self.firings[:100]
+        if self.store is not None:
+            self.store.add_firing(
+                self.run_id, fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
+                cids=firing.cids, episode=firing.episode, facts=firing.facts,
+                bindings=firing.bindings, note=" ".join(firing.notes),
+            )
+
+    def note(self, text: str, *, cids=(), episode: int = 0) -> None:
+        """Attach a sentence in domain words to the firing under way."""
+        if self.current is not None:
+            self.current.notes.append(text)
+            self.current.cids.update(int(c) for c in cids if c)
+            if episode:
+                self.current.episode = episode
+        self.on_event("note", {"rule": self.current.rule if self.current else "", "text": text})
+
+    # -------------------------------------------------------------- facts
+
+    def assert_fact(self, fact):
+        """Declare ``fact``; refuse experta's silent None for a duplicate."""
+        try:
+            declared = self.declare(fact)
+        except ValueError as exc:
+            raise FactError(f"{type(fact).__name__} refused: {exc}") from None
+        if declared is None:
+            raise FactError(f"{type(fact).__name__} already in working memory: {dict(fact)}")
+        return declared
+
+    def change(self, fact, **values):
+        """``modify`` that returns the new fact and refuses a lost original."""
+        try:
+            new = self.modify(fact, **values)
+        except ValueError as exc:
+            raise FactError(f"{type(fact).__name__} change refused: {exc}") from None
+        if new is None:
+            raise FactError(f"{type(fact).__name__} change made a duplicate: {values}")
+        return new
+
+    # experta keeps facts in one dict; rules ask "all Pending", "the Deadline",
+    # "candidate 17" many times per test, so the engine keeps an index by class
+    # (and candidates by cid), updated on every declare and retract.
+
+    def reset(self, **kwargs):
+        self._by_class: dict[type, dict[int, object]] = {}
+        self._by_cid: dict[int, object] = {}
+        super().reset(**kwargs)
+
+    def declare(self, *facts):
+        out = super().declare(*facts)
+        index = self.__dict__.setdefault("_by_class", {})
+        for f in facts:
+            fid = f.get("__factid__")
+            if fid is not None and self.facts.get(fid) is f:
+                index.setdefault(type(f), {})[fid] = f
+                if type(f) is Candidate:
+                    self._by_cid[f["cid"]] = f
+        return out
+
+    def retract(self, idx_or_declared_fact):
+        f = idx_or_declared_fact
+        if isinstance(f, int):
+            f = self.facts.get(f)
+        out = super().retract(idx_or_declared_fact)
+        if f is not None:
+            self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
+            if type(f) is Candidate and self._by_cid.get(f["cid"]) is f:
+                del self._by_cid[f["cid"]]
+        return out
+
+    def all_facts(self, cls) -> Iterator:
+        yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
+
+    def one_fact(self, cls):
+        for f in self.__dict__.get("_by_class", {}).get(cls, {}).values():
+            return f
+        return None
+
+    def candidates(self, *, alive: bool | None = None) -> list:
+        out = [f for f in self._by_cid.values() if alive is None or f["alive"] == alive]
+        out.sort(key=lambda f: f["cid"])
+        return out
+
+    def candidate(self, cid: int):
+        return self.__dict__.get("_by_cid", {}).get(cid)
+
+    # --------------------------------------------------------- candidates
+
+    def add_candidate(self, params: Params, *, origin: str, parent: int = 0,
+                      episode: int = 0) -> int:
+        """Put a new candidate into the pool, the store and the current stage."""
+        params = self.space.check(params)
+        cid = self.next_cid
+        self.next_cid += 1
+        text = self.space.format(params)
+        if self.store is not None:
+            self.store.add_candidate(self.run_id, cid, text, params.n_channels, origin,
+                                     parent, episode, self.tests_issued)
+        self.assert_fact(Candidate(cid=cid, params=params, text=text, origin=origin,
+                                   parent=parent))
+        self._resize_pool(+1)
+        if self.current is not None:
+            self.current.cids.add(cid)
+        self.on_event("candidate", {"cid": cid, "text": text, "origin": origin, "parent": parent})
+        return cid
+
+    def retire(self, cand, reason: str) -> None:
+        self.change(cand, alive=False)
+        self._resize_pool(-1)
+        self.note(f"C{cand['cid']} leaves the pool: {reason}", cids=[cand["cid"]])
+
+    def _resize_pool(self, by: int) -> None:
+        pool = self.one_fact(Pool)
+        if pool is not None:
+            self.change(pool, size=pool["size"] + by, barren=0 if by > 0 else pool["barren"])
+
+    def pool_statistics(self, pool) -> tuple:
+        """Scores (quality on the average image) and residual variances of ``pool``,
+        the numbers guidance, stage cuts and selection compare (engine/statistics/blocked.py)."""
+        raw_mean = [c["mean"] for c in pool]
+        raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
+        return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
+
+    def known_points(self) -> list[Params]:
+        return [c["params"] for c in self.candidates()]
+
+    def image_for(self, cand) -> str:
+        """The image of a candidate's next test: the run's common image order.
+
+        Every candidate walks the same seeded permutation of the database, so
+        two candidates' k-th tests are on the same image (a blocked design:
+        comparisons are paired), and a candidate's sequence does not depend on
+        when or where its tests complete.
+        """
+        k = cand["n"] + self.pending_for(cand["cid"])
+        return self.images[k % len(self.images)]
+
+    def pending_for(self, cid: int) -> int:
+        return sum(1 for f in self.all_facts(Pending) if f["cid"] == cid)

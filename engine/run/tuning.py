@@ -1,0 +1,416 @@
+"""Drive a tuning run to its deadline.
+
+The driver sets up working memory (deadline, policy, presample stage, the
+seed candidates), then alternates between letting the rules fire and
+collecting finished tests from the test runner.  Each finished test is
+committed to the store before working memory sees it as a Result.  The run
+ends when a rule selects a candidate and halts.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from engine.inference.loader import engine_class
+from engine.runners.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
+from engine.statistics import planning
+from engine.statistics.blocked import BlockedScores
+from engine.statistics.guidance import get_guidance, posterior_goodness
+from knowledge_base.errors import TeacherError, UsageError
+from knowledge_base.evaluator import Evaluator
+from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
+from knowledge_base.space import Params
+from knowledge_base.store import Store
+
+# Well-tested when P(|x̄ - μ| < DELTA |x̄|) >= GAMMA (thesis 5.5); neighbourhood radius
+# in parameter scales (knowledge_base.space).
+DEFAULT_DELTA = 0.25
+DEFAULT_GAMMA = 0.8
+DEFAULT_RADIUS = 1.5
+DEFAULT_STRATEGY = "minimum-risk"
+# Fewest tests per candidate a non-final stage plans for.
+MIN_TESTS_PER_CANDIDATE = 3
+
+
+@dataclass
+class TuneConfig:
+    """Everything a run is given; stored with the run."""
+
+    budget: int | None = 200
+    deadline_seconds: float | None = None
+    seeds: list[str] = field(default_factory=list)
+    seed: int = 0
+    strategy: str = DEFAULT_STRATEGY
+    stages: int = 2
+    delta: float = DEFAULT_DELTA
+    gamma: float = DEFAULT_GAMMA
+    radius: float = DEFAULT_RADIUS
+    rules_dirs: list[str] = field(default_factory=list)
+    from_run: int | None = None
+    workers: int = 1
+    # Tests decided ahead of their results (None: as many as the runner runs at once).
+    # The same seed and width give the same tests whatever executes them.
+    width: int | None = None
+    # How the command line built the evaluator (algorithm, database, objective), so
+    # that `teacher tune --resume` can build the same one again.
+    evaluator: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        if self.budget is None and self.deadline_seconds is None:
+            raise UsageError("give --budget N (tests) or --deadline D (a duration such as 90s)")
+        if self.budget is not None and self.budget <= 0:
+            raise UsageError(f"--budget {self.budget}: the budget must be a positive number of tests")
+        if self.deadline_seconds is not None and self.deadline_seconds <= 0:
+            raise UsageError("--deadline must be a positive duration such as 90s or 5min")
+        if not 0 < self.gamma < 1:
+            raise UsageError(f"--gamma {self.gamma}: give a confidence between 0 and 1")
+        if self.delta <= 0:
+            raise UsageError(f"--delta {self.delta}: give a positive relative tolerance")
+        if self.radius <= 0:
+            raise UsageError(f"--radius {self.radius}: give a positive distance")
+        if self.stages < 1:
+            raise UsageError(f"--stages {self.stages}: give at least 1")
+        if self.width is not None and self.width < 1:
+            raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
+        get_guidance(self.strategy)
+
+
+@dataclass(frozen=True)
+class PlannedStage:
+    name: str
+    guidance: str
+    tests: int
+    n: int
+    last: bool
+
+
+@dataclass
+class RunOutcome:
+    run: int
+    selected: int | None
+    text: str | None
+    tests: int
+    wall: float
+    evaluation: float
+    summary: dict
+
+
+class Tuner:
+    """One tuning run: builds the engine, injects its services and drives it."""
+
+    def __init__(self, config: TuneConfig, evaluator: Evaluator, store: Store, *,
+                 runner=None, on_event: Callable[[str, dict], None] | None = None,
+                 algorithm: str = "stereo", resume: int | None = None):
+        config.check()
+        self.config = config
+        self.evaluator = evaluator
+        self.space = evaluator.space
+        self.store = store
+        self.runner = runner or InlineRunner(evaluator)
+        self.on_event = on_event or (lambda kind, data: None)
+        self.algorithm = algorithm
+        self.resume = resume
+        self.plan: list[PlannedStage] = []
+        self.seed_params = self._seed_points()
+        images = list(evaluator.images())
+        if not images:
+            raise UsageError("the image database holds no test images; check --db")
+        self.presample = self._presample(len(self.seed_params))
+        self.cls, self.rules = engine_class(config.rules_dirs)
+        rng = np.random.default_rng(config.seed)
+        order = rng.permutation(len(images))
+        self.images = [images[i] for i in order]
+        self.rng = rng
+        self.test_seconds: list[float] = []
+
+    # -------------------------------------------------------------- setup
+
+    def _seed_points(self) -> list[tuple[Params, str]]:
+        out: list[tuple[Params, str]] = []
+        names = self.config.seeds or list(self.space.named)
+        for name in names:
+            origin = f"seed:{name}" if name in self.space.named else "seed"
+            out.append((self.space.parse(name), origin))
+        if self.config.from_run is not None:
+            run = self.store.run(self.config.from_run)
+            stats = {}
+            for r in self.store.results(run.run):
+                stats.setdefault(r.cid, []).append(r.quality)
+            ranked = sorted(
+                ((float(np.mean(v)), cid) for cid, v in stats.items() if len(v) >= 2),
+                reverse=True,
+            )
+            for _, cid in ranked[:7]:
+                rec = self.store.candidate(run.run, cid)
+                out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+        unique: list[tuple[Params, str]] = []
+        seen = set()
+        for p, o in out:
+            if p not in seen:
+                seen.add(p)
+                unique.append((p, o))
+        if not unique:
+            raise UsageError("no seed candidates; give --seeds NAMES or candidate strings")
+        return unique
+
+    def _presample(self, seeds: int) -> PlannedStage:
+        each = planning.PRESAMPLE_TESTS
+        if self.config.budget is not None:
+            spec = planning.presample_plan(self.config.budget)
+            n = max(spec.n, seeds)
+            if n * each > self.config.budget // 2:
+                need = 2 * n * each
+                raise UsageError(
+                    f"budget {self.config.budget} is smaller than the presample needs "
+                    f"({each} tests on each of {n} seeds, at most half the budget): "
+                    f"give --budget {need} or more, or fewer --seeds"
+                )
+        else:
+            n = max(2, seeds)
+        return PlannedStage("presample", "round-robin", n * each, n, False)
+
+    def next_stage(self, index: int) -> PlannedStage:
+        """The stage after stage ``index``; after the presample, plan the rest (4.3.3)."""
+        if index == 0:
+            self.plan = self._plan_after_presample()
+        return self.plan[min(index, len(self.plan) - 1)]
+
+    def _plan_after_presample(self) -> list[PlannedStage]:
+        eng = self.engine
+        tested = [c for c in eng.candidates(alive=True) if c["n"] >= 2]
+        issued = eng.tests_issued
+        if self.config.budget is not None:
+            left = self.config.budget - issued
+        else:
+            per = float(np.mean(self.test_seconds)) if self.test_seconds else 1.0
+            width = min(int(getattr(self.runner, "width", 1)), int(self.config.width or 1))
+            left = max(1, int(width * (self.config.deadline_seconds - self.elapsed())
+                              / max(per, 1e-6)))
+        specs: list = []
+        if tested and left >= 2:
+            mu0, s0, mv = planning.presample_estimates(
+                np.array([c["mean"] for c in tested]), np.array([c["var"] for c in tested]),
+            )
+            try:
+                specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
+                                             strategy=self.config.strategy,
+                                             stages=self.config.stages)
+            except UsageError:
+                specs = []
+            eng.note(f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
+                     f"mean σ² = {mv:.3g}; {left} tests left to plan")
+        if not specs:
+            specs = [planning.StageSpec("stage 1", self.config.strategy, max(left, 0),
+                                        max(1, len(tested)))]
+        out = []
+        for i, s in enumerate(specs):
+            last = i == len(specs) - 1
+            tests = s.tests
+            n = max(1, int(s.n))
+            if not last:
+                # Generation refers only to well-tested candidates, which takes a few tests
+                # each; a plan that tests most candidates once would leave rules 1-6 idle.
+                n = max(1, min(n, tests // MIN_TESTS_PER_CANDIDATE))
+            if out:
+                n = min(n, out[-1].n)
+            if last and self.config.budget is None:
+                tests = 10**9  # a duration deadline ends the last stage, not a count
+            out.append(PlannedStage(s.name, s.guidance, int(tests), n, last))
+        return out
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.started
+
+    # ---------------------------------------------------------------- run
+
+    def run(self) -> RunOutcome:
+        cfg = self.config
+        cfg.workers = int(getattr(self.runner, "width", 1))
+        if self.resume is not None:
+            # A resumed run keeps its own width, whatever runs its tests now.
+            stored = self.store.run(self.resume).config
+            cfg.width = int(stored.get("width") or stored.get("workers", 1))
+            self._reopen(self.resume)
+        else:
+            if cfg.width is None:
+                cfg.width = cfg.workers
+            self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
+                                             config=asdict(cfg))
+        eng = self.cls()
+        self.engine = eng
+        eng.space = self.space
+        eng.store = self.store
+        eng.run_id = self.run_id
+        eng.rng = self.rng
+        eng.guidance_for = get_guidance
+        eng.goodness = posterior_goodness
+        eng.next_stage = self.next_stage
+        eng.tests = self.runner
+        eng.images = self.images
+        eng.clock = self.elapsed
+        eng.on_event = self.on_event
+        eng.last_diagnostics = {}
+        eng.scores = BlockedScores(self.images)
+        eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
+        self.started = time.perf_counter()
+        eng.reset()
+        unit = "tests" if cfg.budget is not None else "seconds"
+        budget = cfg.budget if cfg.budget is not None else cfg.deadline_seconds
+        # The rules decide up to ``width`` tests ahead of their results; the runner
+        # queues what its workers cannot start yet, and hands results back in test
+        # order, so the decisions depend on the width, not on the workers.
+        width = int(cfg.width)
+        eng.assert_fact(Deadline(budget=budget, used=0, unit=unit, issued=0, free=width,
+                                 width=width))
+        eng.assert_fact(Policy(delta=cfg.delta, gamma=cfg.gamma, radius=cfg.radius))
+        eng.assert_fact(Pool(size=0, barren=0))
+        for params, origin in self.seed_params:
+            eng.add_candidate(params, origin=origin)
+        ps = self.presample
+        eng.assert_fact(Stage(index=0, name=ps.name, guidance=ps.guidance, tests=ps.tests,
+                              n=ps.n, start_pool=len(self.seed_params), last=False))
+        self.store.add_stage(self.run_id, 0, ps.name, ps.guidance, ps.tests, ps.n, 0)
+        self.on_event("start", {"run": self.run_id, "budget": budget, "unit": unit,
+                                "seeds": len(self.seed_params)})
+        status = "failed"
+        try:
+            self._loop(eng)
+            status = "finished"
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        finally:
+            self.store.flush()
+            sel = eng.one_fact(Selected)
+            summary = self._summary(eng)
+            self.store.finish_run(self.run_id, status=status,
+                                  selected=sel["cid"] if sel else None, summary=summary)
+            self.runner.close()
+        sel = eng.one_fact(Selected)
+        cand = eng.candidate(sel["cid"]) if sel else None
+        return RunOutcome(self.run_id, sel["cid"] if sel else None,
+                          cand["text"] if cand else None, eng.tests_issued, self.elapsed(),
+                          summary["evaluation_seconds"], summary)
+
+    def _reopen(self, run: int) -> None:
+        """Resume ``run``: replay its recorded results, then go on live (engine/run/resume.py)."""
+        from engine.run.resume import ReplayRunner
+
+        rec = self.store.run(run)
+        if rec.status == "finished":
+            raise UsageError(f"run {run} is finished; there is nothing to resume "
+                             f"(`teacher show {run}` prints its report)")
+        recorded = self.store.results(run)
+        self.store.reopen_run(run)
+        self.run_id = run
+        self.runner = ReplayRunner(recorded, self.runner)
+        self.on_event("resume", {"run": run, "recorded": len(recorded)})
+
+    def _loop(self, eng) -> None:
+        deadline_s = self.config.deadline_seconds
+        backlog: deque[Finished] = deque()
+        while True:
+            if deadline_s is not None:
+                self._update_clock(eng)
+            eng.run()
+            if eng.one_fact(Selected) is not None:
+                return
+            if backlog:
+                # One result, then the rules: the engine decides after each result, as it
+                # would with one worker, so the decisions do not depend on batch sizes.
+                self._commit(eng, backlog.popleft())
+                continue
+            wait = None
+            if deadline_s is not None:
+                wait = deadline_s - self.elapsed()
+                if wait <= 0 and self.runner.pending():
+                    # Tests still running at the deadline are stopped and recorded as such;
+                    # those already back are results like any other.
+                    stopped = self.runner.cancel(CANCELLED_AT_DEADLINE)
+                    backlog.extend(self.runner.completed(wait=False))
+                    for f in stopped:
+                        self._commit(eng, f, cancelled=True)
+                    continue
+            finished = self.runner.completed(wait=True, timeout=wait)
+            if not finished and not self.runner.pending():
+                raise TeacherError(
+                    "the rules reached no decision with budget left (no test pending, no rule "
+                    "active); check the rule files given with --rules"
+                )
+            backlog.extend(finished)
+
+    def _update_clock(self, eng) -> None:
+        # The rules see the time at which a test started now would end, so no test is
+        # started that cannot finish before the deadline (from the observed test times).
+        d = eng.one_fact(Deadline)
+        ahead = expected_seconds(self.test_seconds)
+        used = min(self.elapsed() + ahead, self.config.deadline_seconds)
+        if d["used"] != used:
+            eng.change(d, used=used)
+
+    def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
+        m = f.measurement
+        stage = eng.one_fact(Stage)
+        stage_index = stage["index"] if stage else -1
+        if cancelled:
+            # Recorded apart from the results: a stopped test measured nothing, and
+            # must not count in any candidate's statistics.
+            self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
+                                     stage=stage_index, seconds=f.wall,
+                                     reason=m.failure or CANCELLED_AT_DEADLINE)
+            for p in list(eng.all_facts(Pending)):
+                if p["seq"] == f.seq:
+                    eng.retract(p)
+                    d = eng.one_fact(Deadline)
+                    eng.change(d, free=d["free"] + 1)
+            self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
+                                        "reason": m.failure, "issued": eng.tests_issued})
+            return
+        # The store first: a result is committed before working memory sees it
+        # (a result replayed from the store on resume is there already).
+        if not getattr(f, "recorded", False):
+            self.store.add_result(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
+                                  stage=stage_index, quality=m.quality,
+                                  seconds=m.seconds, components=dict(m.components),
+                                  diagnostics=dict(m.diagnostics), failure=m.failure)
+        self.test_seconds.append(f.wall)
+        eng.last_diagnostics[f.seq] = dict(m.diagnostics)
+        eng.assert_fact(Result(cid=f.cid, image=f.image, seq=f.seq, quality=float(m.quality),
+                               seconds=float(m.seconds), failure=m.failure or ""))
+        self.on_event("result", {"cid": f.cid, "image": f.image, "seq": f.seq,
+                                 "quality": m.quality, "failure": m.failure,
+                                 "issued": eng.tests_issued})
+
+    # ------------------------------------------------------------ summary
+
+    def _summary(self, eng) -> dict:
+        wall = self.elapsed()
+        busy = float(getattr(self.runner, "busy", 0.0))
+        cands = eng.candidates()
+        by_origin: dict[str, int] = {}
+        for c in cands:
+            by_origin[c["origin"]] = by_origin.get(c["origin"], 0) + 1
+        sel = eng.one_fact(Selected)
+        return {
+            "tests": eng.tests_issued,
+            "wall_seconds": wall,
+            "evaluation_seconds": busy,
+            "engine_seconds": max(0.0, wall - busy),
+            "firings": eng.fire_count,
+            "candidates": len(cands),
+            "by_origin": by_origin,
+            "selected": sel["cid"] if sel else None,
+            "selected_reason": sel["reason"] if sel else None,
+            "plan": [asdict(p) for p in self.plan],
+            "presample": asdict(self.presample),
+        }
+
+
+def tune(config: TuneConfig, evaluator: Evaluator, store: Store, **kw) -> RunOutcome:
+    return Tuner(config, evaluator, store, **kw).run()
+

@@ -1,0 +1,520 @@
+"""Test runners: where subtests run, behind one small interface.
+
+A runner has ``width`` (tests it can run at once), ``submit(cid=, params=,
+image=, seq=)``, ``completed(wait=, timeout=None)`` -> list of
+:class:`Finished`, ``pending()`` (tests submitted and not yet handed back),
+``cancel(reason)`` -> the tests in flight as failed :class:`Finished`,
+``busy`` (summed wall seconds of tests) and ``close()``.
+
+One runner, :class:`ExecutorRunner`, serves every place a test can run: it
+drives a ``concurrent.futures.Executor`` supplied by a backend (in this
+process; a local process pool; a Dask cluster through ``Client.get_executor``).
+The evaluator is shipped to each worker once (a pool initializer, or a Dask
+scatter), never with each test, and opens its image database once per process.
+
+Whatever goes wrong in a test becomes a value: an exception, a test longer
+than the per-test timeout, a worker process that dies - each is a
+``Finished`` whose Measurement is a failure with its reason, and the run goes
+on.  Results are handed back in test order (``ordered``): a test that
+finishes early waits for the tests issued before it, so the engine decides
+on the same information whatever the timing, and a seeded run with the same
+width repeats exactly.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import multiprocessing
+import os
+import pickle
+import signal
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from knowledge_base.errors import UsageError
+from knowledge_base.evaluator import Evaluator, Measurement
+from knowledge_base.space import Params
+
+# Seconds to wait for a Dask scheduler to answer before giving up.
+DASK_CONNECT_TIMEOUT = 3.0
+CANCELLED_AT_DEADLINE = "cancelled at the deadline"
+# A worker that does not answer HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE
+# seconds after a test was submitted is stopped, even if it should have
+# interrupted the test itself.
+HARD_LIMIT_FACTOR = 2.0
+HARD_LIMIT_GRACE = 5.0
+
+
+@dataclass(frozen=True)
+class Finished:
+    """A test that came back: its measurement and the wall seconds it took."""
+
+    cid: int
+    image: str
+    seq: int
+    measurement: Measurement
+    wall: float
+
+
+def expected_seconds(walls: Sequence[float]) -> float:
+    """How long the next test will likely take: the 90th percentile of the recent ones.
+
+    A high quantile rather than the mean, because a test that cannot finish before
+    a duration deadline must not be started, and candidates differ in cost.
+    """
+    recent = sorted(walls[-50:])
+    if not recent:
+        return 0.0
+    return float(recent[min(len(recent) - 1, int(0.9 * len(recent)))])
+
+
+# --------------------------------------------------------------- worker side
+
+_INSTALLED: dict[str, Evaluator] = {}
+
+
+@dataclass(frozen=True)
+class _Installed:
+    """Names the evaluator a pool initializer installed in the worker process."""
+
+    key: str
+
+
+def _install(key: str, blob: bytes) -> None:
+    _INSTALLED[key] = pickle.loads(blob)
+
+
+class _TestTimeout(BaseException):
+    """Raised in a test by its alarm; a BaseException, so ``except Exception`` in
+    the algorithm under tuning does not swallow it."""
+
+
+def _alarm(signum, frame):
+    raise _TestTimeout
+
+
+def timeout_failure(timeout: float, seconds: float = 0.0) -> Measurement:
+    return Measurement.failed(f"exceeded the per-test timeout of {timeout:g} s", seconds)
+
+
+def subtest(evaluator, params: Params, image: str,
+            timeout: float | None = None) -> tuple[Measurement, float]:
+    """Run one test where it lands; an exception becomes a failed Measurement.
+
+    With ``timeout``, a test still running after that many seconds is interrupted
+    by an alarm where the process's main thread runs it (a pool worker, or the
+    driver itself); elsewhere (a Dask worker thread) the driver enforces it.
+    """
+    if isinstance(evaluator, _Installed):
+        evaluator = _INSTALLED[evaluator.key]
+    armed = (timeout is not None and hasattr(signal, "setitimer")
+             and threading.current_thread() is threading.main_thread())
+    t0 = time.perf_counter()
+    previous = None
+    try:
+        if armed:
+            previous = signal.signal(signal.SIGALRM, _alarm)
+            signal.setitimer(signal.ITIMER_REAL, timeout)
+        m = evaluator.evaluate(params, image)
+        if not isinstance(m, Measurement):
+            m = Measurement.failed(f"evaluator returned {type(m).__name__}, not a Measurement")
+    except _TestTimeout:
+        m = timeout_failure(timeout, time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - the algorithm's fault, recorded, never fatal
+        m = Measurement.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
+    finally:
+        if armed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+    return m.checked(), time.perf_counter() - t0
+
+
+# ------------------------------------------------------------------ backends
+
+
+class InlineExecutor(cf.Executor):
+    """Runs each call at once, in this process, inside ``submit``."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        fut: cf.Future = cf.Future()
+        fut.set_running_or_notify_cancel()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - the future carries it
+            fut.set_exception(exc)
+        return fut
+
+
+class InlineBackend:
+    """Tests in the driver's own process: for tests and debugging."""
+
+    name = "inline"
+    interrupts = True  # the alarm of ``subtest`` stops a test; nothing else can
+
+    def __init__(self, evaluator: Evaluator):
+        self.evaluator = evaluator
+        self.executor = InlineExecutor()
+        self.width = 1
+        self.generation = 0
+
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        return self.executor.submit(subtest, self.evaluator, params, image, timeout)
+
+    def stop(self, futures) -> bool:
+        return False  # inline tests are over before anyone could stop them
+
+    def reset(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _pool_context():
+    # forkserver: workers start from a clean process, not from a copy of a driver
+    # that may hold threads (a live display, a Dask client) and open files.
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+class ProcessBackend:
+    """A local ``ProcessPoolExecutor`` of ``workers`` processes.
+
+    The evaluator is pickled once and installed by the pool's initializer, so
+    each worker receives it (and opens its database) once.  A pool whose
+    worker died is replaced; a pool running a test past its timeout is killed
+    and replaced (a running call cannot be interrupted otherwise).
+    """
+
+    name = "processes"
+    interrupts = True
+
+    def __init__(self, evaluator: Evaluator, workers: int):
+        if workers < 1:
+            raise UsageError(f"--workers {workers}: give at least 1 (or 0 to test in-process)")
+        self.width = workers
+        self.blob = pickle.dumps(evaluator)
+        self.ref = _Installed(hashlib.sha1(self.blob).hexdigest())
+        self.pool: cf.ProcessPoolExecutor | None = None
+        self.generation = 0
+        self._ensure()
+
+    def _ensure(self) -> cf.ProcessPoolExecutor:
+        if self.pool is None:
+            pool = cf.ProcessPoolExecutor(
+                max_workers=self.width, mp_context=_pool_context(),
+                initializer=_install, initargs=(self.ref.key, self.blob),
+            )
+            # Start every worker now, so that a test's clock (which starts when it is
+            # submitted) does not include starting a process and importing numpy.
+            cf.wait([pool.submit(time.sleep, 0.05) for _ in range(self.width)])
+            self.pool = pool
+        return self.pool
+
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        try:
+            return self._ensure().submit(subtest, self.ref, params, image, timeout)
+        except cf.BrokenExecutor:
+            # A worker died before any future told us; the tests in flight report it.
+            self.reset()
+            return self._ensure().submit(subtest, self.ref, params, image, timeout)
+
+    def stop(self, futures) -> bool:
+        """Kill the pool (no other way to stop a running call); every test in it is lost."""
+        self.reset()
+        return True
+
+    def reset(self) -> None:
+        pool, self.pool = self.pool, None
+        self.generation += 1
+        if pool is None:
+            return
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            if proc.is_alive():
+                proc.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        pool, self.pool = self.pool, None
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _parse_dask(target: str) -> tuple[str | None, int | None]:
+    """``local:N`` / ``local`` -> (None, N); anything else is a scheduler address."""
+    if target == "local" or target.startswith("local:"):
+        count = target.partition(":")[2] or str(os.cpu_count() or 1)
+        if not count.isdigit() or int(count) < 1:
+            raise UsageError(f"--dask {target}: give local:N with N >= 1 workers, e.g. local:2")
+        return None, int(count)
+    if "://" not in target:
+        target = "tcp://" + target
+    return target, None
+
+
+class DaskBackend:
+    """A Dask cluster through ``Client.get_executor()``: an existing one, or a LocalCluster.
+
+    ``target`` is a scheduler address (``tcp://host:8786``) or ``local:N``
+    (N single-thread worker processes on this machine, loopback only).  The
+    evaluator is scattered to every worker once; Dask retries a test whose
+    worker died on another worker and raises KilledWorker after a few deaths.
+    """
+
+    name = "dask"
+    interrupts = False  # tests run in worker threads, where no alarm reaches them
+
+    def __init__(self, evaluator: Evaluator, target: str):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise UsageError("--dask needs Dask: pip install 'teacher[distributed]'") from None
+        address, local = _parse_dask(target)
+        self.cluster = None
+        if local is not None:
+            self.cluster = LocalCluster(n_workers=local, threads_per_worker=1, processes=True,
+                                        host="127.0.0.1", dashboard_address=None)
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
+            except (OSError, TimeoutError) as exc:
+                raise UsageError(
+                    f"--dask {target}: no Dask scheduler answered within "
+                    f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
+                    f"`dask scheduler` or check the address"
+                ) from None
+        self.width = max(1, sum(self.client.nthreads().values()))
+        self.executor = self.client.get_executor(pure=False)
+        self.ref = self.client.scatter(evaluator, broadcast=True, hash=False)
+        self.tag = uuid.uuid4().hex[:8]
+        self.keys: dict[cf.Future, str] = {}
+        self.generation = 0
+
+    def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        key = f"teacher-subtest-{self.tag}-{seq}-{uuid.uuid4().hex[:6]}"
+        fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
+        self.keys[fut] = key
+        fut.add_done_callback(lambda f: self.keys.pop(f, None))
+        return fut
+
+    def stop(self, futures) -> bool:
+        """Cancel the tests and restart the workers running them; the others carry on."""
+        keys = {self.keys.get(f) for f in futures} - {None}
+        for f in futures:
+            f.cancel()
+        try:
+            busy = [w for w, running in self.client.processing().items()
+                    if keys & {str(k) for k in running}]
+            if busy:
+                self.client.restart_workers(busy, timeout=30)
+        except Exception:  # noqa: BLE001, S110 - a worker without a nanny cannot be restarted
+            pass
+        return False
+
+    def reset(self) -> None:
+        pass
+
+    def close(self) -> None:
+        try:
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+# -------------------------------------------------------------------- runner
+
+
+@dataclass
+class _InFlight:
+    cid: int
+    params: Params
+    image: str
+    seq: int
+    started: float
+    future: cf.Future
+    generation: int
+
+
+class ExecutorRunner:
+    """Runs tests on a backend's executor and hands them back as :class:`Finished`.
+
+    timeout  seconds a test may take (wall, from submission); None = no limit
+    ordered  hand results back in test order (reproducible decisions)
+    """
+
+    def __init__(self, backend, *, timeout: float | None = None, ordered: bool = True):
+        if timeout is not None and timeout <= 0:
+            raise UsageError("--test-timeout must be a positive duration such as 30s")
+        self.backend = backend
+        self.width = backend.width
+        self.timeout = timeout
+        # Where the worker interrupts a test itself, the driver waits longer before it
+        # stops the worker (a call stuck in C code ignores the alarm); the clock starts
+        # at submission, which includes starting a worker process.
+        self.limit = None if timeout is None else (
+            HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE if backend.interrupts else timeout)
+        self.ordered = ordered
+        self.busy = 0.0
+        self._flight: dict[int, _InFlight] = {}
+        self._ready: dict[int, Finished] = {}
+
+    def __repr__(self) -> str:
+        return f"ExecutorRunner({self.backend.name}, width={self.width})"
+
+    def submit(self, *, cid: int, params: Params, image: str, seq: int) -> None:
+        self._flight[seq] = self._start(cid, params, image, seq)
+
+    def _start(self, cid, params, image, seq) -> _InFlight:
+        fut = self.backend.submit(params, image, seq, self.timeout)
+        return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
+                         self.backend.generation)
+
+    def pending(self) -> int:
+        return len(self._flight) + len(self._ready)
+
+    def completed(self, *, wait: bool, timeout: float | None = None) -> list[Finished]:
+        """Tests back so far; with ``wait``, block until one is (or ``timeout`` s pass)."""
+        end = None if timeout is None else time.perf_counter() + max(0.0, timeout)
+        while True:
+            self._harvest()
+            out = self._release()
+            if out or not wait or not self._flight:
+                return out
+            now = time.perf_counter()
+            limit = None if end is None else end - now
+            if limit is not None and limit <= 0:
+                return out
+            if self.limit is not None:
+                first = min(f.started for f in self._flight.values()) + self.limit - now
+                limit = first if limit is None else min(limit, first)
+            cf.wait([f.future for f in self._flight.values()],
+                    timeout=None if limit is None else max(limit, 0.0) + 1e-3,
+                    return_when=cf.FIRST_COMPLETED)
+
+    def cancel(self, reason: str = CANCELLED_AT_DEADLINE) -> list[Finished]:
+        """Stop every test in flight; each comes back as a failure with ``reason``."""
+        if not self._flight:
+            return []
+        now = time.perf_counter()
+        flights = list(self._flight.values())
+        self._flight.clear()
+        self.backend.stop([f.future for f in flights])
+        out = []
+        for f in sorted(flights, key=lambda f: f.seq):
+            wall = now - f.started
+            self.busy += wall
+            out.append(Finished(f.cid, f.image, f.seq, Measurement.failed(reason), wall))
+        return out
+
+    def close(self) -> None:
+        if self._flight:
+            self.backend.stop([f.future for f in self._flight.values()])
+            self._flight.clear()
+        self.backend.close()
+
+    # -------------------------------------------------------------- inside
+
+    def _harvest(self) -> None:
+        now = time.perf_counter()
+        broken = False
+        expired: list[_InFlight] = []
+        for seq, f in list(self._flight.items()):
+            if f.future.done():
+                del self._flight[seq]
+                try:
+                    m, wall = f.future.result()
+                except cf.BrokenExecutor:
+                    broken = broken or f.generation == self.backend.generation
+                    m, wall = (Measurement.failed("the worker process died during the test"),
+                               now - f.started)
+                except cf.CancelledError:
+                    m, wall = Measurement.failed("the test was cancelled"), now - f.started
+                except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
+                    text = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                    m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
+                self._finish(f, m, wall)
+            elif self.limit is not None and now - f.started > self.limit:
+                expired.append(f)
+        if expired:
+            for f in expired:
+                del self._flight[f.seq]
+                self._finish(f, timeout_failure(self.timeout), now - f.started)
+            if self.backend.stop([f.future for f in expired]):
+                self._resubmit()
+        elif broken:
+            self.backend.reset()
+            # Tests in flight when a worker died are failures (BrokenProcessPool says
+            # nothing about which test killed it); their futures report it on the next look.
+
+    def _resubmit(self) -> None:
+        """After the backend dropped its workers, run the innocent tests in flight again."""
+        for seq, f in list(self._flight.items()):
+            if f.generation != self.backend.generation:
+                self._flight[seq] = self._start(f.cid, f.params, f.image, f.seq)
+
+    def _finish(self, f: _InFlight, m: Measurement, wall: float) -> None:
+        if self.timeout is not None and wall > self.timeout and m.failure is None:
+            m = timeout_failure(self.timeout, m.seconds)
+        self.busy += wall
+        self._ready[f.seq] = Finished(f.cid, f.image, f.seq, m, wall)
+
+    def _release(self) -> list[Finished]:
+        if not self._ready:
+            return []
+        if self.ordered and self._flight:
+            first = min(self._flight)
+            seqs = sorted(s for s in self._ready if s < first)
+        else:
+            seqs = sorted(self._ready)
+        return [self._ready.pop(s) for s in seqs]
+
+
+# ------------------------------------------------------------------ makers
+
+
+class InlineRunner(ExecutorRunner):
+    """Tests in this process, each run at once when it is submitted."""
+
+    def __init__(self, evaluator: Evaluator, *, timeout: float | None = None):
+        super().__init__(InlineBackend(evaluator), timeout=timeout)
+        self.evaluator = evaluator
+
+
+def process_runner(evaluator: Evaluator, workers: int | None = None, *,
+                   timeout: float | None = None, ordered: bool = True) -> ExecutorRunner:
+    """A local pool of ``workers`` processes (default: this machine's cores)."""
+    return ExecutorRunner(ProcessBackend(evaluator, workers or os.cpu_count() or 1),
+                          timeout=timeout, ordered=ordered)
+
+
+def dask_runner(evaluator: Evaluator, target: str, *, timeout: float | None = None,
+                ordered: bool = True) -> ExecutorRunner:
+    """A Dask cluster: ``tcp://host:8786`` or ``local:N``."""
+    return ExecutorRunner(DaskBackend(evaluator, target), timeout=timeout, ordered=ordered)
+
+
+def runner_for(args, evaluator: Evaluator) -> ExecutorRunner:
+    """The runner the command line asks for: --dask, else --workers (0 = in-process)."""
+    from engine.cli.options import parse_duration
+
+    text = getattr(args, "test_timeout", None)
+    timeout = parse_duration(text) if text else None
+    target = getattr(args, "dask", None)
+    workers = getattr(args, "workers", None)
+    if target:
+        if workers is not None:
+            raise UsageError("give --workers N (local processes) or --dask ADDRESS, not both")
+        return dask_runner(evaluator, target, timeout=timeout)
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if workers < 0:
+        raise UsageError(f"--workers {workers}: give 0 (in-process) or more")
+    if workers == 0:
+        return InlineRunner(evaluator, timeout=timeout)
+    return process_runner(evaluator, workers, timeout=timeout)

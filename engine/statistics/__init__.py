@@ -1,0 +1,1 @@
+"""Pure statistics over arrays: guidance, planning, simulation, normality, blocked model."""

@@ -1,0 +1,253 @@
+"""Runners end to end: in-process, a local process pool and a real Dask LocalCluster.
+
+Every run uses the real engine, a real SQLite store and the analytic evaluator;
+faults (a test that raises, one that hangs, a worker that dies) come from a
+wrapper evaluator defined here, so worker processes can import it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from engine.algorithms.analytic import AnalyticEvaluator
+from engine.algorithms.registry import stereo_space
+from engine.run.tuning import TuneConfig, Tuner
+from engine.runners.executors import (
+    CANCELLED_AT_DEADLINE,
+    InlineRunner,
+    dask_runner,
+    expected_seconds,
+    process_runner,
+)
+from knowledge_base.errors import UsageError
+from knowledge_base.evaluator import Measurement
+
+BUDGET = 60
+
+
+@dataclass
+class Faulty:
+    """The analytic evaluator, with one fault on one image.
+
+    raise_on  every test on this image raises
+    hang_on   the first test on this image sleeps ``hang`` seconds
+    stubborn_on  the first test on this image sleeps ``hang`` seconds deaf to the
+              alarm (as a call stuck in C code would be)
+    exit_on   the first test on this image ends its worker process (os._exit)
+    slow      seconds every test sleeps (to make tests take time)
+    ``marker`` is a file path that makes "the first test" hold across processes.
+    """
+
+    inner: AnalyticEvaluator
+    marker: str = ""
+    raise_on: str | None = None
+    hang_on: str | None = None
+    exit_on: str | None = None
+    stubborn_on: str | None = None
+    hang: float = 30.0
+    slow: float = 0.0
+
+    @property
+    def space(self):
+        return self.inner.space
+
+    def images(self):
+        return self.inner.images()
+
+    def _first(self) -> bool:
+        try:
+            os.close(os.open(self.marker, os.O_CREAT | os.O_EXCL))
+            return True
+        except FileExistsError:
+            return False
+
+    def evaluate(self, params, image) -> Measurement:
+        if self.slow:
+            time.sleep(self.slow)
+        if image == self.raise_on:
+            raise RuntimeError(f"boom on {image}")
+        if image == self.hang_on and self._first():
+            time.sleep(self.hang)
+        if image == self.stubborn_on and self._first():
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM})
+            time.sleep(self.hang)
+        if image == self.exit_on and self._first():
+            os._exit(3)
+        return self.inner.evaluate(params, image)
+
+
+@pytest.fixture(scope="module")
+def evaluator():
+    return AnalyticEvaluator(stereo_space())
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as c:
+        yield c
+
+
+def _tune(evaluator, store, runner, **kw):
+    cfg = TuneConfig(**{"budget": BUDGET, "seed": 3, **kw})
+    tuner = Tuner(cfg, evaluator, store, runner=runner)
+    return tuner, tuner.run()
+
+
+def _image(evaluator, store, k: int) -> str:
+    """The k-th image of the seeded run's common order: every candidate's k-th test."""
+    return Tuner(TuneConfig(budget=BUDGET, seed=3), evaluator, store).images[k]
+
+
+def _tests(store, run) -> list[tuple[int, int, str]]:
+    return [(r.seq, r.cid, r.image) for r in store.results(run)]
+
+
+def _assert_every_test_recorded_once(store, out) -> None:
+    seqs = [r.seq for r in store.results(out.run)] + [c.seq for c in store.cancelled(out.run)]
+    assert sorted(seqs) == list(range(1, out.tests + 1))
+    assert store.run(out.run).status == "finished"
+
+
+def test_dask_local_cluster_runs_a_tuning_run_with_no_test_lost_or_doubled(
+        evaluator, store, cluster):
+    runner = dask_runner(evaluator, cluster.scheduler_address)
+    assert runner.width == 2
+    _, out = _tune(evaluator, store, runner)
+    assert out.tests == BUDGET
+    assert len(store.results(out.run)) == BUDGET
+    assert not store.cancelled(out.run)
+    _assert_every_test_recorded_once(store, out)
+    assert out.selected is not None
+
+
+def test_process_pool_and_dask_record_the_tests_of_an_inline_run(evaluator, store, cluster):
+    # Results come back in test order, and with this seed and budget the decisions
+    # made with one result outstanding match those made with none.
+    _, inline = _tune(evaluator, store, InlineRunner(evaluator))
+    _, pool = _tune(evaluator, store, process_runner(evaluator, 2))
+    _, dask = _tune(evaluator, store, dask_runner(evaluator, cluster.scheduler_address))
+    assert _tests(store, pool.run) == _tests(store, inline.run)
+    assert _tests(store, dask.run) == _tests(store, inline.run)
+    assert pool.selected == inline.selected == dask.selected
+
+
+def test_a_test_that_raises_is_a_recorded_failure_and_the_run_completes(evaluator, store):
+    bad = _image(evaluator, store, 1)
+    faulty = Faulty(evaluator, raise_on=bad)
+    _, out = _tune(faulty, store, process_runner(faulty, 2))
+    failed = [r for r in store.results(out.run) if r.failure]
+    assert failed and all(r.image == bad for r in failed)
+    assert all("RuntimeError: boom on" in r.failure for r in failed)
+    assert all(r.quality == 0 for r in failed)
+    assert out.tests == BUDGET
+    _assert_every_test_recorded_once(store, out)
+
+
+def test_a_test_past_the_timeout_is_a_failure_and_the_others_carry_on(
+        evaluator, store, tmp_path):
+    hang = _image(evaluator, store, 2)
+    faulty = Faulty(evaluator, marker=str(tmp_path / "hung"), hang_on=hang, hang=30.0)
+    t0 = time.perf_counter()
+    _, out = _tune(faulty, store, process_runner(faulty, 2, timeout=1.0))
+    assert time.perf_counter() - t0 < 20
+    failed = [r for r in store.results(out.run) if r.failure]
+    assert len(failed) == 1
+    assert failed[0].image == hang and "per-test timeout of 1 s" in failed[0].failure
+    assert out.tests == BUDGET
+    _assert_every_test_recorded_once(store, out)
+
+
+def test_a_test_deaf_to_its_alarm_is_stopped_by_the_driver(evaluator, store, tmp_path):
+    stuck = _image(evaluator, store, 2)
+    faulty = Faulty(evaluator, marker=str(tmp_path / "stuck"), stubborn_on=stuck, hang=60.0)
+    runner = process_runner(faulty, 2, timeout=0.5)
+    assert runner.limit == pytest.approx(2 * 0.5 + 5)
+    t0 = time.perf_counter()
+    _, out = _tune(faulty, store, runner)
+    assert time.perf_counter() - t0 < 30
+    failed = [r for r in store.results(out.run) if r.failure]
+    # the stuck test; the pool is killed to stop it, and the test beside it runs again
+    assert [(r.image, "per-test timeout" in r.failure) for r in failed] == [(stuck, True)]
+    _assert_every_test_recorded_once(store, out)
+
+
+def test_a_worker_that_dies_loses_no_finished_result_and_the_run_completes(
+        evaluator, store, tmp_path):
+    victim = _image(evaluator, store, 1)
+    faulty = Faulty(evaluator, marker=str(tmp_path / "died"), exit_on=victim)
+    _, out = _tune(faulty, store, process_runner(faulty, 2))
+    results = store.results(out.run)
+    died = [r for r in results if r.failure]
+    # The dying test, and at most the one that shared the pool with it.
+    assert 1 <= len(died) <= 2
+    assert all("worker process died" in r.failure for r in died)
+    assert out.tests == BUDGET
+    _assert_every_test_recorded_once(store, out)
+    assert Path(faulty.marker).exists()
+
+
+def test_at_a_duration_deadline_tests_still_running_are_cancelled_and_kept_apart(
+        evaluator, store, tmp_path):
+    hang = _image(evaluator, store, 1)
+    faulty = Faulty(evaluator, marker=str(tmp_path / "late"), hang_on=hang, hang=20.0,
+                    slow=0.01)
+    tuner, out = _tune(faulty, store, process_runner(faulty, 2), budget=None,
+                       deadline_seconds=3.0)
+    assert out.wall < 3.0 + 1.5
+    cancelled = store.cancelled(out.run)
+    assert [c.image for c in cancelled] == [hang]
+    assert cancelled[0].reason == CANCELLED_AT_DEADLINE
+    # not a result: no statistic counts it
+    assert all(r.seq != cancelled[0].seq for r in store.results(out.run))
+    n = {c["cid"]: c["n"] for c in tuner.engine.candidates()}
+    counted = {}
+    for r in store.results(out.run):
+        counted[r.cid] = counted.get(r.cid, 0) + 1
+    assert all(n[cid] == counted.get(cid, 0) for cid in n)
+    _assert_every_test_recorded_once(store, out)
+
+
+def test_no_test_is_started_that_cannot_finish_before_the_deadline(evaluator, store):
+    faulty = Faulty(evaluator, slow=0.25)
+    _, out = _tune(faulty, store, InlineRunner(faulty), budget=None, deadline_seconds=2.0)
+    # Inline tests cannot be cancelled: only the 90th-percentile rule keeps the run in time.
+    assert out.wall < 2.0 + 0.5  # the last rule firings after the last test
+    assert not store.cancelled(out.run)
+    assert out.tests >= 4
+
+
+def test_expected_seconds_is_a_high_quantile_of_recent_tests():
+    assert expected_seconds([]) == 0.0
+    assert expected_seconds([1.0] * 9 + [10.0]) == 10.0
+    assert expected_seconds([1.0] * 48 + [10.0] * 2) == 1.0
+    assert expected_seconds([1.0] * 40 + [10.0] * 10) == 10.0
+    assert expected_seconds([10.0] + [1.0] * 60) == 1.0
+
+
+def test_dask_at_an_address_where_nothing_listens_fails_fast(evaluator):
+    t0 = time.perf_counter()
+    with pytest.raises(UsageError, match="no Dask scheduler answered"):
+        dask_runner(evaluator, "tcp://127.0.0.1:9")
+    assert time.perf_counter() - t0 < 10
+
+
+def test_runner_for_honours_the_command_line(evaluator):
+    from argparse import Namespace
+
+    from engine.runners.executors import runner_for
+
+    inline = runner_for(Namespace(workers=0, dask=None, test_timeout="2s"), evaluator)
+    assert inline.width == 1 and inline.timeout == 2.0
+    pool = runner_for(Namespace(workers=None, dask=None, test_timeout=None), evaluator)
+    assert pool.width == (os.cpu_count() or 1)
+    pool.close()
+    with pytest.raises(UsageError, match="not both"):
+        runner_for(Namespace(workers=2, dask="local:2", test_timeout=None), evaluator)

@@ -1,0 +1,191 @@
+"""Guidance strategies: the shared conformance test, and each strategy's own behaviour."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from engine.statistics.guidance import (
+    STRATEGIES,
+    Guidance,
+    MinimumRisk,
+    RoundRobin,
+    Screening,
+    get_guidance,
+    goodness,
+    probability_best,
+)
+from knowledge_base.errors import UsageError
+
+
+def _pool(rng: np.random.Generator, m: int, *, low: int = 0, high: int = 12):
+    n = rng.integers(low, high, m)
+    mean = np.where(n > 0, rng.normal(0, 1, m), 0.0)
+    var = np.where(n >= 2, rng.uniform(0.2, 2.0, m), np.nan)
+    return n, mean, var
+
+
+# ---------------------------------------------------------------- conformance
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+@settings(max_examples=25, deadline=None)
+@given(m=st.integers(1, 40), seed=st.integers(0, 2**31 - 1), low=st.integers(0, 5),
+       remaining=st.integers(1, 300))
+def test_every_strategy_conforms(name, m, seed, low, remaining):
+    """Valid index among the given candidates, deterministic given a seed, quick."""
+    strategy = get_guidance(name)
+    assert isinstance(strategy, Guidance)
+    assert strategy.name == name and strategy.min_samples >= 0
+    n, mean, var = _pool(np.random.default_rng(seed), m, low=low)
+    first = strategy.choose(n, mean, var, rng=np.random.default_rng(1), remaining=remaining)
+    start = time.perf_counter()  # timed after the first call has built any lookup tables
+    again = get_guidance(name).choose(n, mean, var, rng=np.random.default_rng(1),
+                                      remaining=remaining)
+    elapsed = time.perf_counter() - start
+    assert isinstance(first, int) and 0 <= first < m
+    assert first == again
+    assert elapsed < 0.25
+    # the batch form gives each replication the same answer as one call
+    rows = np.stack([n, n]), np.stack([mean, mean]), np.stack([var, var])
+    batch = strategy.choose_many(*rows, rng=np.random.default_rng(1), remaining=remaining)
+    assert list(batch) == [first, first]
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_every_strategy_brings_untested_pools_up_to_its_minimum(name):
+    strategy = get_guidance(name)
+    n = np.zeros(6, dtype=int)
+    pick = strategy.choose(n, np.zeros(6), np.full(6, np.nan), rng=np.random.default_rng(0),
+                           remaining=10)
+    assert pick == 0  # untested candidates are interchangeable: the lowest index
+
+
+def test_unknown_strategy_is_a_usage_error_naming_the_known_ones():
+    with pytest.raises(UsageError, match="minimum-risk") as err:
+        get_guidance("best-guess")
+    assert "round-robin" in str(err.value) and "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------- round-robin
+
+def test_round_robin_takes_the_fewest_tested_lowest_index_first():
+    rr = RoundRobin()
+    rng = np.random.default_rng(0)
+    assert rr.choose([3, 1, 2, 1], [0, 9, 9, 9], [1, 1, 1, 1], rng=rng, remaining=5) == 1
+    n = np.zeros(4, dtype=int)
+    order = []
+    for _ in range(8):
+        i = rr.choose(n, np.zeros(4), np.zeros(4), rng=rng, remaining=1)
+        order.append(i)
+        n[i] += 1
+    assert order == [0, 1, 2, 3, 0, 1, 2, 3]
+
+
+def test_greedy_tests_the_highest_sample_mean_once_all_are_tested():
+    g = get_guidance("greedy")
+    rng = np.random.default_rng(0)
+    assert g.choose([1, 1, 0], [5.0, 1.0, 0.0], [np.nan] * 3, rng=rng, remaining=3) == 2
+    assert g.choose([1, 4, 2], [0.1, 0.9, 0.5], [np.nan, 1, 1], rng=rng, remaining=3) == 1
+
+
+# ---------------------------------------------------------------- Eq 4.18
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 60), seed=st.integers(0, 2**31 - 1))
+def test_probability_best_sums_to_one(m, seed):
+    n, mean, var = _pool(np.random.default_rng(seed), m, low=0)
+    p = probability_best(n, mean, var)
+    assert p.shape == (m,)
+    assert np.all(p >= 0) and np.isclose(p.sum(), 1.0)
+    assert np.all(p[n == 0] == 0) or not (n > 0).any()
+
+
+def test_probability_best_concentrates_on_a_clearly_best_candidate():
+    n = np.full(8, 10)
+    mean = np.array([0.0, 0.1, 5.0, -0.3, 0.2, 0.0, 0.1, 0.05])
+    p = probability_best(n, mean, np.ones(8))
+    assert p.argmax() == 2 and p[2] > 0.999
+
+
+def test_probability_best_matches_sampling_the_t_posteriors():
+    rng = np.random.default_rng(3)
+    n = np.array([4, 6, 9, 12, 5])
+    mean = np.array([0.2, 0.5, 0.45, 0.1, 0.6])
+    var = np.array([1.0, 0.6, 1.4, 0.8, 2.0])
+    draws = mean + rng.standard_t(n - 1, (400_000, 5)) * np.sqrt(var / n)
+    sampled = np.bincount(draws.argmax(axis=1), minlength=5) / len(draws)
+    assert np.allclose(probability_best(n, mean, var), sampled, atol=0.01)
+
+
+# ---------------------------------------------------------------- minimum-risk
+
+def test_minimum_risk_falls_back_to_round_robin_below_four_tests():
+    mr = MinimumRisk()
+    pick = mr.choose([4, 3, 4], [9.0, 0.0, 1.0], [1.0, 1.0, 1.0],
+                     rng=np.random.default_rng(0), remaining=5)
+    assert pick == 1
+
+
+def test_minimum_risk_tests_only_a_known_best_candidate():
+    """Thesis 4.3.4: if P_i = 1 for the best, only the best is tested further."""
+    mr = MinimumRisk()
+    rng = np.random.default_rng(0)
+    n = np.array([6, 6, 6, 6])
+    mean = np.array([0.0, 8.0, 0.5, -1.0])
+    var = np.ones(4)
+    for _ in range(5):
+        i = mr.choose(n, mean, var, rng=rng, remaining=5)
+        assert i == 1
+        n[i] += 1
+
+
+def test_minimum_risk_decision_over_200_candidates_is_fast():
+    rng = np.random.default_rng(0)
+    n, mean, var = _pool(rng, 200, low=4, high=30)
+    mr = MinimumRisk()
+    mr.choose(n, mean, var, rng=rng, remaining=10)
+    times = []
+    for _ in range(15):
+        start = time.perf_counter()
+        mr.choose(n, mean, var, rng=rng, remaining=10)
+        times.append(time.perf_counter() - start)
+    # the target is 1 ms (bench/selection.py measures it); a loaded CI box gets slack
+    assert np.median(times) < 0.01
+
+
+# ---------------------------------------------------------------- goodness, screening
+
+def test_goodness_selects_the_highest_sample_mean_among_the_tested():
+    assert goodness([3, 0, 5], [1.0, 9.0, 2.0], [1, np.nan, 1]) == 2
+    with pytest.raises(ValueError):
+        goodness([0, 0], [0.0, 0.0], [np.nan, np.nan])
+
+
+def test_screening_selects_by_posterior_mean_not_a_lucky_single_test():
+    s = Screening(prior=(0.0, 1.0, 1.0))
+    # one test at 2.2 -> posterior 1.1; twenty tests at 1.8 -> posterior 1.71
+    assert s.select([1, 20], [2.2, 1.8], [np.nan, 1.0]) == 1
+    assert goodness([1, 20], [2.2, 1.8], [np.nan, 1.0]) == 0
+
+
+def test_screening_opens_a_new_candidate_when_the_tested_ones_look_poor():
+    s = Screening(prior=(0.0, 1.0, 1.0))
+    n = np.array([3, 3, 0, 0])
+    mean = np.array([-1.5, -2.0, 0.0, 0.0])
+    assert s.choose(n, mean, np.ones(4), rng=np.random.default_rng(0), remaining=50) == 2
+
+
+def test_posterior_goodness_does_not_crown_a_lucky_newcomer():
+    from engine.statistics.guidance import posterior_goodness
+
+    n = np.array([15, 15, 15, 1])
+    mean = np.array([0.070, 0.066, 0.060, 0.075])
+    var = np.array([4e-4, 4e-4, 4e-4, np.nan])
+    assert posterior_goodness(n, mean, var) == 0
+    # with equal test counts it is the highest sample mean
+    assert posterior_goodness(np.array([9, 9, 9]), mean[:3], var[:3]) == 0
+    assert posterior_goodness(np.array([9, 9, 9]), mean[[2, 1, 0]], var[:3]) == 2
