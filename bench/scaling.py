@@ -1,26 +1,40 @@
-"""Benchmark: the same seeded tuning run on 1 and 2 local workers and a 2-worker Dask cluster.
+"""Benchmark: how many workers one driver keeps busy (tests that sleep, so no CPU load).
 
-    /work/venv/bin/python bench/scaling.py [--budget 200] [--repeats 2] [--seed 0]
-        [--workers 1,2] [--dask 2] [--unordered]
+    nice /work/venv/bin/python bench/scaling.py [--workers 1,2,4,8,16,32,64]
+        [--times 50ms,500ms] [--runners inline,threads,processes,dask]
+        [--per-worker 6] [--min-tests 60] [--spread 0] [--width-factor 1] [--seed 0]
 
-The stereo evaluator on the built-in motorcycle database, with the objective's
-deterministic work time (``--time work``), so that every configuration makes
-the same decisions and selects the same candidate (the charged CPU time of a
-test would differ from run to run and steer the search).  For each
-configuration: tests per second of the run (the Tuner's wall clock; starting
-the pool or cluster is not counted), the ratio to 1 worker, the driver's own
-CPU share (``time.process_time`` of this process over the wall time: the
-engine's reasoning, the store and the result hand-back), the summed wall time
-of tests per second of run (how busy the workers were), and whether the tests
-and the selected candidate equal those of 1 worker.  The best of ``--repeats``
-runs is reported, with every run's rate beside it.  Not a test: numbers depend
-on the machine and its other load, which is printed.
+Every test is the sleeping evaluator (engine/sleeping.py): it sleeps the
+chosen time (``--spread``: relative spread, deterministic per candidate and
+tile) and returns the analytic evaluator's deterministic quality.  Workers
+use no CPU, so this 2-core machine can host 64 of them and what is measured
+is the driver alone: the engine's rules, the store, the runner and, for Dask,
+the scheduler (a LocalCluster's scheduler runs in the driver's process, so its
+CPU is counted as the driver's; a real cluster's scheduler is elsewhere).
+
+Runners: ``inline`` (the test runs in the driver, 1 worker), ``threads`` (a
+thread pool in the driver: the engine's own limit, no inter-process cost),
+``processes`` (the local process pool of ``--workers N``), ``dask`` (a
+LocalCluster of N single-thread worker processes).  Each configuration is one
+seeded tuning run of max(min-tests, per-worker x N) tests at width
+``width-factor x N`` (the rules decide that many tests ahead of their results).
+
+Columns: tests/s (tests over the run's wall time; starting the pool or cluster
+is not counted); ideal = workers / mean test time; eff = tests/s / ideal;
+CPU/test = the driver process's CPU seconds per test; gap = median (p90) time
+from a result's arrival in the driver to the next submission; same = the run
+recorded the same tests as the threads run of that width.  From CPU/test, the
+driver saturates at about (test time) / (CPU per test) workers: that is printed
+per runner and test time.  Not a test: the numbers depend on the machine and
+its other load, which is printed before and after.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -29,84 +43,142 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.evaluators import StereoEvaluator
-from engine.executors import dask_runner, process_runner
-from engine.tuning import TuneConfig, Tuner
-from knowledge_base.store import Store
-from stereo import Objective
+from engine.algorithms import stereo_space  # noqa: E402
+from engine.executors import (  # noqa: E402
+    ExecutorRunner,
+    InlineRunner,
+    dask_runner,
+    process_runner,
+    subtest,
+)
+from engine.options import parse_duration  # noqa: E402
+from engine.sleeping import SleepingEvaluator  # noqa: E402
+from engine.tuning import TuneConfig, Tuner  # noqa: E402
+from knowledge_base.store import Store  # noqa: E402
 
 
-def one_run(make_runner, evaluator, store, budget: int, seed: int,
-            width: int | None = None) -> dict:
-    runner = make_runner()
-    tuner = Tuner(TuneConfig(budget=budget, seed=seed, width=width), evaluator, store,
+class ThreadBackend:
+    """N threads of the driver's process run the tests (they sleep, so the GIL is free)."""
+
+    name = "threads"
+    interrupts = False
+
+    def __init__(self, evaluator, workers: int):
+        self.evaluator = evaluator
+        self.width = workers
+        self.executor = cf.ThreadPoolExecutor(max_workers=workers)
+        self.generation = 0
+
+    def submit(self, params, image, seq, timeout):
+        return self.executor.submit(subtest, self.evaluator, params, image, None)
+
+    def stop(self, futures) -> bool:
+        return False
+
+    def reset(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.executor.shutdown(wait=True)
+
+
+def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict:
+    tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
                   runner=runner)
-    cpu0, t0 = time.process_time(), time.perf_counter()
+    cpu0 = time.process_time()
     out = tuner.run()
-    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    tests = [(r.seq, r.cid, r.image) for r in store.results(out.run)]
-    return {"rate": out.tests / wall, "wall": wall, "driver": cpu / wall,
-            "busy": out.summary["evaluation_seconds"] / wall, "tests": tests,
-            "selected": out.text, "failures": sum(1 for r in store.results(out.run)
-                                                   if r.failure)}
+    cpu = time.process_time() - cpu0
+    results = store.results(out.run)
+    mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
+    gaps = sorted(runner.gaps) or [float("nan")]
+    return {
+        "tests": out.tests, "wall": out.wall, "rate": out.tests / out.wall,
+        "ideal": runner.width / mean_t, "cpu_per_test": cpu / out.tests,
+        "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
+        "record": [(r.seq, r.cid, r.image) for r in results],
+        "failures": sum(1 for r in results if r.failure), "selected": out.text,
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=200)
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--workers", default="1,2,4,8,16,32,64")
+    ap.add_argument("--times", default="50ms,500ms", help="mean test times, comma-separated")
+    ap.add_argument("--runners", default="inline,threads,processes,dask")
+    ap.add_argument("--per-worker", type=int, default=6, help="tests per worker in a run")
+    ap.add_argument("--min-tests", type=int, default=60, help="fewest tests in a run")
+    ap.add_argument("--spread", type=float, default=0.0,
+                    help="relative spread of a test's time (0.2 = 20%%)")
+    ap.add_argument("--width-factor", type=float, default=1.0,
+                    help="width = factor x workers (tests decided ahead of results)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", default="1,2", help="local pool sizes, comma-separated")
-    ap.add_argument("--dask", type=int, default=2, help="LocalCluster workers (0: skip)")
-    ap.add_argument("--width", type=int, default=None,
-                    help="pin the tests decided ahead of results for every configuration "
-                         "(default: each runner's own number of workers)")
-    ap.add_argument("--unordered", action="store_true",
-                    help="also run the largest pool with results handed back as they come")
     args = ap.parse_args(argv)
+    counts = [int(x) for x in args.workers.split(",")]
+    times = [parse_duration(x) for x in args.times.split(",")]
+    runners = args.runners.split(",")
+    space = stereo_space()
 
-    evaluator = StereoEvaluator(None, Objective(time="work"))
-    images = len(evaluator.images())
-    configs = [(f"{w} local worker{'s' if w > 1 else ''}",
-                lambda w=w: process_runner(evaluator, w)) for w in
-               (int(x) for x in args.workers.split(","))]
-    if args.unordered:
-        w = max(int(x) for x in args.workers.split(","))
-        configs.append((f"{w} local workers, unordered",
-                        lambda: process_runner(evaluator, w, ordered=False)))
-    if args.dask:
-        cluster_runner = None
-
-        def make_dask():
-            nonlocal cluster_runner
-            cluster_runner = dask_runner(evaluator, f"local:{args.dask}")
-            return cluster_runner
-        configs.append((f"Dask LocalCluster, {args.dask} workers", make_dask))
-
-    print(f"scaling: budget {args.budget} tests, seed {args.seed}, stereo evaluator on the "
-          f"built-in database ({images} tiles), objective time = work; "
-          f"{os.cpu_count()} cores; load average before {os.getloadavg()[0]:.2f}; "
-          f"best of {args.repeats} runs each")
-    rows = []
+    print(f"scaling: sleeping tests (spread {args.spread:.0%}), analytic quality, seed "
+          f"{args.seed}; a run = max({args.min_tests}, {args.per_worker} x workers) tests at "
+          f"width {args.width_factor:g} x workers; {os.cpu_count()} cores; load average "
+          f"before {os.getloadavg()[0]:.2f}; one run per configuration")
+    rows: list[tuple[str, int, float, dict]] = []
     with tempfile.TemporaryDirectory() as tmp:
         store = Store.open(Path(tmp) / "scaling.db")
-        for name, make in configs:
-            runs = [one_run(make, evaluator, store, args.budget, args.seed, args.width)
-                    for _ in range(args.repeats)]
-            rows.append((name, max(runs, key=lambda r: r["rate"]), runs))
+        for name in runners:
+            for w in counts if name != "inline" else [1]:
+                cluster = None
+                if name == "dask":
+                    from distributed import LocalCluster
+
+                    cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                                           host="127.0.0.1", dashboard_address=None,
+                                           silence_logs=50)
+                try:
+                    for t in times:
+                        ev = SleepingEvaluator(space, t, args.spread)
+                        if name == "inline":
+                            runner = InlineRunner(ev)
+                        elif name == "threads":
+                            runner = ExecutorRunner(ThreadBackend(ev, w))
+                        elif name == "processes":
+                            runner = process_runner(ev, w)
+                        else:
+                            runner = dask_runner(ev, cluster.scheduler_address)
+                        tests = max(args.min_tests, args.per_worker * w)
+                        width = max(1, round(args.width_factor * w))
+                        r = one_run(runner, ev, store, tests, width, args.seed)
+                        rows.append((name, w, t, r))
+                        print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
+                              f"eff {r['rate'] / r['ideal']:.2f}", flush=True)
+                finally:
+                    if cluster is not None:
+                        cluster.close()
         store.close()
-    base = rows[0][1]
-    print(f"{'configuration':34} {'tests/s':>8} {'×1':>6} {'driver CPU':>10} "
-          f"{'busy':>6} {'same tests':>10} {'same pick':>9}  runs (tests/s)")
-    for name, best, runs in rows:
-        print(f"{name:34} {best['rate']:8.2f} {best['rate'] / base['rate']:6.2f} "
-              f"{best['driver']:10.0%} {best['busy']:6.2f} "
-              f"{best['tests'] == base['tests']!s:>10} "
-              f"{best['selected'] == base['selected']!s:>9}  "
-              + ", ".join(f"{r['rate']:.2f}" for r in runs))
-    print(f"selected by 1 worker: {base['selected']}; failures per run: "
-          + ", ".join(str(best["failures"]) for _, best, _ in rows))
-    print(f"load average after {os.getloadavg()[0]:.2f}")
+
+    threads = {(w, t): r for n, w, t, r in rows if n == "threads"}
+    print()
+    print(f"{'runner':9} {'workers':>7} {'test':>6} {'tests':>5} {'tests/s':>8} {'ideal':>7} "
+          f"{'eff':>5} {'CPU/test':>9} {'gap p50 (p90)':>15} {'same':>5}")
+    for name, w, t, r in rows:
+        ref = threads.get((w, t))
+        same = "-" if ref is None or name == "threads" else str(r["record"] == ref["record"])
+        print(f"{name:9} {w:7d} {t * 1e3:4g}ms {r['tests']:5d} {r['rate']:8.1f} "
+              f"{r['ideal']:7.1f} {r['rate'] / r['ideal']:5.2f} "
+              f"{r['cpu_per_test'] * 1e3:7.2f}ms "
+              f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms {same:>5}")
+    print()
+    print("driver saturation: workers = test time / driver CPU per test "
+          "(median over the runner's configurations of that test time)")
+    for name in runners:
+        for t in times:
+            costs = [r["cpu_per_test"] for n, _, tt, r in rows if n == name and tt == t]
+            if costs:
+                c = statistics.median(costs)
+                print(f"  {name:9} {t * 1e3:5g} ms tests: {c * 1e3:6.2f} ms CPU per test -> "
+                      f"saturates at about {t / c:6.0f} workers")
+    fails = sum(r["failures"] for *_, r in rows)
+    print(f"failed tests in all runs: {fails}; load average after {os.getloadavg()[0]:.2f}")
     return 0
 
 

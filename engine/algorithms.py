@@ -54,6 +54,18 @@ from stereo import match_pair
 from stereo import parameters as stereo_parameters
 
 ALGORITHMS = ("stereo", "sgbm")
+# Also accepted by --algorithm: sleep:TIME[:SPREAD%], tests that only sleep (engine/sleeping.py).
+SLEEP = "sleep:"
+
+
+def algorithm_name(text: str) -> str:
+    """--algorithm's value: one of ALGORITHMS or ``sleep:TIME[:SPREAD%]`` (argparse type)."""
+    import argparse
+
+    if text in ALGORITHMS or text.startswith(SLEEP):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {text!r} (choose from {', '.join(ALGORITHMS)} or sleep:TIME)")
 
 # The matcher's similarity thresholds and initial search window (tables 2.2 and
 # 5.1).  Defaults are read from stereo.match_pair's signature, so a candidate
@@ -330,6 +342,12 @@ def evaluator_for(args):
         return load_evaluator(spec)
     from engine import options
 
+    if algorithm.startswith(SLEEP):
+        if tune_matcher:
+            raise UsageError("--tune-matcher tunes the edgel matcher; drop it for --algorithm sleep")
+        from engine.sleeping import sleeping_from_spec
+
+        return sleeping_from_spec(algorithm, stereo_space())
     if algorithm == "sgbm":
         if tune_matcher:
             raise UsageError("--tune-matcher tunes the edgel matcher; drop it for --algorithm sgbm")

@@ -103,8 +103,10 @@ def register(sub) -> None:
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
     g = p.add_argument_group("algorithm under tuning (engine/algorithms.py)")
-    g.add_argument("--algorithm", choices=algorithms.ALGORITHMS, default="stereo",
-                   help="built-in algorithm: the edgel matcher (default) or OpenCV StereoSGBM")
+    g.add_argument("--algorithm", type=algorithms.algorithm_name, default="stereo",
+                   help="built-in algorithm: the edgel matcher (default), OpenCV StereoSGBM "
+                        "(sgbm), or sleep:TIME[:SPREAD%%] (tests that only sleep, for "
+                        "benchmarks of the runners)")
     g.add_argument("--evaluator", metavar="MODULE:OBJECT", default=None,
                    help="tune your own algorithm: package.module:object or file.py:object "
                         "(see docs/rules.md)")

@@ -32,6 +32,7 @@ import signal
 import threading
 import time
 import uuid
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -363,6 +364,12 @@ class ExecutorRunner:
         self.busy = 0.0
         self._flight: dict[int, _InFlight] = {}
         self._ready: dict[int, Finished] = {}
+        # When each result arrived back from its worker (stamped by the future's
+        # callback), and for each submission after one, the seconds since the oldest
+        # arrival not yet followed by a submission: how long a freed worker waited
+        # for the driver to give it the next test (bench/scaling.py reads ``gaps``).
+        self._arrivals: deque[float] = deque()
+        self.gaps: list[float] = []
 
     def __repr__(self) -> str:
         return f"ExecutorRunner({self.backend.name}, width={self.width})"
@@ -371,9 +378,16 @@ class ExecutorRunner:
         self._flight[seq] = self._start(cid, params, image, seq)
 
     def _start(self, cid, params, image, seq) -> _InFlight:
+        now = time.perf_counter()
         fut = self.backend.submit(params, image, seq, self.timeout)
+        if self._arrivals:
+            self.gaps.append(now - self._arrivals.popleft())
+        fut.add_done_callback(self._arrived)
         return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
                          self.backend.generation)
+
+    def _arrived(self, future) -> None:
+        self._arrivals.append(time.perf_counter())
 
     def pending(self) -> int:
         return len(self._flight) + len(self._ready)
