@@ -7,8 +7,9 @@ algorithm that produced them.
 
 from __future__ import annotations
 
-from engine.algorithms.registry import ALGORITHMS, load_evaluator
+from engine.algorithms.registry import ALGORITHMS, SLEEP, load_evaluator, stereo_space
 from engine.algorithms.sgbm import SgbmEvaluator
+from engine.algorithms.sleeping import sleeping_from_spec
 from engine.algorithms.stereo_matcher import MatcherStereoEvaluator
 from engine.cli import options
 from knowledge_base.errors import UsageError
@@ -23,6 +24,10 @@ def evaluator_for(args):
         if tune_matcher or algorithm != "stereo":
             raise UsageError("--evaluator replaces --algorithm and --tune-matcher; give one")
         return load_evaluator(spec)
+    if algorithm.startswith(SLEEP):
+        if tune_matcher:
+            raise UsageError("--tune-matcher tunes the edgel matcher; drop it for --algorithm sleep")
+        return sleeping_from_spec(algorithm, stereo_space())
     if algorithm == "sgbm":
         if tune_matcher:
             raise UsageError("--tune-matcher tunes the edgel matcher; drop it for --algorithm sgbm")

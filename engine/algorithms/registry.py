@@ -54,6 +54,9 @@ from stereo import match_pair
 from stereo import parameters as stereo_parameters
 
 ALGORITHMS = ("stereo", "sgbm")
+# Also accepted by --algorithm: sleep:TIME[:SPREAD%], tests that only sleep (engine/algorithms/sleeping.py).
+SLEEP = "sleep:"
+
 
 # The matcher's similarity thresholds and initial search window (tables 2.2 and
 # 5.1).  Defaults are read from stereo.match_pair's signature, so a candidate

@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from engine.algorithms import builder
-from engine.algorithms.registry import ALGORITHMS
+from engine.algorithms.registry import ALGORITHMS, SLEEP
 from engine.cli import options
 from engine.inference.loader import engine_class
 from engine.report.live import observer_for
@@ -52,6 +52,14 @@ def _clean(obj):
     if isinstance(obj, (list, tuple)):
         return [_clean(v) for v in obj]
     return obj
+
+
+def algorithm_name(text: str) -> str:
+    """--algorithm's value: one of ALGORITHMS or ``sleep:TIME[:SPREAD%]`` (argparse type)."""
+    if text in ALGORITHMS or text.startswith(SLEEP):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {text!r} (choose from {', '.join(ALGORITHMS)} or sleep:TIME)")
 
 
 def register(sub) -> None:
@@ -105,8 +113,10 @@ def register(sub) -> None:
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
     g = p.add_argument_group("algorithm under tuning (engine/algorithms/registry.py)")
-    g.add_argument("--algorithm", choices=ALGORITHMS, default="stereo",
-                   help="built-in algorithm: the edgel matcher (default) or OpenCV StereoSGBM")
+    g.add_argument("--algorithm", type=algorithm_name, default="stereo",
+                   help="built-in algorithm: the edgel matcher (default), OpenCV StereoSGBM "
+                        "(sgbm), or sleep:TIME[:SPREAD%%] (tests that only sleep, for "
+                        "benchmarks of the runners)")
     g.add_argument("--evaluator", metavar="MODULE:OBJECT", default=None,
                    help="tune your own algorithm: package.module:object or file.py:object "
                         "(see docs/rules.md)")
