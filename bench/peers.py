@@ -128,9 +128,8 @@ def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | 
     from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
-    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES))
-    if strategy is not None:
-        cfg.strategy = strategy
+    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES),
+                     **({} if strategy is None else {"strategy": strategy}))
     with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
         store = Store.open(os.path.join(d, "teacher.db"))
         out = Tuner(cfg, ledger, store).run()

@@ -124,6 +124,19 @@ class SgbmEvaluator(TiledEvaluator):
             disp12MaxDiff=d12 if d12 > 0 else -1, preFilterCap=cap,
         )
 
+    def disparity(self, params: Params, image: str) -> np.ndarray:
+        """SGBM's disparity map (px, NaN where it has none) of ``image``'s crop, for pictures."""
+        cv2.setNumThreads(1)
+        views = self.db.views(image)
+        try:
+            raw = self.matcher(params, views.search).compute(_gray8(views.left),
+                                                             _gray8(views.right))
+        except (cv2.error, ValueError, IndexError) as exc:
+            raise UsageError(f"{image}: SGBM failed: {exc}".splitlines()[0]) from None
+        disp = raw.astype(np.float32) / 16.0
+        disp[raw < 0] = np.nan
+        return disp
+
     def evaluate(self, params: Params, image: str) -> Measurement:
         cv2.setNumThreads(1)
         try:

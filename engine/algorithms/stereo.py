@@ -23,6 +23,11 @@ from knowledge_base.space import ParameterSpace, Params
 from stereo import Database, Objective, StereoInputError, match_pair
 from stereo.database import TILE
 
+# The objective's defaults (Eq 5.1-5.3); why these values: engine/cli/options.py.
+DEFAULT_T0 = 0.015  # seconds
+DEFAULT_Q = 200.0   # 1/second
+DEFAULT_EMAX = 5.0  # pixels, table 6.2's first objective
+
 # Options of stereo.match_pair a user may fix for a whole run (table 5.1's
 # hand-set parameters); everything else a candidate decides.
 MATCHER_OPTIONS = ("search", "min_disparity", "vertical", "gradient", "orientation", "intensity",

@@ -20,12 +20,10 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
-from engine.algorithms.stereo import DatabaseSpec, StereoEvaluator
-from engine.cli.options import (
-    add_database_arguments,
-    add_objective_arguments,
-    evaluator_from_args,
-)
+from engine.algorithms.builder import describe
+from engine.algorithms.stereo import DatabaseSpec
+from engine.cli.candidates import add_candidate_source, evaluator_for_candidates, resolve
+from engine.cli.options import add_database_arguments, add_objective_arguments
 from stereo.database import TILE
 from stereo.objective import objective
 
@@ -37,8 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "print per-tile density, error, accuracy, time and q, and O(P) (Eq 5.3).",
     )
     ev.add_argument("candidate", metavar="CANDIDATE",
-                    help="seed1..seed7 or sigma-low-high per channel joined by '/', "
-                         "e.g. 2.4-2.0-5.0/1.7-2.0-5.0/1.0-2.0-5.0")
+                    help="seed1..seed7, sigma-low-high per channel joined by '/', "
+                         "e.g. 2.4-2.0-5.0/1.7-2.0-5.0/1.0-2.0-5.0, or C<id> of the store")
+    add_candidate_source(ev)
     add_database_arguments(ev)
     add_objective_arguments(ev)
     ev.add_argument("--json", action="store_true", help="print one JSON object")
@@ -66,8 +65,8 @@ def _console() -> Console:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    evaluator = evaluator_from_args(args, open_now=False)
-    params = evaluator.space.parse(args.candidate)  # a bad candidate fails before any reading
+    evaluator = evaluator_for_candidates(args, (args.candidate,), open_now=False)
+    _, params = resolve(args.candidate, evaluator.space, args)  # fails before any reading
     text = evaluator.space.format(params)
     records = []
     for image in evaluator.images():
@@ -94,17 +93,20 @@ def run_evaluate(args: argparse.Namespace) -> int:
             ],
         })
     score = objective(r["q"] for r in records)
-    obj = evaluator.objective
+    obj = getattr(evaluator, "objective", None)
     if args.json:
         print(json.dumps({
             "candidate": text,
             "database": _describe(evaluator),
-            "objective_params": {"t0": obj.t0, "q": obj.q, "e_max": obj.e_max,
-                                 "time": obj.time, "probes": obj.probes},
+            "objective_params": None if obj is None else {
+                "t0": obj.t0, "q": obj.q, "e_max": obj.e_max, "time": obj.time,
+                "probes": obj.probes},
             "objective": score,
             "tiles": records,
         }, indent=None))
         return 0
+    if obj is None:  # a user's algorithm: its own quality, no stereo objective
+        return _print_user(evaluator, text, records, score)
     unit = "s" if obj.time != "work" else "s (work)"
     table = Table(title=f"{text} on {_describe(evaluator)}", title_justify="left")
     for name, justify in (("tile", "left"), ("edgels", "right"), ("matches", "right"),
@@ -129,8 +131,23 @@ def run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _describe(evaluator: StereoEvaluator) -> str:
-    db = evaluator.database
+def _print_user(evaluator, text: str, records: list[dict], score: float) -> int:
+    table = Table(title=f"{text} on {_describe(evaluator)}", title_justify="left")
+    for name in ("image", "time ms", "q"):
+        table.add_column(name, justify="left" if name == "image" else "right")
+    for r in records:
+        table.add_row(r["tile"], f"{1e3 * r['time']:.2f}",
+                      f"{r['q']:.5f}" if not r["failure"] else f"failed: {r['failure']}")
+    console = _console()
+    console.print(table)
+    console.print(f"objective = {score:.5f}  (mean quality over {len(records)} images)")
+    return 0
+
+
+def _describe(evaluator) -> str:
+    db = getattr(evaluator, "database", None)
+    if db is None:
+        return describe(evaluator)
     return db.describe() if isinstance(db, DatabaseSpec) else "in-memory database"
 
 

@@ -29,16 +29,16 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from pathlib import Path
 
-from engine.algorithms.stereo import MATCHER_OPTIONS, DatabaseSpec, StereoEvaluator
+from engine.algorithms import builder
+from engine.algorithms.stereo import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.errors import UsageError
-from stereo import Objective, StereoInputError
+from stereo import Objective
 from stereo.database import TILE
 from stereo.objective import TIME_MODES
 
-DEFAULT_T0 = 0.015  # seconds
-DEFAULT_Q = 200.0   # 1/second
-DEFAULT_EMAX = 5.0  # pixels, table 6.2's first objective
+__all__ = ["DEFAULT_EMAX", "DEFAULT_Q", "DEFAULT_T0"]  # re-exported: the options' defaults
 
 _UNITS = {"us": 1e-6, "µs": 1e-6, "ms": 1e-3, "s": 1.0, "sec": 1.0, "min": 60.0, "m": 60.0,
           "h": 3600.0}
@@ -132,40 +132,23 @@ def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
                         "did (default 0: every matched pixel with ground truth)")
 
 
-def database_from_args(args: argparse.Namespace) -> DatabaseSpec:
-    """The database the options name (not yet opened)."""
-    return DatabaseSpec(
-        path=getattr(args, "db", None),
-        tile_size=getattr(args, "tile_size", TILE),
-        limit=getattr(args, "tiles", None),
-    )
+def evaluator_settings(args: argparse.Namespace) -> dict:
+    """The options that build the evaluator, JSON-able: what a run stores (builder.EVALUATOR_KEYS)."""
+    out = {}
+    for k, v in vars(args).items():
+        if k in builder.EVALUATOR_KEYS or k.startswith("matcher_"):
+            if k == "db" and v:
+                v = str(Path(v).resolve())
+            if isinstance(v, (str, int, float, bool, type(None))):
+                out[k] = v
+    return out
 
 
 def objective_from_args(args: argparse.Namespace) -> Objective:
     """The objective the options name; UsageError for values out of range."""
-    t0 = getattr(args, "t0", DEFAULT_T0)
-    q = getattr(args, "q", DEFAULT_Q)
-    e_max = getattr(args, "emax", DEFAULT_EMAX)
-    t0 = parse_duration(t0) if isinstance(t0, str) else float(t0)
-    q = parse_rate(q) if isinstance(q, str) else float(q)
-    e_max = parse_pixels(e_max) if isinstance(e_max, str) else float(e_max)
-    try:
-        return Objective(t0=t0, q=q, e_max=e_max, time=getattr(args, "time", "cpu"),
-                         probes=int(getattr(args, "probes", 0) or 0))
-    except StereoInputError as exc:
-        raise UsageError(str(exc)) from None
+    return builder.objective(evaluator_settings(args))
 
 
-def evaluator_from_args(args: argparse.Namespace, *, open_now: bool = True) -> StereoEvaluator:
-    """The stereo evaluator the options describe.
-
-    With ``open_now`` the database is read at once (and cached for this
-    process), so a bad ``--db`` fails before any work starts.
-    """
-    matcher = {k: getattr(args, f"matcher_{k}") for k in MATCHER_OPTIONS
-               if getattr(args, f"matcher_{k}", None) is not None}
-    evaluator = StereoEvaluator(database_from_args(args), objective_from_args(args),
-                                matcher=matcher)
-    if open_now:
-        evaluator.images()
-    return evaluator
+def evaluator_from_args(args: argparse.Namespace, *, open_now: bool = True):
+    """The evaluator the options describe (builder.build_evaluator of the options)."""
+    return builder.build_evaluator(evaluator_settings(args), open_now=open_now)

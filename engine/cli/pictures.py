@@ -11,23 +11,21 @@ A candidate is a seed name (``seed5``), a candidate string
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import re
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 from scipy import stats
 
+from engine.algorithms.builder import describe
 from engine.cli import options
+from engine.cli.candidates import add_candidate_source, evaluator_for_candidates, resolve
 from knowledge_base.errors import UsageError
-from knowledge_base.space import Params
 from knowledge_base.store import Store
 
 DEFAULT_STORE = "teacher.db"
-_CID = re.compile(r"^[Cc](\d+)$")
 
 
 def register(sub) -> None:
@@ -37,7 +35,7 @@ def register(sub) -> None:
                                    "Wilcoxon signed-rank test.")
     p.add_argument("a", metavar="A", help="seed name, candidate string or C<id> from the store")
     p.add_argument("b", metavar="B", help="the other candidate")
-    _candidate_source(p)
+    add_candidate_source(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
@@ -52,7 +50,7 @@ def register(sub) -> None:
     p.add_argument("--tile", metavar="ID", default=None,
                    help="tile id, e.g. motorcycle@64,128 (default: the first; see `teacher db`)")
     p.add_argument("--out", metavar="DIR", default="pictures", help="output folder (default pictures)")
-    _candidate_source(p)
+    add_candidate_source(p)
     options.add_database_arguments(p)
     options.add_objective_arguments(p)
     p.set_defaults(func=cmd_picture)
@@ -66,27 +64,6 @@ def register(sub) -> None:
                    help="Monte Carlo replications per point of the strategy plot (default 400)")
     options.add_objective_arguments(p)
     p.set_defaults(func=cmd_plots)
-
-
-def _candidate_source(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--store", metavar="FILE", default=DEFAULT_STORE,
-                   help=f"where C<id> candidates are looked up (default {DEFAULT_STORE})")
-    p.add_argument("--run", type=int, default=None, help="run of C<id> (default: the latest)")
-
-
-def resolve(text: str, space, args) -> tuple[str, Params]:
-    """A label and the point for ``text``: a seed name, a candidate string or C<id>."""
-    m = _CID.match(text.strip())
-    if m:
-        store = Store.open(args.store, create=False)
-        try:
-            rec = store.run(args.run) if args.run is not None else store.latest_run()
-            cand = store.candidate(rec.run, int(m.group(1)))
-        finally:
-            store.close()
-        return f"C{cand.cid} {cand.text}", space.parse(cand.text)
-    params = space.parse(text)
-    return text if text in space.named else space.format(params), params
 
 
 def paired_tests(a: np.ndarray, b: np.ndarray) -> dict:
@@ -104,7 +81,7 @@ def paired_tests(a: np.ndarray, b: np.ndarray) -> dict:
 
 
 def cmd_compare(args) -> int:
-    evaluator = options.evaluator_from_args(args)
+    evaluator = evaluator_for_candidates(args, (args.a, args.b))
     (la, pa), (lb, pb) = (resolve(args.a, evaluator.space, args),
                           resolve(args.b, evaluator.space, args))
     rows = []
@@ -141,7 +118,10 @@ def cmd_compare(args) -> int:
 def cmd_picture(args) -> int:
     from engine.report.pictures import tile_pictures
 
-    evaluator = options.evaluator_from_args(args)
+    evaluator = evaluator_for_candidates(args, (args.candidate, args.vs))
+    if not hasattr(evaluator, "db"):
+        raise UsageError(f"picture draws tiles of a stereo database; {describe(evaluator)} "
+                         f"has none (use `teacher evaluate` or `teacher compare`)")
     chosen = [resolve(args.candidate, evaluator.space, args)]
     if args.vs:
         chosen.append(resolve(args.vs, evaluator.space, args))

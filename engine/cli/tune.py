@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
-from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
@@ -155,22 +153,6 @@ def _seeds(text: str | None) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()]
 
 
-EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
-                  "q", "emax", "time", "probes")
-
-
-def _evaluator_options(args) -> dict:
-    """The options that built the evaluator, JSON-able, for the run record."""
-    out = {}
-    for k, v in vars(args).items():
-        if k in EVALUATOR_KEYS or k.startswith("matcher_"):
-            if k == "db" and v:
-                v = str(Path(v).resolve())
-            if isinstance(v, (str, int, float, bool, type(None))):
-                out[k] = v
-    return out
-
-
 def _resume(args) -> int:
     store = Store.open(args.store, create=False)
     store.lock()
@@ -184,10 +166,8 @@ def _resume(args) -> int:
     if run.status == "finished":
         raise UsageError(f"run {run.run} is finished; there is nothing to resume "
                          f"(`teacher show {run.run}` prints its report)")
-    known = {f.name for f in dataclasses.fields(TuneConfig)}
-    config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
-    ns = argparse.Namespace(**config.evaluator)
-    evaluator = builder.evaluator_for(ns)
+    config = TuneConfig.from_stored(run.config)
+    evaluator = builder.build_evaluator(config)
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
@@ -202,10 +182,9 @@ def cmd_tune(args) -> int:
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
-                        width=args.width)
+                        width=args.width, evaluator=options.evaluator_settings(args))
     config.check()
-    config.evaluator = _evaluator_options(args)
-    evaluator = builder.evaluator_for(args)
+    evaluator = builder.build_evaluator(config)
     store = Store.open(args.store)
     store.lock()
     waiting = store.unfinished_runs()
@@ -218,12 +197,15 @@ def cmd_tune(args) -> int:
 
 def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     console = _console(args)
-    observer = observer_for(args)
+    observer = observer_for(quiet=args.quiet, json=args.json, plain=args.plain,
+                            delta=config.delta, gamma=config.gamma)
     try:
         tuner = Tuner(config, evaluator, store, on_event=observer,
                       algorithm=builder.describe(evaluator), resume=resume)
         # Worker processes start only once the run's setup is known to be sound.
-        tuner.runner = runner_for(args, evaluator)
+        timeout = options.parse_duration(args.test_timeout) if args.test_timeout else None
+        tuner.runner = runner_for(evaluator, workers=args.workers, dask=args.dask,
+                                  timeout=timeout)
         outcome = tuner.run()
     finally:
         observer.close()

@@ -1,6 +1,6 @@
 """What `teacher tune` shows while a run goes.
 
-``observer_for(args)`` returns a callable ``(kind, data)`` that the tuner
+``observer_for(quiet=..., json=..., plain=...)`` returns a callable ``(kind, data)`` that the tuner
 calls on every event (``start``, ``candidate``, ``stage``, ``result``,
 ``note``) and that has a ``close()`` the caller invokes when the run ends.
 Which one depends on the output:
@@ -271,16 +271,17 @@ class LiveView:
         return feed
 
 
-def observer_for(args, console: Console | None = None):
-    """The observer the command line asks for: Quiet, JsonLines, PlainLines or LiveView."""
-    if getattr(args, "quiet", False):
+def observer_for(*, quiet: bool = False, json: bool = False, plain: bool = False,
+                 delta: float = 0.25, gamma: float = 0.8, console: Console | None = None):
+    """The observer asked for: Quiet, JsonLines, PlainLines (or off a terminal) or LiveView."""
+    if quiet:
         return Quiet()
-    if getattr(args, "json", False):
+    if json:
         return JsonLines()
     err = console or Console(stderr=True, highlight=False)
-    if getattr(args, "plain", False) or not err.is_terminal:
+    if plain or not err.is_terminal:
         return PlainLines(err)
-    return LiveView(err, delta=getattr(args, "delta", 0.25), gamma=getattr(args, "gamma", 0.8))
+    return LiveView(err, delta=delta, gamma=gamma)
 
 
 def _is_seed(origin: str) -> bool:

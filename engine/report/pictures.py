@@ -14,6 +14,11 @@ For one or two candidates on one tile of a stereo database:
     the nearest-neighbour disparity map (an indication of depth only: it does
     not preserve object outlines).
 
+For a dense matcher (an evaluator with ``disparity(params, tile)``, such as
+OpenCV's SGBM) the edge and match pictures are replaced by
+``<tile>_disparity.png``: per candidate its disparity map and its error
+against ground truth.
+
 Everything is drawn on the matcher's crop of the tile (the scored square plus
 the left margin it needs), with the scored square outlined.  Uses
 matplotlib's Agg backend: no display is needed.
@@ -50,8 +55,10 @@ def tile_pictures(evaluator, tile_id: str, candidates: Sequence[tuple[str, Param
 
     Parameters
     ----------
-    evaluator : engine.evaluators.StereoEvaluator
-        Gives the database (``.db``), the fixed matcher options and e_max.
+    evaluator : a stereo evaluator (engine/algorithms/)
+        Gives the database (``.db``), e_max (``.objective``) and either the
+        matcher's options (``.matcher``, and ``.options(params, tile)`` when
+        candidates set them too) or a dense ``disparity(params, tile)``.
     tile_id : str
         A tile of the database, e.g. ``motorcycle@128,0``.
     candidates : sequence of (label, Params)
@@ -63,16 +70,24 @@ def tile_pictures(evaluator, tile_id: str, candidates: Sequence[tuple[str, Param
     Returns
     -------
     list of Path
-        The files written: pair, edges, matches.
+        The files written: pair, edges, matches (pair, disparity for a dense matcher).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     views = evaluator.db.views(tile_id)
-    options = {"search": views.search, **evaluator.matcher}
-    results = [match_pair(views.left, views.right, channels=p.channels, roi=views.tile.roi,
-                          **options) for _, p in candidates]
     slug = tile_slug(tile_id)
     e_max = float(getattr(evaluator.objective, "e_max", 5.0))
+    if callable(getattr(evaluator, "disparity", None)):
+        maps = [evaluator.disparity(p, tile_id) for _, p in candidates]
+        return [_pair(views, tile_id, out / f"{slug}_pair.png"),
+                _dense(views, tile_id, candidates, maps, e_max, out / f"{slug}_disparity.png")]
+    results = []
+    for _, p in candidates:
+        own = getattr(evaluator, "options", None)  # the candidate's matcher options, if tuned
+        options = {"search": views.search,
+                   **(own(p, tile_id) if callable(own) else evaluator.matcher)}
+        results.append(match_pair(views.left, views.right, channels=p.channels,
+                                  roi=views.tile.roi, **options))
     return [
         _pair(views, tile_id, out / f"{slug}_pair.png"),
         _edges(views, tile_id, candidates, out / f"{slug}_edges.png"),
@@ -195,6 +210,34 @@ def _matches(views, tile_id: str, candidates, results, e_max: float, path: Path)
         _clean(ax)
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="px")
     fig.suptitle(f"tile {tile_id}: matches, errors and disparity", fontsize=10)
+    return _save(fig, path)
+
+
+def _dense(views, tile_id: str, candidates, maps, e_max: float, path: Path) -> Path:
+    rows = len(candidates)
+    fig, axes = plt.subplots(rows, 2, squeeze=False, dpi=DPI,
+                             figsize=(2 * PANEL_INCHES + 1.6, rows * PANEL_INCHES + 0.6))
+    lo, hi = _disparity_limits(views)
+    roi = views.tile.roi
+    for r, ((label, _), disp) in enumerate(zip(candidates, maps)):
+        valid = np.isfinite(disp)
+        ax = axes[r][0]
+        im = ax.imshow(disp, cmap="viridis", vmin=lo, vmax=hi, interpolation="nearest")
+        ax.set_title(f"{label}\ndisparity: {int(valid.sum())} pixels", fontsize=7)
+        _roi_box(ax, roi)
+        _clean(ax)
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="disparity (px)")
+        ax = axes[r][1]
+        err = np.abs(disp - views.gt)
+        known = np.isfinite(err)
+        im = ax.imshow(np.where(known, err, np.nan), cmap="inferno_r", vmin=0, vmax=e_max,
+                       interpolation="nearest")
+        mean_err = float(err[known].mean()) if known.any() else float("nan")
+        ax.set_title(f"{label}\n|error| vs ground truth: mean {mean_err:.2f} px", fontsize=7)
+        _roi_box(ax, roi)
+        _clean(ax)
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="px")
+    fig.suptitle(f"tile {tile_id}: disparity and error", fontsize=10)
     return _save(fig, path)
 
 

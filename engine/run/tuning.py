@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -37,9 +37,31 @@ DEFAULT_STRATEGY = "minimum-risk"
 MIN_TESTS_PER_CANDIDATE = 3
 
 
-@dataclass
+@dataclass(frozen=True)
 class TuneConfig:
-    """Everything a run is given; stored with the run."""
+    """Everything a run is given; stored with the run (``runs.config``), so resume rebuilds it.
+
+    The command line builds one from its options (engine/cli/tune.py), a resume
+    from the stored run, a program directly (``from engine import TuneConfig``).
+
+    budget            deadline as a number of tests (None: use deadline_seconds)
+    deadline_seconds  deadline as seconds of the run's clock (None: use budget)
+    seeds             seed names of the space or candidate strings (empty: all named seeds)
+    seed              random seed: the same seed (and width) gives the same run
+    strategy          guidance of the last stage: minimum-risk, greedy or round-robin
+    stages            stages after the presample
+    delta, gamma      well-tested when P(|mean - mu| < delta |mean|) >= gamma (thesis 5.5)
+    radius            neighbourhood radius in parameter scales (knowledge_base.space)
+    rules_dirs        more folders of rule files to load besides rules/
+    from_run          also seed with the best candidates of this earlier run of the store
+    workers           recorded for the report: processes that ran the tests
+    width             tests decided ahead of their results (None: as many as the runner
+                      runs at once); the same seed and width give the same tests whatever
+                      executes them
+    evaluator         how the evaluator was built (engine/algorithms/builder.py's settings:
+                      algorithm, database, objective), so resume and `teacher evaluate`,
+                      `compare` and `picture` build the same one again
+    """
 
     budget: int | None = 200
     deadline_seconds: float | None = None
@@ -53,12 +75,14 @@ class TuneConfig:
     rules_dirs: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
-    # Tests decided ahead of their results (None: as many as the runner runs at once).
-    # The same seed and width give the same tests whatever executes them.
     width: int | None = None
-    # How the command line built the evaluator (algorithm, database, objective), so
-    # that `teacher tune --resume` can build the same one again.
     evaluator: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_stored(cls, stored: dict) -> TuneConfig:
+        """The configuration a run stored (unknown keys of other versions ignored)."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in stored.items() if k in known})
 
     def check(self) -> None:
         if self.budget is None and self.deadline_seconds is None:
@@ -229,16 +253,17 @@ class Tuner:
     # ---------------------------------------------------------------- run
 
     def run(self) -> RunOutcome:
-        cfg = self.config
-        cfg.workers = int(getattr(self.runner, "width", 1))
+        cfg = replace(self.config, workers=int(getattr(self.runner, "width", 1)))
         if self.resume is not None:
             # A resumed run keeps its own width, whatever runs its tests now.
             stored = self.store.run(self.resume).config
-            cfg.width = int(stored.get("width") or stored.get("workers", 1))
+            cfg = replace(cfg, width=int(stored.get("width") or stored.get("workers", 1)))
+            self.config = cfg
             self._reopen(self.resume)
         else:
             if cfg.width is None:
-                cfg.width = cfg.workers
+                cfg = replace(cfg, width=cfg.workers)
+            self.config = cfg
             self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
                                              config=asdict(cfg))
         eng = self.cls()

@@ -513,14 +513,14 @@ def dask_runner(evaluator: Evaluator, target: str, *, timeout: float | None = No
     return ExecutorRunner(DaskBackend(evaluator, target), timeout=timeout, ordered=ordered)
 
 
-def runner_for(args, evaluator: Evaluator) -> ExecutorRunner:
-    """The runner the command line asks for: --dask, else --workers (0 = in-process)."""
-    from engine.cli.options import parse_duration
+def runner_for(evaluator: Evaluator, *, workers: int | None = None, dask: str | None = None,
+               timeout: float | None = None) -> ExecutorRunner:
+    """The runner asked for: ``dask`` (an address or local:N), else ``workers`` processes.
 
-    text = getattr(args, "test_timeout", None)
-    timeout = parse_duration(text) if text else None
-    target = getattr(args, "dask", None)
-    workers = getattr(args, "workers", None)
+    ``workers`` None means this machine's cores, 0 this process; ``timeout``
+    seconds after which a test is recorded as failed (None: no limit).
+    """
+    target = dask
     if target:
         if workers is not None:
             raise UsageError("give --workers N (local processes) or --dask ADDRESS, not both")

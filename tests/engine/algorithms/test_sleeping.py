@@ -7,7 +7,7 @@ import time
 import pytest
 
 from engine.algorithms.analytic import AnalyticEvaluator
-from engine.algorithms.builder import evaluator_for
+from engine.algorithms.builder import build_evaluator
 from engine.algorithms.sleeping import SleepingEvaluator, sleeping_from_spec
 from engine.cli.tune import algorithm_name
 from knowledge_base.errors import UsageError
@@ -38,12 +38,12 @@ def test_the_spread_is_deterministic_per_candidate_and_tile(space):
 
 
 def test_the_command_line_spec(space):
-    from argparse import ArgumentTypeError, Namespace
+    from argparse import ArgumentTypeError
 
     ev = sleeping_from_spec("sleep:500ms:20%", space)
     assert (ev.seconds, ev.spread, ev.algorithm) == (0.5, 0.2, "sleep:500ms:20%")
     assert algorithm_name("sleep:50ms") == "sleep:50ms"
-    built = evaluator_for(Namespace(algorithm="sleep:50ms", evaluator=None, tune_matcher=False))
+    built = build_evaluator({"algorithm": "sleep:50ms"})
     assert isinstance(built, SleepingEvaluator) and built.seconds == 0.05
     with pytest.raises(ArgumentTypeError):
         algorithm_name("slep")

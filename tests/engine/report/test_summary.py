@@ -125,20 +125,11 @@ def test_json_lines_are_one_parseable_object_per_event(live_run):
 
 
 def test_observer_for_picks_by_flags():
-    class Args:
-        quiet = json = plain = False
-        delta, gamma = 0.25, 0.8
-
-    a = Args()
-    assert isinstance(observer_for(a, _terminal()), LiveView)
-    a.plain = True
-    assert isinstance(observer_for(a, _terminal()), PlainLines)
-    a.plain = False
-    assert isinstance(observer_for(a, Console(file=io.StringIO())), PlainLines)  # no TTY
-    a.json = True
-    assert isinstance(observer_for(a), JsonLines)
-    a.quiet = True
-    assert isinstance(observer_for(a), Quiet)
+    assert isinstance(observer_for(console=_terminal()), LiveView)
+    assert isinstance(observer_for(plain=True, console=_terminal()), PlainLines)
+    assert isinstance(observer_for(console=Console(file=io.StringIO())), PlainLines)  # no TTY
+    assert isinstance(observer_for(json=True), JsonLines)
+    assert isinstance(observer_for(json=True, quiet=True), Quiet)
 
 
 def test_report_has_components_budget_rules_and_confidence(live_run):

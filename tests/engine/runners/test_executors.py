@@ -239,15 +239,13 @@ def test_dask_at_an_address_where_nothing_listens_fails_fast(evaluator):
     assert time.perf_counter() - t0 < 10
 
 
-def test_runner_for_honours_the_command_line(evaluator):
-    from argparse import Namespace
-
+def test_runner_for_honours_its_settings(evaluator):
     from engine.runners.executors import runner_for
 
-    inline = runner_for(Namespace(workers=0, dask=None, test_timeout="2s"), evaluator)
+    inline = runner_for(evaluator, workers=0, timeout=2.0)
     assert inline.width == 1 and inline.timeout == 2.0
-    pool = runner_for(Namespace(workers=None, dask=None, test_timeout=None), evaluator)
+    pool = runner_for(evaluator)
     assert pool.width == (os.cpu_count() or 1)
     pool.close()
     with pytest.raises(UsageError, match="not both"):
-        runner_for(Namespace(workers=2, dask="local:2", test_timeout=None), evaluator)
+        runner_for(evaluator, workers=2, dask="local:2")

@@ -1,0 +1,69 @@
+"""Candidates named on the command line, and the evaluator that tests them.
+
+``teacher evaluate``, ``compare`` and ``picture`` take a candidate as a seed
+name (``seed5``), a candidate string or ``C41`` (a candidate of a run in the
+store).  When a candidate is ``C<id>`` or ``--store`` is given, the candidates
+are tested as their run tested them: the evaluator is rebuilt from the run's
+stored settings (its algorithm -- stereo, ``--tune-matcher``, sgbm or a
+user's ``--evaluator`` --, space, database and objective) by
+engine/algorithms/builder.py; ``--db`` then tests them on another database.
+Otherwise the command's own options describe the (stereo) evaluator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+from engine.algorithms import builder
+from engine.cli import options
+from knowledge_base.space import Params
+from knowledge_base.store import Store
+
+DEFAULT_STORE = "teacher.db"
+_CID = re.compile(r"^[Cc](\d+)$")
+
+
+def add_candidate_source(p: argparse.ArgumentParser) -> None:
+    """--store and --run: where C<id> candidates, and a run's evaluator, come from."""
+    p.add_argument("--store", metavar="FILE", default=None,
+                   help=f"test the candidates as this store's run tested them, and look up "
+                        f"C<id> there (default {DEFAULT_STORE} for C<id>)")
+    p.add_argument("--run", type=int, default=None, help="run of the store (default: the latest)")
+
+
+def _store_path(args) -> str:
+    return getattr(args, "store", None) or DEFAULT_STORE
+
+
+def stored_settings(args) -> dict:
+    """The evaluator settings the run of ``--store``/``--run`` was tuned with."""
+    store = Store.open(_store_path(args), create=False)
+    try:
+        rec = store.run(args.run) if args.run is not None else store.latest_run()
+        return dict(rec.config.get("evaluator") or {})
+    finally:
+        store.close()
+
+
+def evaluator_for_candidates(args, texts, *, open_now: bool = True):
+    """The evaluator that tests the candidates ``texts`` (see the module's docstring)."""
+    if getattr(args, "store", None) or any(_CID.match(str(t).strip()) for t in texts if t):
+        return builder.build_evaluator(stored_settings(args), db=getattr(args, "db", None),
+                                       open_now=open_now)
+    return options.evaluator_from_args(args, open_now=open_now)
+
+
+def resolve(text: str, space, args) -> tuple[str, Params]:
+    """A label and the point for ``text``: a seed name, a candidate string or C<id>."""
+    m = _CID.match(text.strip())
+    if m:
+        store = Store.open(_store_path(args), create=False)
+        try:
+            rec = store.run(args.run) if args.run is not None else store.latest_run()
+            cand = store.candidate(rec.run, int(m.group(1)))
+        finally:
+            store.close()
+        return f"C{cand.cid} {cand.text}", space.parse(cand.text)
+    params = space.parse(text)
+    return text if text in space.named else space.format(params), params
