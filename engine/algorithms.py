@@ -16,24 +16,32 @@ A user's algorithm (``teacher tune --evaluator package.module:object``):
 ``evaluate(params, image) -> Measurement``, knowledge_base/evaluator.py), or
 anything with these attributes (a module, a class instance, a namespace):
 
-    parameters   sequence of parameter descriptions, each a dict with
-                 name, low, high and optionally unit, integer (bool), default,
-                 resolution, scale, doc -- or a knowledge_base.space.Parameter
+    parameters   sequence of parameter descriptions, each a dict with name and
+                 either low, high (a float; "integer": True for whole numbers;
+                 "log": True to tune its order of magnitude, low > 0) or
+                 "choices": [names] (categorical); optionally unit, default,
+                 resolution, scale, doc -- or a knowledge_base.space.Parameter.
+                 Ranges may be negative.
     images       sequence of image ids (strings), or a callable returning it
-    evaluate     evaluate(params, image) -> quality, where params is a dict
-                 name -> value (int for integer parameters) and image one of
-                 the ids; it returns a number >= 0, or (quality, components)
-                 with components a dict of named numbers, or a dict with a
-                 "quality" key (other keys become components; an optional
-                 "diagnostics" dict is passed to the rules), or a Measurement
+    evaluate     evaluate(params, image) -> value, where params is a dict
+                 name -> value (int for integer parameters, the choice's name
+                 for categorical ones, the value itself for log-scale ones)
+                 and image one of the ids; it returns a number, or (value,
+                 components) with components a dict of named numbers, or a
+                 dict with a "quality" key (other keys become components; an
+                 optional "diagnostics" dict is passed to the rules), or a
+                 Measurement
+    direction    optional: "maximize" or "minimize" the value (any sign); by
+                 default the value is a quality >= 0 to maximise
     seeds        optional: dict name -> dict of values (or candidate string);
                  default one seed of every parameter's default (else midpoint)
     name         optional: the algorithm's name in reports
 
-An exception raised by ``evaluate`` or a quality that is not a finite number
->= 0 is recorded as a failed subtest, never the end of the run.  A user's
-parameters form one channel, so Table 5.2's rules move all of them; their
-ranges must not be negative (the candidate string separates values by ``-``).
+An exception raised by ``evaluate`` or a value that is not a finite number
+(below 0 for a quality) is recorded as a failed subtest, never the end of the
+run; a failed subtest counts as quality 0, or with a direction as the worst
+value of the run so far.  A user's parameters form one channel, so Table
+5.2's rules move all of them.
 """
 
 from __future__ import annotations
@@ -126,24 +134,45 @@ def _parameter(desc, where: str) -> tuple[Parameter, float | None]:
         p = desc
     elif isinstance(desc, Mapping):
         d = dict(desc)
+        name = d.pop("name", None)
+        if name is None:
+            raise UsageError(f"{where}: a parameter description lacks 'name'")
         try:
-            name, low, high = d.pop("name"), float(d.pop("low")), float(d.pop("high"))
-        except KeyError as exc:
-            raise UsageError(f"{where}: a parameter description lacks {exc.args[0]!r} "
-                             "(give name, low, high)") from None
-        if "resolution" not in d and not d.get("integer"):
-            d["resolution"] = 10.0 ** math.floor(math.log10((high - low) / 1000))
-        try:
-            p = Parameter(name=name, low=low, high=high, **d)
+            if "choices" in d:
+                d.pop("low", None), d.pop("high", None), d.pop("integer", None)
+                p = Parameter.categorical(name, d.pop("choices"), **d)
+            else:
+                try:
+                    low, high = float(d.pop("low")), float(d.pop("high"))
+                except KeyError as exc:
+                    raise UsageError(f"{where}: parameter {name!r} lacks {exc.args[0]!r} "
+                                     "(give low and high, or choices)") from None
+                if d.pop("log", False):
+                    p = Parameter.log_scale(name, low, high, **d)
+                else:
+                    if "resolution" not in d and not d.get("integer"):
+                        d["resolution"] = 10.0 ** math.floor(math.log10((high - low) / 1000)) \
+                            if high > low else 0.1
+                    p = Parameter(name=name, low=low, high=high, **d)
         except TypeError as exc:
             raise UsageError(f"{where}: parameter {name!r}: {exc}") from None
     else:
         raise UsageError(f"{where}: parameter description {desc!r} is not a dict or Parameter")
-    if p.low < 0:
-        raise UsageError(f"{where}: parameter {p.name} ranges over negative values "
-                         f"({p.low:g}..{p.high:g}); shift it to start at 0 or above")
     default = p.default
     return dataclasses.replace(p, default=None), default
+
+
+DIRECTIONS = ("quality", "maximize", "minimize")
+
+
+def direction_of(target, where: str = "") -> str:
+    """quality (a value >= 0 to maximise, the default), maximize or minimize."""
+    d = str(getattr(target, "direction", None) or "quality").strip().lower()
+    d = {"maximise": "maximize", "minimise": "minimize", "max": "maximize",
+         "min": "minimize"}.get(d, d)
+    if d not in DIRECTIONS:
+        raise UsageError(f"{where}: direction {d!r}: give maximize or minimize")
+    return d
 
 
 def user_space(parameters, *, name: str = "user", seeds=None, where: str = "") -> ParameterSpace:
@@ -159,7 +188,7 @@ def user_space(parameters, *, name: str = "user", seeds=None, where: str = "") -
         missing = [p.name for p in params if p.name not in values]
         if missing:
             raise UsageError(f"{where}: seed {dict(values)} lacks {', '.join(missing)}")
-        return space.format(Params((tuple(float(values[p.name]) for p in params),)))
+        return space.format(Params((tuple(p.to_internal(values[p.name]) for p in params),)))
 
     named: dict[str, str] = {}
     if seeds:
@@ -179,7 +208,7 @@ def user_space(parameters, *, name: str = "user", seeds=None, where: str = "") -
     return space
 
 
-def _as_measurement(out, seconds: float) -> Measurement:
+def _as_measurement(out, seconds: float, direction: str = "quality") -> Measurement:
     """A user's return value as a Measurement (see the module docstring)."""
     if isinstance(out, Measurement):
         return out
@@ -203,8 +232,12 @@ def _as_measurement(out, seconds: float) -> Measurement:
         diagnostics = {str(k): float(v) for k, v in diagnostics.items()}
     except (TypeError, ValueError) as exc:
         return Measurement.failed(f"evaluate returned a non-number: {exc}", seconds)
+    if direction == "minimize":
+        # The engine maximises; a cost is its negative (the report turns it back).
+        components.setdefault("cost", quality)
+        quality = -quality
     return Measurement(quality=quality, components=components, seconds=seconds,
-                       diagnostics=diagnostics).checked()
+                       diagnostics=diagnostics).checked(signed=direction != "quality")
 
 
 class CallableEvaluator:
@@ -228,17 +261,17 @@ class CallableEvaluator:
             raise UsageError(f"evaluator {where}: 'evaluate' is not callable")
         self.space = user_space(target.parameters, name=self.name,
                                 seeds=getattr(target, "seeds", None), where=where)
+        self.direction = direction_of(target, where)
         self._images = [str(i) for i in (target.images() if callable(target.images)
                                           else target.images)]
 
     def images(self) -> Sequence[str]:
         return list(self._images)
 
-    def values(self, params: Params) -> dict[str, float]:
-        """The user's view of a point: name -> value (int for integer parameters)."""
-        ch = params.channels[0]
-        return {p.name: (round(v) if p.integer else float(v))
-                for p, v in zip(self.space.channel, ch)}
+    def values(self, params: Params) -> dict:
+        """The user's view of a point: name -> value (int for integer parameters, the
+        choice for categorical ones, the value itself for log-scale ones)."""
+        return self.space.by_name(params)
 
     def evaluate(self, params: Params, image: str) -> Measurement:
         import time
@@ -250,7 +283,7 @@ class CallableEvaluator:
         except Exception as exc:  # noqa: BLE001 - the user's algorithm may raise anything
             text = f"{type(exc).__name__}: {exc}".splitlines()[0]
             return Measurement.failed(f"{image}: {text}", time.perf_counter() - t0)
-        return _as_measurement(out, time.perf_counter() - t0)
+        return _as_measurement(out, time.perf_counter() - t0, self.direction)
 
     def __getstate__(self):
         state = dict(self.__dict__)

@@ -40,7 +40,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _starting(argv: list[str] | None) -> None:
+    """A first line for `teacher tune` on a terminal while the engine imports (seconds on a
+    busy machine); the live view draws over it (\r leaves the cursor at its start)."""
+    args = sys.argv[1:] if argv is None else argv
+    quiet = {"--plain", "--json", "--quiet", "-h", "--help"}
+    if args[:1] == ["tune"] and sys.stderr.isatty() and not quiet & set(args):
+        sys.stderr.write("teacher: starting, loading the engine …\r")
+        sys.stderr.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
+    _starting(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

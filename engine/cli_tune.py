@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -36,10 +37,22 @@ def _store_arg(p: argparse.ArgumentParser) -> None:
                    help=f"the SQLite knowledge base (default {DEFAULT_STORE} here)")
 
 
+PIPED_WIDTH = 120
+
+
 def _console(args=None) -> Console:
-    # Off a terminal rich would wrap tables at 80 columns; reports are wider.
+    """Standard output: on a terminal, its width; piped, $COLUMNS or PIPED_WIDTH, with
+    prose left unwrapped (soft wrap), so a line of text is one line for grep.  Tables
+    lay themselves out for the width either way (engine/layout.py); the report prints
+    its prose soft-wrapped off a terminal (engine/report.py)."""
     probe = Console()
-    return Console(highlight=False, width=None if probe.is_terminal else 160)
+    if probe.is_terminal:
+        return Console(highlight=False)
+    try:
+        width = int(os.environ.get("COLUMNS", "")) or PIPED_WIDTH
+    except ValueError:
+        width = PIPED_WIDTH
+    return Console(highlight=False, width=max(width, 40))
 
 
 def _clean(obj):
@@ -97,6 +110,8 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="print only the result")
     p.add_argument("--plain", action="store_true",
                    help="one line per event instead of the live view on a terminal")
+    p.add_argument("--names", action="store_true",
+                   help="show parameters as name=value pairs in the live view and report")
     p.add_argument("--report", metavar="DIR", default=None,
                    help="also write the report as a self-contained HTML page in DIR")
     _store_arg(p)
@@ -116,6 +131,8 @@ def register(sub) -> None:
     p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
     p.add_argument("cid", metavar="CID", help="candidate id, e.g. C41 or 41")
     p.add_argument("--run", type=int, default=None, help="run (default: the latest)")
+    p.add_argument("--names", action="store_true",
+                   help="show the parameters as name=value pairs")
     _store_arg(p)
     p.set_defaults(func=cmd_why)
 
@@ -130,11 +147,32 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_runs)
 
-    p = sub.add_parser("show", help="re-print a run's report from the store")
-    p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN")
-    p.add_argument("--json", action="store_true")
+    p = sub.add_parser("show", help="re-print a run's report from the store",
+                       description="Print a run's report (the one `teacher tune` ends with) "
+                                   "from the store, laid out for the terminal's width.")
+    p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN",
+                   help="run number, as `teacher runs` lists them (default: the latest)")
+    p.add_argument("--json", action="store_true",
+                   help="print the report as one JSON object (with a params object of "
+                        "name -> value for the selected candidate)")
+    p.add_argument("--names", action="store_true",
+                   help="show the parameters as name=value pairs")
     _store_arg(p)
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("best", help="write the selected candidate's parameters by name",
+                       description="Write the selected candidate's parameters of RUN as "
+                                   "name -> value (JSON by default) for a program to load, "
+                                   "e.g. `teacher best 1 > params.json`.")
+    p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN",
+                   help="run number (default: the latest)")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--json", action="store_true", help="JSON object (the default)")
+    fmt.add_argument("--yaml", action="store_true", help="YAML mapping")
+    p.add_argument("--output", "-o", metavar="FILE", default=None,
+                   help="write to FILE instead of standard output")
+    _store_arg(p)
+    p.set_defaults(func=cmd_best)
 
 
 def _seeds(text: str | None) -> list[str]:
@@ -206,7 +244,11 @@ def cmd_tune(args) -> int:
 
 def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     console = _console(args)
-    observer = observer_for(args)
+    observer = observer_for(args, space=evaluator.space,
+                            direction=str(getattr(evaluator, "direction", None) or "quality"))
+    begin = getattr(observer, "begin", None)
+    if begin is not None:
+        begin()  # the live panel shows the setup, rather than a blank screen
     try:
         tuner = Tuner(config, evaluator, store, on_event=observer,
                       algorithm=algorithms.describe(evaluator), resume=resume)
@@ -227,7 +269,7 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     elif args.quiet:
         print(f"{rep['selected']}\t{rep['estimate']:.6g}")
     else:
-        print_report(console, rep)
+        print_report(console, rep, names=getattr(args, "names", False))
         console.print(f"Trace a candidate: teacher why C{rep['selected_cid']} --store {args.store}")
     if page is not None and not args.quiet:
         print(f"report: {page}", file=sys.stderr)
@@ -248,7 +290,7 @@ def _cid(text: str) -> int:
 def cmd_why(args) -> int:
     store = Store.open(args.store, create=False)
     run = _latest(store, args.run)
-    tree = why_tree(store, run, _cid(args.cid))
+    tree = why_tree(store, run, _cid(args.cid), names=getattr(args, "names", False))
     _console().print(tree)
     return 0
 
@@ -296,7 +338,21 @@ def cmd_show(args) -> int:
     if args.json:
         print(json.dumps(_clean(rep), sort_keys=True))
     else:
-        print_report(_console(), rep)
+        print_report(_console(), rep, names=getattr(args, "names", False))
+    return 0
+
+
+def cmd_best(args) -> int:
+    from engine.export import best_parameters, to_yaml
+
+    store = Store.open(args.store, create=False)
+    run = _latest(store, args.run)
+    params = best_parameters(store, run)
+    text = to_yaml(params) if args.yaml else json.dumps(params, indent=2) + "\n"
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        sys.stdout.write(text)
     return 0
 
 

@@ -25,17 +25,21 @@ import json
 import math
 import re
 import sys
+import textwrap
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
 from rich.console import Console, Group
 from rich.live import Live
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from engine.blocked import fit_additive
+from engine.layout import Col, candidate_table
 from knowledge_base.confidence import interval, is_well_tested
 
 REFRESH_PER_SECOND = 4
@@ -56,8 +60,19 @@ class Quiet:
         pass
 
 
+class _OneLine:
+    """A console whose every print is one line, however wide (for grep)."""
+
+    def __init__(self, console: Console):
+        self.console = console
+
+    def print(self, text: str) -> None:
+        self.console.print(text, soft_wrap=True, highlight=False)
+
+
 class PlainLines:
-    """One line per stage, generated candidate and 25 tests, on ``console``."""
+    """One line per stage, generated candidate and 25 tests, on ``console``; a line is
+    never wrapped, whatever the width (``--plain``: one event per line for grep)."""
 
     def __init__(self, console: Console, every: int = 25):
         self.console = console
@@ -65,7 +80,7 @@ class PlainLines:
         self.last = 0
 
     def __call__(self, kind: str, data: dict) -> None:
-        err = self.console
+        err = _OneLine(self.console)
         if kind == "start":
             err.print(f"run {data['run']}: budget {data['budget']:g} {data['unit']}, "
                       f"{data['seeds']} seeds")
@@ -136,8 +151,21 @@ class LiveView:
     """
 
     def __init__(self, console: Console, *, delta: float = 0.25, gamma: float = 0.8,
-                 refresh_per_second: float = REFRESH_PER_SECOND):
+                 refresh_per_second: float = REFRESH_PER_SECOND, space=None,
+                 names: bool = False, direction: str = "quality"):
         self.console = console
+        self.space = space if names else None
+        self.sign = -1.0 if direction == "minimize" else 1.0
+        self.score_name = "cost" if direction == "minimize" else "score"
+        # Results as arrays for the candidate + image model (engine/blocked.py), refitted
+        # at most once a frame: the live view ranks by the same score as the report.
+        self._cand: list[int] = []
+        self._image: list[int] = []
+        self._q: list[float] = []
+        self._images: dict[str, int] = {}
+        self._scores: dict[int, float] = {}
+        self._fitted = 0
+        self.first_result: float | None = None
         self.delta, self.gamma = delta, gamma
         self.refresh_per_second = refresh_per_second
         self.lock = threading.Lock()
@@ -152,6 +180,7 @@ class LiveView:
         self.stage_start = 0
         self.started = time.perf_counter()
         self.live: Live | None = None
+        self.setting_up = True
 
     # ------------------------------------------------------------ events
 
@@ -159,14 +188,21 @@ class LiveView:
         with self.lock:
             if kind == "result":
                 self.done += 1
+                if self.first_result is None:
+                    self.first_result = time.perf_counter()
                 self.issued = int(data.get("issued", self.issued))
                 t = self.tally.get(data["cid"])
                 if t is not None:
                     if data.get("failure"):
                         t.failures += 1
                     t.add(float(data["quality"]))
+                    self._cand.append(data["cid"])
+                    self._image.append(self._images.setdefault(str(data.get("image")),
+                                                               len(self._images)))
+                    self._q.append(float(data["quality"]))
             elif kind == "candidate":
-                self.tally[data["cid"]] = _Tally(data["cid"], data["text"], data["origin"])
+                self.tally[data["cid"]] = _Tally(data["cid"], self._shown(data["text"]),
+                                                 data["origin"])
             elif kind == "note":
                 for m in _LEAVES.finditer(data["text"]):
                     t = self.tally.get(int(m.group(1)))
@@ -180,13 +216,28 @@ class LiveView:
             elif kind == "start":
                 self.run, self.budget, self.unit = data["run"], float(data["budget"]), data["unit"]
                 self.started = time.perf_counter()
-                self.stage = {"name": "presample", "n": data["seeds"], "tests": 0,
+                self.setting_up = False
+                self.stage = {"name": "presample", "n": data["seeds"],
+                              "tests": int(data.get("presample_tests", 0)),
                               "guidance": "round-robin"}
         if kind == "start" and self.live is None:
+            self.begin()
+
+    def begin(self) -> None:
+        """Start the panel now (before the run's setup, so the screen is never blank)."""
+        if self.live is None:
             self.live = Live(console=self.console, get_renderable=self.render,
                              refresh_per_second=self.refresh_per_second, transient=False,
                              redirect_stdout=False, redirect_stderr=False)
             self.live.start()
+
+    def _shown(self, text: str) -> str:
+        if self.space is None:
+            return text
+        try:
+            return self.space.named_text(self.space.parse(text))
+        except ValueError:
+            return text
 
     def close(self) -> None:
         if self.live is not None:
@@ -198,60 +249,92 @@ class LiveView:
 
     def render(self) -> Group:
         with self.lock:
+            if self.setting_up:
+                elapsed = time.perf_counter() - self.started
+                return Group(Text(f"setting up the run ({elapsed:.0f}s): reading the image "
+                                  "database, starting the workers …", style="bold"))
             return Group(self._progress(), self._table(), self._feed())
 
-    def _progress(self) -> Table:
-        elapsed = time.perf_counter() - self.started
-        rate = self.done / elapsed if elapsed > 0 else 0.0
+    def _rate(self, now: float) -> float:
+        # Tests per second since the first result: the setup before it (workers
+        # starting, images read) says nothing about the pace of the run.
+        if self.first_result is None or self.done < 3 or now <= self.first_result:
+            return math.nan
+        return (self.done - 1) / (now - self.first_result)
+
+    def _progress(self) -> Group:
+        now = time.perf_counter()
+        elapsed = now - self.started
+        rate = self._rate(now)
         if self.unit == "tests":
             used, total = float(self.issued), self.budget
-            left = (total - used) / rate if rate > 0 else math.inf
+            left = (total - used) / rate if rate > 0 else math.nan
             spent = f"{self.issued}/{total:g} tests"
         else:
             used, total = min(elapsed, self.budget), self.budget
             left = max(0.0, total - elapsed)
             spent = f"{elapsed:.1f}/{total:g} s, {self.done} tests"
-        grid = Table.grid(padding=(0, 2))
-        grid.add_row(
-            Text(f"run {self.run}", style="bold"),
-            ProgressBar(total=max(total, 1e-9), completed=min(used, total), width=40),
-            Text(f"{spent}  {rate:.1f} tests/s  {_duration(left)} left"),
-        )
+        pace = f"{rate:.1f} tests/s" if math.isfinite(rate) else "– tests/s"
+        head = f"run {self.run}"
+        tail = f"{spent}  {pace}  {_duration(left)} left"
+        width = self.console.width
+        bar_width = width - len(head) - len(tail) - 4
+        top = Table.grid(padding=(0, 2))
+        if bar_width >= 10:
+            top.add_row(Text(head, style="bold"),
+                        ProgressBar(total=max(total, 1e-9), completed=min(used, total),
+                                    width=min(40, bar_width)),
+                        Text(tail, no_wrap=True))
+        else:
+            top.add_row(Text(f"{head}  {tail}", style="bold", no_wrap=True))
         s = self.stage
         planned = s.get("tests", 0)
-        planned_text = "∞" if planned >= 10**8 else str(planned)
-        grid.add_row(
-            Text(str(s.get("name", "")), style="bold cyan"),
-            Text(f"{s.get('guidance', '')}, n={s.get('n', '')}"),
-            Text(f"{self.done - self.stage_start}/{planned_text} tests of this stage; "
-                 f"pool {sum(t.alive for t in self.tally.values())} alive of {len(self.tally)}"),
-        )
-        return grid
+        in_stage = self.done - self.stage_start
+        if planned >= 10**8:
+            count = f"{in_stage} tests of this stage (to the deadline)"
+        elif planned > 0:
+            count = f"{in_stage}/{planned} tests of this stage"
+        else:
+            count = f"{in_stage} tests of this stage"
+        alive = sum(t.alive for t in self.tally.values())
+        line = Text(no_wrap=False)
+        line.append(str(s.get("name", "")), style="bold cyan")
+        line.append(f"  {s.get('guidance', '')}, n={s.get('n', '')}; {count}; "
+                    f"pool {alive} alive of {len(self.tally)}")
+        return Group(top, line)
 
-    def _table(self) -> Text:
-        # Laid out here in fixed-width columns: a rich Table costs ~8 ms a frame to
-        # measure and render, most of the live view's price.
-        header = ("cid", "parameters", "tests", "mean ± 95%", "well-tested", "origin")
-        ranked = sorted((t for t in self.tally.values() if t.n > 0),
-                        key=lambda t: (-t.mean, t.cid))[:TOP_ROWS]
-        rows = []
+    def _refit(self) -> None:
+        k = len(self._q)
+        if k == self._fitted:
+            return
+        cids = sorted(set(self._cand))
+        index = {c: i for i, c in enumerate(cids)}
+        mu, _ = fit_additive(np.array([index[c] for c in self._cand]), np.array(self._image),
+                             np.array(self._q), n_cand=len(cids), n_image=len(self._images))
+        self._scores = {c: float(mu[i]) for c, i in index.items() if np.isfinite(mu[i])}
+        self._fitted = k
+
+    def _table(self):
+        # Ranked by score (quality on the average image, engine/blocked.py), as the
+        # rules and the report rank; dropped candidates are marked and dimmed.
+        self._refit()
+        tested = [t for t in self.tally.values() if t.n > 0]
+        ranked = sorted(tested, key=lambda t: (-self._scores.get(t.cid, t.mean), t.cid))
+        ranked = ranked[:TOP_ROWS]
+        cols = [Col("cid"), Col("tests"), Col(self.score_name), Col("±95%"),
+                Col("mean", drop=1), Col("well-tested", right=False, drop=2),
+                Col("pool", right=False), Col("origin", right=False, drop=3)]
+        rows, params, styles = [], [], []
         for t in ranked:
             ci, wt = self._confidence(t)
-            rows.append((f"C{t.cid}", t.text, str(t.n),
-                         f"{t.mean:.4g} ± {ci:.2g}" if math.isfinite(ci) else f"{t.mean:.4g}",
-                         "yes" if wt else "", t.origin, t.alive))
-        widths = [max([len(header[k])] + [len(r[k]) for r in rows]) for k in range(6)]
-        right = (True, False, True, True, False, False)
-
-        def line(cells) -> str:
-            return "  ".join(c.rjust(w) if r else c.ljust(w)
-                             for c, w, r in zip(cells, widths, right)).rstrip()
-
-        out = Text("top of the pool\n", style="bold", no_wrap=True, overflow="ellipsis")
-        out.append(line(header), style="underline")
-        for r in rows:
-            out.append("\n" + line(r[:6]), style="" if r[6] else "dim")
-        return out
+            score = self.sign * self._scores.get(t.cid, t.mean)
+            rows.append([f"C{t.cid}", str(t.n), f"{score:.4g}",
+                         f"{ci:.2g}" if math.isfinite(ci) else "–", f"{self.sign * t.mean:.4g}",
+                         "yes" if wt else "", "in" if t.alive else "dropped", t.origin])
+            params.append(t.text)
+            styles.append(None if t.alive else "dim")
+        return candidate_table("top of the pool, by " + self.score_name, cols, rows, params,
+                               width=self.console.width, styles=styles, plain=True)
 
     def _confidence(self, t: _Tally) -> tuple[float, bool]:
         """95% half-width and well-tested flag, recomputed only when t.n changed (scipy is slow)."""
@@ -262,16 +345,21 @@ class LiveView:
         return t.cached
 
     def _feed(self) -> Text:
-        # One Text, cut to the width here: rich then has nothing to wrap.
-        width = max(40, self.console.width - 2)
-        feed = Text("what the rules did", style="bold", no_wrap=True, overflow="ellipsis")
-        for line in self.feed:
-            cut = line if len(line) <= width else line[: width - 1] + "…"
-            feed.append("\n  " + cut, style="green" if line.startswith("selected") else "")
+        # Wrapped here, not cut: the newest FEED_LINES lines are kept.
+        width = max(20, self.console.width - 4)
+        lines: list[tuple[str, str]] = []
+        for note in self.feed:
+            style = "green" if note.startswith("selected") else ""
+            for k, piece in enumerate(textwrap.wrap(note, width) or [""]):
+                lines.append(("  " + ("  " if k else "") + piece, style))
+        feed = Text("what the rules did", style="bold", no_wrap=True)
+        for line, style in lines[-FEED_LINES:]:
+            feed.append("\n" + line, style=style)
         return feed
 
 
-def observer_for(args, console: Console | None = None):
+def observer_for(args, console: Console | None = None, *, space=None,
+                 direction: str = "quality"):
     """The observer the command line asks for: Quiet, JsonLines, PlainLines or LiveView."""
     if getattr(args, "quiet", False):
         return Quiet()
@@ -280,7 +368,9 @@ def observer_for(args, console: Console | None = None):
     err = console or Console(stderr=True, highlight=False)
     if getattr(args, "plain", False) or not err.is_terminal:
         return PlainLines(err)
-    return LiveView(err, delta=getattr(args, "delta", 0.25), gamma=getattr(args, "gamma", 0.8))
+    return LiveView(err, delta=getattr(args, "delta", 0.25), gamma=getattr(args, "gamma", 0.8),
+                    space=space, names=bool(getattr(args, "names", False)),
+                    direction=direction)
 
 
 def _is_seed(origin: str) -> bool:

@@ -17,12 +17,16 @@ from rich.table import Table
 from rich.tree import Tree
 
 from engine.guidance import probability_best
+from engine.layout import Col, candidate_table, wrap_params
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
 _LEAVES = re.compile(r"\bC(\d+) leaves the pool")
+# The report fits the additive model to convergence (the engine refits warm, a
+# round or two after each result); what it prints is this one number per candidate.
+REPORT_ROUNDS = 60
 
 
 def _stats(values: list[float]) -> tuple[int, float, float]:
@@ -45,7 +49,7 @@ def _add_scores(results, rows) -> None:
         mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
                              np.array([ii[r.image] for r in results]),
                              np.array([r.quality for r in results]),
-                             n_cand=len(cids), n_image=len(images))
+                             n_cand=len(cids), n_image=len(images), rounds=REPORT_ROUNDS)
     for row in rows:
         k = ci.get(row["cid"])
         row["score"] = float(mu[k]) if k is not None and np.isfinite(mu[k]) else row["mean"]
@@ -77,6 +81,9 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
             "components": {k: float(np.mean(v)) for k, v in comps[cid].items()},
         })
     _add_scores(store.results(run), rows)
+    space = space_of(rec)
+    for row in rows:
+        _add_names(space, row)
     tested = [r for r in rows if r["n"] > 0]
     tested.sort(key=lambda r: (-r["score"], r["cid"]))
     seeds = [r for r in tested if r["origin"].startswith(("seed", "from:"))]
@@ -116,9 +123,11 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         by_stage[r.cid][r.stage] += 1
     per_candidate = sorted(
         ({"cid": cid, "text": cands[cid].text if cid in cands else "?",
+          "named": next((r.get("named") for r in rows if r["cid"] == cid), None),
           "tests": sum(c.values()), "by_stage": dict(sorted(c.items()))}
          for cid, c in by_stage.items()),
         key=lambda r: (-r["tests"], r["cid"]))
+    direction = cfg.get("direction") or "quality"
     versus = [r for r in tested[:5]]
     if best_seed and all(r["cid"] != best_seed["cid"] for r in versus):
         versus.append(best_seed)
@@ -128,8 +137,10 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
                "mean": r["mean"], "score": r["score"],
                "seed": bool(best_seed) and r["cid"] == best_seed["cid"],
                "selected": r["cid"] == rec.selected,
-               "vs_seed": (r["score"] / best_seed["score"] - 1)
-               if best_seed and best_seed["score"] else math.nan}
+               "params": r.get("params"), "named": r.get("named"),
+               "gain": r["score"] - best_seed["score"] if best_seed else math.nan,
+               "vs_seed": relative_gain(r["score"], best_seed["score"], direction)
+               if best_seed else math.nan}
         for k in COMPONENTS:
             row[k] = r["components"].get(k, r["mean"] if k == "q" else math.nan)
         versus_seed.append(row)
@@ -144,6 +155,14 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "tests": len(store.results(run)),
         "selected": selected["text"] if selected else None,
         "selected_cid": rec.selected,
+        "params": selected.get("params") if selected else None,
+        "selected_named": selected.get("named") if selected else None,
+        "direction": direction,
+        "space": space.name if space is not None else None,
+        "gain_over_seed": (selected["score"] - best_seed["score"])
+        if selected and best_seed else math.nan,
+        "relative_gain_over_seed": relative_gain(selected["score"], best_seed["score"], direction)
+        if selected and best_seed else math.nan,
         "selected_reason": summary.get("selected_reason"),
         "estimate": estimate,
         "sample_mean": selected["mean"] if selected else math.nan,
@@ -167,13 +186,57 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
     }
 
 
+def _add_names(space, row: dict) -> None:
+    """``params`` (name -> value) and ``named`` (name=value text) of a row, if the space reads it."""
+    if space is None:
+        return
+    try:
+        point = space.parse(row["text"])
+    except ValueError:
+        return
+    row["params"] = space.by_name(point)
+    row["named"] = space.named_text(point)
+
+
 def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
     """The tested candidates still in the pool at the end: those no rule retired."""
-    gone: set[int] = set()
-    for f in store.firings(run):
-        if f.note and "leaves the pool" in f.note:
-            gone.update(int(m.group(1)) for m in _LEAVES.finditer(f.note))
+    gone = fates(store, run)
     return [r for r in tested if r["cid"] not in gone]
+
+
+def fates(store: Store, run: int) -> dict[int, dict]:
+    """Each retired candidate's fate: ``{"stage": s, "name": ..., "rank": k, "kept": n}``
+    for a stage cut (rank k by score among the pool, only the top n kept) or
+    ``{"failed": True, "tests": t}`` for a candidate dropped for failing.
+
+    Read from the stored firings: a stage cut's firing lists the retired in rank
+    order after the kept ones (rules/scheduling.py ``carry_out_advance``).
+    """
+    out: dict[int, dict] = {}
+    names = {s[0]: s[1] for s in store.stages(run)}
+    kept_n = {s[0]: s[4] for s in store.stages(run)}
+    for f in store.firings(run):
+        if f.rule == "drop_failing_candidate":
+            for cid in f.cids:
+                out.setdefault(cid, {"failed": True, "tests": f.tests})
+        elif f.rule == "carry_out_advance" and f.note and "leaves the pool" in f.note:
+            index = int((f.bindings or {}).get("index", 0))
+            n = kept_n.get(index + 1, 0)
+            for k, m in enumerate(_LEAVES.finditer(f.note)):
+                out.setdefault(int(m.group(1)), {
+                    "stage": index, "name": names.get(index, f"stage {index}"),
+                    "rank": n + k + 1, "kept": n, "tests": f.tests})
+    return out
+
+
+def fate_line(fate: dict | None, *, selected: bool) -> str:
+    """One line: kept (and selected), or dropped at stage s with rank k."""
+    if fate is None:
+        return "selected" if selected else "kept to the end of the run (in the last stage's pool)"
+    if fate.get("failed"):
+        return f"dropped after {fate['tests']} tests: its tests failed on most images"
+    return (f"dropped at the end of {fate['name']} (after {fate['tests']} tests) with rank "
+            f"{fate['rank']} by score; the top {fate['kept']} were kept")
 
 
 def _fmt(v: float, spec: str = ".4g") -> str:
@@ -184,101 +247,188 @@ def _pct(v: float) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{100 * v:+.1f}%"
 
 
-def print_report(console: Console, rep: dict) -> None:
+class _Orient:
+    """How a run's values read: a quality to maximise, or a value with a direction."""
+
+    def __init__(self, direction: str | None):
+        self.direction = direction or "quality"
+        self.sign = -1.0 if self.direction == "minimize" else 1.0
+        minimise = self.direction == "minimize"
+        self.score = "cost" if minimise else "score"
+        self.mean = "mean cost" if minimise else "mean"
+        self.what = "cost" if minimise else ("value" if self.direction == "maximize" else "quality")
+
+    def v(self, x: float) -> float:
+        return self.sign * x if x is not None and math.isfinite(x) else math.nan
+
+    def legend(self) -> str:
+        return (f"{self.score}: {self.what} on the average test image, from a candidate + "
+                f"image model of all results; {self.mean}: the sample mean over the images "
+                "the candidate happened to see")
+
+
+def relative_gain(score: float, seed: float, direction: str = "quality") -> float:
+    """score / seed - 1, only where that ratio means something: a quality >= 0 with
+    a seed clearly above zero (nan otherwise; show the difference instead)."""
+    if direction != "quality" or not (math.isfinite(score) and math.isfinite(seed)):
+        return math.nan
+    if seed <= 0 or score < 0 or seed < 0.05 * max(abs(score), abs(seed)):
+        return math.nan
+    return score / seed - 1
+
+
+def _params_text(r: dict, names: bool) -> str:
+    return r.get("named") if names and r.get("named") else r["text"]
+
+
+def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
+    """The report, laid out for ``console.width`` (never cutting a number or parameter)."""
+    width = console.width
+
+    def say(*objects, **kw):
+        # Off a terminal a sentence stays one line (for grep); tables fit the width.
+        if not console.is_terminal and all(isinstance(x, str) for x in objects):
+            kw.setdefault("soft_wrap", True)
+        console.print(*objects, **kw)
+
+    o = _Orient(rep.get("direction"))
     sel = rep["selected"]
-    console.print(f"[bold]Run {rep['run']}[/] ({rep['status']}, {rep['algorithm']}, seed "
+    say(f"[bold]Run {rep['run']}[/] ({rep['status']}, {rep['algorithm']}, seed "
                   f"{rep['seed']}): {rep['tests']} tests, {rep['candidates']} candidates")
     if sel:
-        console.print(
-            f"[bold green]Selected C{rep['selected_cid']}[/] {sel}: score "
-            f"{_fmt(rep['estimate'])} ± {_fmt(rep['estimate_ci95'], '.2g')} (95%, "
-            f"{rep['estimate_tests']} tests; sample mean {_fmt(rep['sample_mean'])}); "
-            f"shrunk estimate (Eq 4.10) {_fmt(rep['shrunk_estimate'])}"
-        )
-        if rep.get("selected_reason"):
-            console.print(f"  why: {rep['selected_reason']}")
+        shown = rep.get("selected_named") if names and rep.get("selected_named") else sel
+        head = f"Selected C{rep['selected_cid']} "
+        pieces = wrap_params(shown, width - len(head))
+        say(f"[bold green]{head}[/]" + pieces[0])
+        for piece in pieces[1:]:
+            say(" " * len(head) + piece)
+        say(
+            f"  {o.score} {_fmt(o.v(rep['estimate']))} ± {_fmt(rep['estimate_ci95'], '.2g')} "
+            f"(95%, {rep['estimate_tests']} tests); {o.mean} {_fmt(o.v(rep['sample_mean']))}; "
+            f"shrunk (Eq 4.10) {_fmt(o.v(rep['shrunk_estimate']))}")
+        pool = rep.get("final_pool") or []
         pb = rep.get("selected_p_best", math.nan)
-        if math.isfinite(pb) and rep.get("final_pool"):
-            console.print(f"  confidence it is the best of the {len(rep['final_pool'])} "
-                          f"candidates of the last stage: P = {pb:.2f} (Eq 4.18)")
+        say(f"  chosen by the goodness function (Eq 4.10: the highest expected "
+                      f"{o.what}) among the {len(pool)} candidates of the last stage")
+        if math.isfinite(pb) and pool:
+            say(f"  confidence it is the best of the {len(pool)} candidates of the "
+                          f"last stage: P = {pb:.2f} (Eq 4.18)")
     else:
-        console.print("[bold red]No candidate selected[/]")
+        say("[bold red]No candidate selected[/]")
     bs = rep["best_seed"]
     if bs:
-        ratio = rep["estimate"] / bs["score"] if bs["score"] else math.nan
-        console.print(f"Best seed: C{bs['cid']} {bs['text']} ({bs['origin']}) score "
-                      f"{_fmt(bs['score'])} over {bs['n']} tests; selected/seed = {_fmt(ratio, '.3f')}")
-    console.print("  (score: quality on the average test image, from a candidate + image "
-                  "model of all results; sample means depend on which images a candidate saw)")
-    table = Table(title="Top of the pool", show_lines=False)
-    for col in ("cid", "candidate", "origin", "tests", "score", "mean", "±95%", "well-tested",
-                "density", "error", "time"):
-        table.add_column(col, justify="right" if col not in ("candidate", "origin") else "left")
-    for r in rep["top"]:
-        c = r["components"]
-        table.add_row(f"C{r['cid']}", r["text"], r["origin"], str(r["n"]), _fmt(r["score"]),
-                      _fmt(r["mean"]),
-                      _fmt(r["ci95"], ".2g"), "yes" if r["well_tested"] else "",
-                      _fmt(c.get("density")), _fmt(c.get("error")), _fmt(c.get("time")))
-    console.print(table)
-    if rep.get("versus_seed"):
-        vs = Table(title="Best candidates against the best seed")
-        for col in ("cid", "candidate", "tests", "score", "vs seed", *COMPONENTS):
-            vs.add_column(col, justify="left" if col == "candidate" else "right")
-        for r in rep["versus_seed"]:
-            mark = " (seed)" if r["seed"] else (" (selected)" if r["selected"] else "")
-            vs.add_row(f"C{r['cid']}", r["text"] + mark, str(r["n"]), _fmt(r["score"]),
-                       _pct(r["vs_seed"]), *(_fmt(r[k]) for k in COMPONENTS),
-                       style="bold" if r["selected"] else None)
-        console.print(vs)
+        gain = rep.get("gain_over_seed", math.nan)
+        rel = rep.get("relative_gain_over_seed", math.nan)
+        better = "lower" if o.direction == "minimize" else "higher"
+        line = (f"Best seed C{bs['cid']} ({bs['origin']}): {o.score} {_fmt(o.v(bs['score']))} "
+                f"over {bs['n']} tests; the selected is {_fmt(abs(gain), '.3g')} "
+                f"{better if gain >= 0 else ('higher' if better == 'lower' else 'lower')}")
+        if math.isfinite(rel):
+            line += f" ({_pct(rel)})"
+        say(line)
+    say(f"  ({o.legend()})", style="dim")
+    _top_table(console, rep, o, names, width)
+    _versus_table(console, rep, o, names, width)
     if rep["stages"]:
         st = Table(title="Stages")
         for col in ("stage", "guidance", "planned tests", "spent", "n"):
-            st.add_column(col)
+            st.add_column(col, no_wrap=True)
         for s in rep["stages"]:
             st.add_row(s["name"], s["guidance"], str(s["tests"] if s["tests"] < 10**8 else "∞"),
                        str(s["spent"]), str(s["n"]))
-        console.print(st)
-    if rep.get("per_candidate"):
-        names = {s["index"]: s["name"] for s in rep["stages"]}
-        idx = sorted({k for r in rep["per_candidate"] for k in r["by_stage"]})
-        pc = Table(title="Budget per candidate (tests in each stage)")
-        pc.add_column("cid", justify="right")
-        pc.add_column("candidate")
-        pc.add_column("tests", justify="right")
-        for k in idx:
-            pc.add_column(names.get(k, str(k)), justify="right")
-        pc.add_column("P(best)", justify="right")
-        rows = rep["per_candidate"]
-        for r in rows[:15]:
-            p = rep.get("p_best", {}).get(r["cid"])
-            pc.add_row(f"C{r['cid']}", r["text"], str(r["tests"]),
-                       *(str(r["by_stage"].get(k, "")) for k in idx),
-                       "" if p is None else f"{p:.2f}")
-        if len(rows) > 15:
-            pc.caption = f"{len(rows) - 15} more candidates with fewer tests"
-        console.print(pc)
+        say(st)
+    _budget_table(console, rep, names, width)
+    # i12-rules' rule yield table goes here, between the budget and the rule counts.
+    if rep.get("rule_yield"):
+        say(rep["rule_yield"])
     if rep["generated"]:
-        console.print("Generated per rule: " + ", ".join(
+        say("Generated per rule: " + ", ".join(
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
     else:
-        console.print("Generated per rule: none")
+        say("Generated per rule: none")
     wall, busy = rep["wall_seconds"], rep["evaluation_seconds"]
     if math.isfinite(wall) and wall:
         if busy > wall:  # parallel workers: their busy time overlaps the driver's
-            console.print(f"Wall time {wall:.2f}s; the workers were busy {busy:.2f}s in all "
+            say(f"Wall time {wall:.2f}s; the workers were busy {busy:.2f}s in all "
                           f"({busy / wall:.1f} at once on average), {rep['firings']} rule firings")
         else:
-            console.print(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
+            say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
                           f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
 
 
-def why_tree(store: Store, run: int, cid: int) -> Tree:
+def _top_table(console, rep, o, names, width) -> None:
+    cols = [Col("cid"), Col("origin", right=False, drop=4), Col("tests"), Col(o.score),
+            Col("±95%"), Col(o.mean), Col("well-tested", right=False, drop=1)]
+    comp = [k for k in ("density", "error", "time")
+            if any(k in r["components"] for r in rep["top"])]
+    cols += [Col(k, drop=3) for k in comp]
+    rows, params, styles = [], [], []
+    for r in rep["top"]:
+        c = r["components"]
+        rows.append([f"C{r['cid']}", r["origin"], str(r["n"]), _fmt(o.v(r["score"])),
+                     _fmt(r["ci95"], ".2g"), _fmt(o.v(r["mean"])),
+                     "yes" if r["well_tested"] else "", *(_fmt(c.get(k)) for k in comp)])
+        mark = " (selected)" if r["cid"] == rep["selected_cid"] else ""
+        params.append(_params_text(r, names) + mark)
+        styles.append("bold" if mark else None)
+    console.print(candidate_table("Top of the pool", cols, rows, params, width=width,
+                                  styles=styles))
+
+
+def _versus_table(console, rep, o, names, width) -> None:
+    if not rep.get("versus_seed"):
+        return
+    comp = [k for k in COMPONENTS if any(math.isfinite(r.get(k, math.nan))
+                                         for r in rep["versus_seed"])]
+    cols = [Col("cid"), Col("tests"), Col(o.score), Col("vs seed"),
+            *(Col(k, drop=1) for k in comp)]
+    rows, params, styles = [], [], []
+    for r in rep["versus_seed"]:
+        mark = " (seed)" if r["seed"] else (" (selected)" if r["selected"] else "")
+        rel = r.get("vs_seed", math.nan)
+        gain = r.get("gain", math.nan)
+        vs = _pct(rel) if math.isfinite(rel) else _fmt(o.v(gain), "+.3g")
+        rows.append([f"C{r['cid']}", str(r["n"]), _fmt(o.v(r["score"])), vs,
+                     *(_fmt(r[k]) for k in comp)])
+        params.append(_params_text(r, names) + mark)
+        styles.append("bold" if r["selected"] else None)
+    console.print(candidate_table("Best candidates against the best seed", cols, rows, params,
+                                  width=width, styles=styles))
+
+
+def _budget_table(console, rep, names, width) -> None:
+    if not rep.get("per_candidate"):
+        return
+    stage_names = {s["index"]: s["name"] for s in rep["stages"]}
+    idx = sorted({k for r in rep["per_candidate"] for k in r["by_stage"]})
+    cols = [Col("cid"), Col("tests"), *(Col(stage_names.get(k, str(k))) for k in idx),
+            Col("P(best)")]
+    rows, params = [], []
+    shown = rep["per_candidate"][:15]
+    for r in shown:
+        p = rep.get("p_best", {}).get(r["cid"])
+        rows.append([f"C{r['cid']}", str(r["tests"]),
+                     *(str(r["by_stage"].get(k, "")) for k in idx),
+                     "" if p is None else f"{p:.2f}"])
+        params.append(_params_text(r, names))
+    more = len(rep["per_candidate"]) - len(shown)
+    console.print(candidate_table(
+        "Budget per candidate (tests in each stage)", cols, rows, params, width=width,
+        caption=f"{more} more candidates with fewer tests" if more > 0 else None))
+
+
+def why_tree(store: Store, run: int, cid: int, *, names: bool = False) -> Tree:
     cand = store.candidate(run, cid)
     results = store.results(run, cid)
     n, mean, _ = _stats([r.quality for r in results])
-    root = Tree(f"[bold]C{cid}[/] {cand.text}: {n} tests, mean {_fmt(mean)} "
+    rec = store.run(run)
+    o = _Orient(rec.config.get("direction"))
+    space = space_of(rec)
+    shown = cand.text
+    if names and space is not None:
+        shown = space.named_text(space.parse(cand.text))
+    root = Tree(f"[bold]C{cid}[/] {shown}: {n} tests, {o.mean} {_fmt(o.v(mean))} "
                 f"(run {run})")
     _origin(store, run, cand, root, depth=0)
     tests = root.add("[bold]why it was tested as often as it was[/]")
@@ -290,22 +440,35 @@ def why_tree(store: Store, run: int, cid: int) -> Tree:
         tests.add(f"{k} test(s) in {name}, chosen by {guidance} guidance")
     if not per_stage:
         tests.add("never chosen for a test")
-    fate = root.add("[bold]fate[/]")
-    rec = store.run(run)
-    for f in store.firings(run, cid=cid):
-        if f.rule in ("carry_out_advance", "raise_well_tested", "lower_well_tested",
-                      "carry_out_terminate", "drop_failing_candidate") and f.note:
-            for sentence in f.note.split("; ") if f.rule != "carry_out_advance" else [f.note]:
-                if f"C{cid}" in sentence or f.rule == "carry_out_advance":
-                    fate.add(f"{f.rule} (after {f.tests} tests): {sentence}")
-                    break
-    if rec.selected == cid:
-        fate.add(f"[green]selected[/]: {(rec.summary or {}).get('selected_reason', '')}")
-    elif rec.selected:
-        sel = store.candidate(run, rec.selected)
-        fate.add(f"not selected: C{rec.selected} ({sel.text}) scored higher by the goodness "
-                 "function" if n else "not selected: never tested")
+    fate = fates(store, run).get(cid)
+    line = fate_line(fate, selected=rec.selected == cid) if n else "never tested"
+    if rec.selected and rec.selected != cid and n:
+        line += f"; C{rec.selected} was selected"
+    root.add(f"[bold]fate[/]: {line}")
     return root
+
+
+def space_of(rec):
+    """The run's parameter space: stored with the run, else the built-in one it names."""
+    from knowledge_base.space import ParameterSpace
+
+    desc = (rec.config or {}).get("space")
+    if desc:
+        try:
+            return ParameterSpace.from_dict(desc)
+        except (TypeError, ValueError, KeyError):
+            return None
+    algo = (rec.algorithm or "").split(" ")[0]
+    ev = (rec.config or {}).get("evaluator", {})
+    if algo == "sgbm":
+        from engine.sgbm import sgbm_space
+
+        return sgbm_space()
+    if algo in ("stereo", "edgel-stereo") or algo.startswith("edgel"):
+        from engine.algorithms import stereo_space
+
+        return stereo_space(tune_matcher=bool(ev.get("tune_matcher")))
+    return None
 
 
 def _origin(store: Store, run: int, cand, node: Tree, depth: int) -> None:

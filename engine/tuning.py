@@ -9,6 +9,7 @@ ends when a rule selects a candidate and halts.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import deque
 from collections.abc import Callable
@@ -59,6 +60,11 @@ class TuneConfig:
     # How the command line built the evaluator (algorithm, database, objective), so
     # that `teacher tune --resume` can build the same one again.
     evaluator: dict = field(default_factory=dict)
+    # Filled in by the Tuner from the evaluator, so that reports can name parameters
+    # and orient values without the algorithm: the space (ParameterSpace.to_dict) and
+    # the direction (quality >= 0, maximize or minimize, engine/algorithms.py).
+    space: dict = field(default_factory=dict)
+    direction: str = "quality"
 
     def check(self) -> None:
         if self.budget is None and self.deadline_seconds is None:
@@ -127,6 +133,8 @@ class Tuner:
         self.images = [images[i] for i in order]
         self.rng = rng
         self.test_seconds: list[float] = []
+        self.direction = str(getattr(evaluator, "direction", None) or "quality")
+        self.worst_quality: float | None = None
 
     # -------------------------------------------------------------- setup
 
@@ -231,6 +239,8 @@ class Tuner:
     def run(self) -> RunOutcome:
         cfg = self.config
         cfg.workers = int(getattr(self.runner, "width", 1))
+        cfg.space = self.space.to_dict()
+        cfg.direction = self.direction
         if self.resume is not None:
             # A resumed run keeps its own width, whatever runs its tests now.
             stored = self.store.run(self.resume).config
@@ -276,7 +286,7 @@ class Tuner:
                               n=ps.n, start_pool=len(self.seed_params), last=False))
         self.store.add_stage(self.run_id, 0, ps.name, ps.guidance, ps.tests, ps.n, 0)
         self.on_event("start", {"run": self.run_id, "budget": budget, "unit": unit,
-                                "seeds": len(self.seed_params)})
+                                "seeds": len(self.seed_params), "presample_tests": ps.tests})
         status = "failed"
         try:
             self._loop(eng)
@@ -371,6 +381,15 @@ class Tuner:
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
+        if self.direction != "quality":
+            # A value of any sign has no natural "nothing": a failed test counts as the
+            # worst value of the run so far (results come back in test order, so this
+            # is the same whatever runs the tests; a replayed result has it stored).
+            if m.failure and not getattr(f, "recorded", False):
+                m = dataclasses.replace(m, quality=self.worst_quality or 0.0)
+            elif not m.failure:
+                q = float(m.quality)
+                self.worst_quality = q if self.worst_quality is None else min(self.worst_quality, q)
         # The store first: a result is committed before working memory sees it
         # (a result replayed from the store on resume is there already).
         if not getattr(f, "recorded", False):

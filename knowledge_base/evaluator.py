@@ -44,12 +44,13 @@ class Measurement:
     def failed(cls, reason: str, seconds: float = 0.0) -> Measurement:
         return cls(quality=0.0, seconds=seconds, failure=reason)
 
-    def checked(self) -> Measurement:
-        """This measurement, or a failure if its quality is not a finite number >= 0."""
+    def checked(self, *, signed: bool = False) -> Measurement:
+        """This measurement, or a failure if its quality is not a finite number (>= 0
+        unless ``signed``: an evaluator with a direction maximises any real number)."""
         if self.failure is not None:
             return self
         q = self.quality
-        if not isinstance(q, (int, float)) or not math.isfinite(q) or q < 0:
+        if not isinstance(q, (int, float)) or not math.isfinite(q) or (q < 0 and not signed):
             return Measurement.failed(f"evaluator returned quality {q!r}", self.seconds)
         return self
 

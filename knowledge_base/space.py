@@ -14,10 +14,18 @@ The text form is the thesis's: values of a channel joined by ``-``, channels by
 ``/`` (``2.4-2.0-5.0/1.7-2.0-5.0``), shared values after ``:`` as
 ``name=value`` pairs (``1.3-2.0-5.0:window=60``).  A shared parameter left out
 of the text takes its default.
+
+Besides plain floats and integers a parameter may be on a log scale (held in
+decades, so steps and distances are relative: ``Parameter.log_scale``) or
+categorical (held as the index of its choice, written as the choice's name:
+``Parameter.categorical``); ranges may be negative (``2.0--1.5-3`` holds -1.5).
+``ParameterSpace.by_name`` gives a point as the algorithm sees it, name ->
+value, and ``to_dict``/``from_dict`` store a space with a run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -50,8 +58,44 @@ class Parameter:
     default: float | None = None
     doc: str = ""
     scale: float | None = None
+    # log: low, high, default and every value are decades (log10 of the value the
+    # algorithm sees); choices: the value is the index of the choice.
+    log: bool = False
+    choices: tuple[str, ...] = ()
+
+    @classmethod
+    def log_scale(cls, name: str, low: float, high: float, *, default: float | None = None,
+                  resolution: float | None = None, **kw) -> Parameter:
+        """A positive parameter tuned by its order of magnitude (``low``, ``high`` > 0)."""
+        if not (low > 0 and high > 0):
+            raise SpaceError(f"parameter {name}: a log-scale range must be positive, "
+                             f"not {low:g}..{high:g}")
+        lo, hi = math.log10(low), math.log10(high)
+        res = resolution or 10.0 ** math.floor(math.log10((hi - lo) / 1000))
+        return cls(name, lo, hi, resolution=res, log=True,
+                   default=None if default is None else math.log10(default), **kw)
+
+    @classmethod
+    def categorical(cls, name: str, choices: Sequence[str], *, default: str | None = None,
+                    **kw) -> Parameter:
+        """A parameter taking one of ``choices`` (names), moved as an ordered index."""
+        names = tuple(str(c) for c in choices)
+        if len(names) < 2:
+            raise SpaceError(f"parameter {name}: give at least two choices")
+        for c in names:
+            if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.]*", c):
+                raise SpaceError(f"parameter {name}: choice {c!r} must be a name "
+                                 "(letters, digits, _ and .)")
+        if len(set(names)) != len(names):
+            raise SpaceError(f"parameter {name}: choices repeat")
+        if default is not None and default not in names:
+            raise SpaceError(f"parameter {name}: default {default!r} is not a choice")
+        return cls(name, 0.0, float(len(names) - 1), integer=True, resolution=1.0, scale=1.0,
+                   choices=names, default=None if default is None else float(names.index(default)),
+                   **kw)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "choices", tuple(self.choices))
         if not self.name or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", self.name):
             raise SpaceError(f"parameter name {self.name!r} must be an identifier")
         if not (math.isfinite(self.low) and math.isfinite(self.high)) or self.low >= self.high:
@@ -78,7 +122,7 @@ class Parameter:
     def quantise(self, value: float) -> float:
         """Round ``value`` to the parameter's resolution (no clipping)."""
         q = round(value / self.resolution) * self.resolution
-        return float(round(q, self.decimals))
+        return float(round(q, self.decimals)) + 0.0  # + 0.0: no "-0.0"
 
     def clip(self, value: float) -> float:
         return min(self.high, max(self.low, value))
@@ -88,13 +132,79 @@ class Parameter:
             raise SpaceError(f"{where}{self.name} = {value} is not a number")
         if value < self.low - 1e-9 or value > self.high + 1e-9:
             unit = f" {self.unit}" if self.unit else ""
+            if self.choices:
+                raise SpaceError(f"{where}{self.name}: choice {value:g} is not one of 0.."
+                                 f"{self.high:g} ({', '.join(self.choices)})")
+            shown = (lambda v: f"{10.0 ** v:g}") if self.log else (lambda v: f"{v:g}")
             raise SpaceError(
-                f"{where}{self.name} = {value:g} is outside {self.low:g}..{self.high:g}{unit}"
+                f"{where}{self.name} = {shown(value)} is outside "
+                f"{shown(self.low)}..{shown(self.high)}{unit}"
             )
         return self.quantise(value)
 
     def text(self, value: float) -> str:
+        if self.choices:
+            return self.choices[int(round(min(max(value, self.low), self.high)))]
+        if self.log:
+            return _positional(10.0 ** value, self._digits)
         return f"{value:.{self.decimals}f}"
+
+    @property
+    def _digits(self) -> int:
+        # Significant digits that tell two values one resolution step apart.
+        return max(4, math.ceil(-math.log10(10.0 ** self.resolution - 1)) + 2)
+
+    def from_text(self, text: str) -> float:
+        """The value a field of a candidate string writes (a choice's name, a number)."""
+        t = text.strip()
+        if self.choices and t in self.choices:
+            return float(self.choices.index(t))
+        value = float(t)  # ValueError for anything else
+        if self.log:
+            if value <= 0:
+                raise ValueError(f"{self.name} = {t}: a log-scale value must be positive")
+            return math.log10(value)
+        return value
+
+    def to_internal(self, value) -> float:
+        """The value the algorithm sees (a choice, a number) as the space holds it."""
+        if self.choices:
+            if isinstance(value, str):
+                if value not in self.choices:
+                    raise SpaceError(f"{self.name} = {value!r} is not one of "
+                                     f"{', '.join(self.choices)}")
+                return float(self.choices.index(value))
+            return float(value)
+        if self.log:
+            v = float(value)
+            if v <= 0:
+                raise SpaceError(f"{self.name} = {v:g}: a log-scale value must be positive")
+            return math.log10(v)
+        return float(value)
+
+    def to_user(self, value: float):
+        """The value the algorithm sees: a choice's name, an int, or a float."""
+        if self.choices:
+            return self.choices[int(round(value))]
+        if self.integer:
+            return int(round(value))
+        if self.log:
+            return float(_positional(10.0 ** value, self._digits))
+        return float(value)
+
+
+def _positional(x: float, digits: int) -> str:
+    """``x`` to ``digits`` significant digits without an exponent (no ``-`` in ``1e-05``)."""
+    if x == 0 or not math.isfinite(x):
+        return f"{x:g}"
+    decimals = max(0, digits - 1 - math.floor(math.log10(abs(x))))
+    out = f"{x:.{decimals}f}"
+    return out.rstrip("0").rstrip(".") if "." in out else out
+
+
+# A field separator is a '-' that follows a value; a '-' after '/', '-' or the
+# start is a minus sign (``2.0--1.5-3`` is 2.0, -1.5, 3).
+_FIELD_SEP = re.compile(r"(?<=[0-9A-Za-z_.])-")
 
 
 @dataclass(frozen=True, order=True)
@@ -205,14 +315,14 @@ class ParameterSpace:
                 raise SpaceError(f"candidate {raw!r} has no channels")
             parts = body.split("/")
             for k, part in enumerate(parts, 1):
-                fields = part.strip().split("-") if part.strip() else []
+                fields = _FIELD_SEP.split(part.strip()) if part.strip() else []
                 if len(fields) != len(self.channel):
                     want = "-".join(p.name for p in self.channel)
                     raise SpaceError(
                         f"candidate {raw!r}: channel {k} is {part.strip()!r}, expected {want}"
                     )
                 try:
-                    values = [float(f) for f in fields]
+                    values = [p.from_text(f) for p, f in zip(self.channel, fields)]
                 except ValueError:
                     raise SpaceError(
                         f"candidate {raw!r}: channel {k} ({part.strip()!r}) holds a non-number"
@@ -233,7 +343,8 @@ class ParameterSpace:
                 names = ", ".join(p.name for p in self.shared)
                 raise SpaceError(f"candidate {raw!r}: {item!r} is not name=value with name in {names}")
             try:
-                given[key.strip()] = float(value)
+                param = next(p for p in self.shared if p.name == key.strip())
+                given[key.strip()] = param.from_text(value)
             except ValueError:
                 raise SpaceError(f"candidate {raw!r}: {item!r} holds a non-number") from None
         values = []
@@ -257,6 +368,56 @@ class ParameterSpace:
             if p.default is None or p.quantise(v) != p.quantise(p.default)
         ]
         return body + (":" + ",".join(extra) if extra else "")
+
+    # ------------------------------------------------------------ by name
+
+    def by_name(self, params: Params) -> dict:
+        """``params`` as the algorithm sees them, name -> value.
+
+        One channel at most: a flat mapping.  Several channels: ``channels``, a
+        list of one mapping per channel (first = coarsest), beside the shared values.
+        """
+        out: dict = {}
+        chans = [{p.name: p.to_user(v) for p, v in zip(self.channel, ch)}
+                 for ch in params.channels]
+        if self.max_channels <= 1:
+            for ch in chans:
+                out.update(ch)
+        else:
+            out["channels"] = chans
+        out.update({p.name: p.to_user(v) for p, v in zip(self.shared, params.shared)})
+        return out
+
+    def named_text(self, params: Params) -> str:
+        """``name=value`` pairs of ``params``; channels joined by `` / ``."""
+        def pairs(ps, vs):
+            return " ".join(f"{p.name}={p.text(v)}" for p, v in zip(ps, vs))
+        body = " / ".join(pairs(self.channel, ch) for ch in params.channels)
+        shared = pairs(self.shared, params.shared)
+        return " ; ".join(x for x in (body, shared) if x)
+
+    def to_dict(self) -> dict:
+        """A JSON-able description of the space (``from_dict`` reads it back)."""
+        return {
+            "name": self.name, "min_channels": self.min_channels,
+            "max_channels": self.max_channels, "doc": self.doc,
+            "channel": [dataclasses.asdict(p) for p in self.channel],
+            "shared": [dataclasses.asdict(p) for p in self.shared],
+            "ordered": [list(x) for x in self.ordered], "named": dict(self.named),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> ParameterSpace:
+        def param(x):
+            x = dict(x)
+            x["choices"] = tuple(x.get("choices") or ())
+            return Parameter(**x)
+        return cls(name=d["name"], channel=tuple(param(x) for x in d.get("channel", ())),
+                   min_channels=int(d.get("min_channels", 1)),
+                   max_channels=int(d.get("max_channels", 1)),
+                   shared=tuple(param(x) for x in d.get("shared", ())),
+                   ordered=tuple(tuple(x) for x in d.get("ordered", ())),
+                   named=dict(d.get("named", {})), doc=d.get("doc", ""))
 
     # ------------------------------------------------------------ validity
 

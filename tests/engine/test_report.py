@@ -67,7 +67,7 @@ def test_live_view_shows_budget_stage_pool_and_feed(live_run):
     assert "tests/s" in last and "left" in last
     stages = [d["name"] for k, d in live_run["events"] if k == "stage"]
     assert stages and stages[-1] in last
-    assert "top of the pool" in last and "mean ± 95%" in last
+    assert "top of the pool, by score" in last and "±95%" in last
     sel = live_run["outcome"].selected
     assert f"C{sel} " in last
     assert "what the rules did" in last and f"selected C{sel}" in last
