@@ -195,10 +195,9 @@ def user_space(parameters, *, name: str = "user", seeds=None, where: str = "") -
         for key, value in dict(seeds).items():
             named[str(key)] = value if isinstance(value, str) else text(value)
     else:
-        named["default"] = text({
-            p.name: d if d is not None else p.quantise((p.low + p.high) / 2)
-            for p, d in pairs
-        })
+        # Defaults are held as the space holds values (decades, choice indices).
+        named["default"] = space.format(Params((tuple(
+            d if d is not None else p.quantise((p.low + p.high) / 2) for p, d in pairs),)))
     space = dataclasses.replace(space, named=named)
     for key, value in named.items():
         try:

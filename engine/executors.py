@@ -130,7 +130,9 @@ def subtest(evaluator, params: Params, image: str,
         if armed:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
-    return m.checked(), time.perf_counter() - t0
+    # An evaluator with a direction (engine/algorithms.py) maximises any real number.
+    signed = (getattr(evaluator, "direction", None) or "quality") != "quality"
+    return m.checked(signed=signed), time.perf_counter() - t0
 
 
 # ------------------------------------------------------------------ backends

@@ -142,7 +142,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
                "vs_seed": relative_gain(r["score"], best_seed["score"], direction)
                if best_seed else math.nan}
         for k in COMPONENTS:
-            row[k] = r["components"].get(k, r["mean"] if k == "q" else math.nan)
+            row[k] = r["components"].get(k, math.nan)
         versus_seed.append(row)
     wall = summary.get("wall_seconds", math.nan)
     evaluation = summary.get("evaluation_seconds", math.nan)
@@ -259,7 +259,7 @@ class _Orient:
         self.what = "cost" if minimise else ("value" if self.direction == "maximize" else "quality")
 
     def v(self, x: float) -> float:
-        return self.sign * x if x is not None and math.isfinite(x) else math.nan
+        return self.sign * x + 0.0 if x is not None and math.isfinite(x) else math.nan
 
     def legend(self) -> str:
         return (f"{self.score}: {self.what} on the average test image, from a candidate + "
@@ -308,8 +308,9 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
             f"shrunk (Eq 4.10) {_fmt(o.v(rep['shrunk_estimate']))}")
         pool = rep.get("final_pool") or []
         pb = rep.get("selected_p_best", math.nan)
-        say(f"  chosen by the goodness function (Eq 4.10: the highest expected "
-                      f"{o.what}) among the {len(pool)} candidates of the last stage")
+        say(f"  chosen by the goodness function (Eq 4.10: the "
+            f"{'lowest' if o.sign < 0 else 'highest'} expected {o.what}) among the "
+            f"{len(pool)} candidates of the last stage")
         if math.isfinite(pb) and pool:
             say(f"  confidence it is the best of the {len(pool)} candidates of the "
                           f"last stage: P = {pb:.2f} (Eq 4.18)")

@@ -214,7 +214,9 @@ class Result(Checked):
     failure = Field(str, default="")
     _types = {"cid": int, "image": str, "seq": int, "quality": _NUMBER, "seconds": _NUMBER,
               "failure": str}
-    _checks = {"quality": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")}
+    # Any sign: an evaluator with a direction maximises any real number (a quality
+    # >= 0 is checked where the evaluator's measurement is, knowledge_base/evaluator.py).
+    _checks = {"quality": (lambda v: math.isfinite(v), "a finite number")}
 
 
 class Neighbor(Checked):
