@@ -57,8 +57,12 @@ def register(sub) -> None:
     options.add_objective_arguments(p)
     p.set_defaults(func=cmd_picture)
 
-    p = sub.add_parser("plots", help="plots of a run: progress, budget, penalty, fig 4.6/4.7",
-                       description="Write PNG plots of a run in the store.")
+    p = sub.add_parser("plots", help="plots of a run: progress, budget, parameters, fig 4.6/4.7",
+                       description="Write PNG plots of a run in the store: the incumbent, the "
+                                   "budget, the time penalty (stereo objectives only), figs "
+                                   "4.6-4.8 at deadlines around the run's budget, quality "
+                                   "against each parameter, parameter importance and, for the "
+                                   "edgel matcher, score by channel count.")
     p.add_argument("run", type=int, nargs="?", default=None, metavar="RUN")
     p.add_argument("--store", metavar="FILE", default=DEFAULT_STORE)
     p.add_argument("--out", metavar="DIR", default="plots", help="output folder (default plots)")
@@ -157,29 +161,20 @@ def cmd_picture(args) -> int:
 
 def cmd_plots(args) -> int:
     from engine import plots
+    from engine.report import run_report
 
     store = Store.open(args.store, create=False)
     try:
         run = args.run if args.run is not None else store.latest_run().run
         store.run(run)
         objective = options.objective_from_args(args)
-        times = []
-        for r in store.results(run, store.run(run).selected) if store.run(run).selected else []:
-            times.append(r.components.get("time", math.nan))
-        out = args.out
-        paths = [
-            plots.plot_progress(store, run, f"{out}/run{run}_progress.png"),
-            plots.plot_budget(store, run, f"{out}/run{run}_budget.png"),
-            plots.plot_penalty(objective.t0, objective.q, f"{out}/run{run}_penalty.png",
-                               times=[float(np.nanmean(times))] if times else [],
-                               labels=[f"C{store.run(run).selected}"] if times else []),
-            plots.plot_distribution(store, run, f"{out}/run{run}_distribution.png"),
-            plots.plot_strategies(f"{out}/run{run}_strategies.png", plots.pool_from_run(store, run),
-                                  replications=args.replications),
-        ]
+        # The penalty curve only for the built-in stereo objectives; t0 and q as given.
+        figs = plots.run_figures(store, run, args.out, rep=run_report(store, run),
+                                 strategy_replications=args.replications,
+                                 t0=objective.t0, q=objective.q)
     finally:
         store.close()
-    for p in paths:
+    for p, _caption in figs:
         print(p)
     return 0
 

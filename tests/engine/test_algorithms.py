@@ -115,9 +115,12 @@ def test_loader_errors_are_one_line(spec, says):
     assert says in str(err.value) and "\n" not in str(err.value)
 
 
-def test_user_space_refuses_negative_ranges():
-    with pytest.raises(UsageError, match="negative"):
-        user_space([{"name": "gain", "low": -1, "high": 1}])
+def test_user_space_takes_negative_ranges():
+    space = user_space([{"name": "gain", "low": -1, "high": 1},
+                        {"name": "bias", "low": -9, "high": -3, "integer": True}])
+    p = space.parse(space.named["default"])
+    assert space.by_name(p) == {"gain": 0.0, "bias": -6}
+    assert space.parse(space.format(p)) == p
 
 
 def test_old_candidate_strings_parse_in_the_matcher_space():

@@ -119,9 +119,12 @@ def page(run, stereo, tmp_path_factory):
 def test_html_report_is_self_contained(page):
     text = page.read_text(encoding="utf-8")
     assert text.startswith("<!DOCTYPE html>")
-    assert text.count('src="data:image/png;base64,') == 8  # 5 plots, 3 pictures
+    # 8 plots (progress, budget, penalty, distribution, strategies, slices, importance,
+    # channels) and 3 pictures
+    assert text.count('src="data:image/png;base64,') == 11
     assert "src=\"http" not in text and "src=\"file" not in text
     assert "Best candidates against the best seed" in text
+    assert text.count('<table class="sortable">') == 4 and "<pre>" not in text
 
 
 @pytest.mark.skipif(not Path(CHROMIUM).exists(),
@@ -140,6 +143,30 @@ def test_html_report_renders_in_headless_chromium(page, tmp_path):
     img = _pixels(shot)
     assert img.shape[:2] == (1600, 1200)
     _not_blank(img)
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(),
+                    reason=f"{CHROMIUM} is absent (Debian package chromium)")
+def test_html_report_dom_has_tables_and_the_full_selected_parameters(page, run, tmp_path):
+    from engine.report import run_report
+
+    store, r = run
+    rep = run_report(store, r)
+    proc = subprocess.run(
+        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
+         page.as_uri()],
+        capture_output=True, text=True, timeout=90, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    dom = proc.stdout
+    assert dom.count("<table") >= 5  # four sortable tables and the by-name table
+    assert f"<code class=\"params\">{rep['selected']}</code>" in dom
+    for r_ in rep["top"]:
+        assert f">{r_['text']}</td>" in dom  # every parameter string whole in a cell
+    for ch in rep["params"]["channels"]:
+        assert f"<td>{ch['sigma']}</td>" in dom
 
 
 def test_compare_prints_per_tile_differences_and_paired_tests(capsys):
