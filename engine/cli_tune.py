@@ -41,7 +41,8 @@ PIPED_WIDTH = 120
 
 
 def _console(args=None) -> Console:
-    """Standard output: on a terminal, its width; piped, $COLUMNS or PIPED_WIDTH, with
+    """Standard output: on a terminal, its width; piped, $COLUMNS, else the width of the
+    terminal standard error is on, else PIPED_WIDTH, with
     prose left unwrapped (soft wrap), so a line of text is one line for grep.  Tables
     lay themselves out for the width either way (engine/layout.py); the report prints
     its prose soft-wrapped off a terminal (engine/report.py)."""
@@ -49,9 +50,15 @@ def _console(args=None) -> Console:
     if probe.is_terminal:
         return Console(highlight=False)
     try:
-        width = int(os.environ.get("COLUMNS", "")) or PIPED_WIDTH
+        width = int(os.environ.get("COLUMNS", "")) or 0
     except ValueError:
-        width = PIPED_WIDTH
+        width = 0
+    if not width:
+        # Piped into `less` or `head` on a terminal: the terminal's width, from stderr.
+        try:
+            width = os.get_terminal_size(sys.stderr.fileno()).columns
+        except (OSError, ValueError):
+            width = PIPED_WIDTH
     return Console(highlight=False, width=max(width, 40))
 
 

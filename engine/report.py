@@ -317,7 +317,13 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
     else:
         say("[bold red]No candidate selected[/]")
     bs = rep["best_seed"]
-    if bs:
+    if bs and not sel:
+        say(f"Best seed C{bs['cid']} ({bs['origin']}): {o.score} {_fmt(o.v(bs['score']))} "
+            f"over {bs['n']} tests")
+    elif bs and bs["cid"] == rep["selected_cid"]:
+        say(f"The selected is the best seed, C{bs['cid']} ({bs['origin']}): no generated "
+            f"candidate did better")
+    elif bs:
         gain = rep.get("gain_over_seed", math.nan)
         rel = rep.get("relative_gain_over_seed", math.nan)
         better = "lower" if o.direction == "minimize" else "higher"
