@@ -209,7 +209,12 @@ class LiveView:
                     if t is not None:
                         t.alive = False
                 if not _QUIET_NOTE.search(data["text"]):
-                    self.feed.append(data["text"])
+                    text = data["text"]
+                    if data.get("rule") == "carry_out_terminate" and ": " in text:
+                        # The rule's numbers come from the engine's running model; the
+                        # report below prints the converged ones: one number per thing.
+                        text = text.split(": ", 1)[0] + "; its score is in the report below"
+                    self.feed.append(text)
             elif kind == "stage":
                 self.stage = dict(data)
                 self.stage_start = self.done

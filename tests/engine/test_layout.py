@@ -156,3 +156,38 @@ def test_wrap_params_breaks_at_channels():
     pieces = wrap_params(text, 30)
     assert all(len(p) <= 30 for p in pieces) and "".join(pieces) == text
     assert all(p.endswith("/") for p in pieces[:-1])
+
+
+def test_live_view_by_name_and_its_selection_line(run):
+    store, r = run["store"], run["run"]
+    space = stereo_space()
+    view = LiveView(_console(80), space=space, names=True)
+    try:
+        view("start", {"run": r, "budget": 90, "unit": "tests", "seeds": 7,
+                       "presample_tests": 28})
+        for c in store.candidates(r):
+            view("candidate", {"cid": c.cid, "text": c.text, "origin": c.origin,
+                               "parent": c.parent})
+        for res in store.results(r):
+            view("result", {"cid": res.cid, "image": res.image, "quality": res.quality,
+                            "failure": res.failure, "issued": res.seq})
+        view("note", {"rule": "carry_out_terminate",
+                      "text": f"selected C{run['selected']} (x): score 0.123456 on the average"})
+        console = _console(80)
+        console.print(view.render())
+        text = " ".join(console.export_text().split())
+    finally:
+        view.close()
+    assert "sigma=" in text and "low=" in text and "high=" in text
+    assert f"selected C{run['selected']} (x); its score is in the report below" in text
+    assert "0.123456" not in text
+
+
+def test_sgbm_parameters_by_name():
+    from engine.sgbm import SGBM_SEEDS, sgbm_space
+
+    space = sgbm_space()
+    named = space.by_name(space.parse(SGBM_SEEDS["bench"]))
+    assert named == {"block": 2, "p1": 200, "p2": 800, "uniqueness": 10, "speckle_window": 0,
+                     "speckle_range": 0, "disp12": 0, "prefilter": 63}
+    assert all(isinstance(v, int) for v in named.values())
