@@ -329,14 +329,18 @@ def cmd_runs(args) -> int:
                            "algorithm": r.algorithm, "selected": r.selected,
                            "tests": store.count_results(r.run)} for r in runs]))
         return 0
-    table = Table(title=f"runs in {args.store}")
-    for col in ("run", "status", "seed", "tests", "selected", "algorithm"):
-        table.add_column(col)
+    from engine.layout import Col, candidate_table
+
+    cols = [Col("run"), Col("status", right=False), Col("seed"), Col("tests"),
+            Col("selected", right=False), Col("algorithm", right=False, drop=1, tag=True)]
+    rows, params = [], []
     for r in runs:
-        sel = store.candidate(r.run, r.selected).text if r.selected else "–"
-        table.add_row(str(r.run), r.status, str(r.seed), str(store.count_results(r.run)),
-                      f"C{r.selected} {sel}" if r.selected else "–", r.algorithm)
-    _console().print(table)
+        rows.append([str(r.run), r.status, str(r.seed), str(store.count_results(r.run)),
+                     f"C{r.selected}" if r.selected else "–", r.algorithm])
+        params.append(store.candidate(r.run, r.selected).text if r.selected else "–")
+    console = _console()
+    console.print(candidate_table(f"runs in {args.store}", cols, rows, params,
+                                  width=console.width, params_after=5))
     return 0
 
 

@@ -31,6 +31,8 @@ class Col:
     name: str
     right: bool = True
     drop: int = 0
+    # Left out of the stacked layout, its value joins the parameter line instead.
+    tag: bool = False
 
 
 def _box_width(widths: Sequence[int]) -> int:
@@ -42,16 +44,17 @@ def _box_width(widths: Sequence[int]) -> int:
 def candidate_table(title: str, cols: Sequence[Col], rows: Sequence[Sequence[str]],
                     params: Sequence[str], *, width: int, params_header: str = "parameters",
                     styles: Sequence[str | None] | None = None, caption: str | None = None,
-                    plain: bool = False):
+                    plain: bool = False, params_after: int = 1):
     """A renderable of ``rows`` (cells as strings, one per ``cols``) with ``params``.
 
-    The parameters column comes second (after the first column, the candidate id)
-    in the wide layout.  ``plain`` lays it out as aligned text without a box (the
+    The parameters column comes after the first ``params_after`` columns (the
+    candidate id) in the wide layout.  ``plain`` lays it out as aligned text without a box (the
     live view's: a rich Table costs milliseconds a frame to measure).
     """
     styles = list(styles or [None] * len(rows))
-    all_cols = [cols[0], Col(params_header, right=False), *cols[1:]]
-    cells = [[r[0], p, *r[1:]] for r, p in zip(rows, params)]
+    k = params_after
+    all_cols = [*cols[:k], Col(params_header, right=False), *cols[k:]]
+    cells = [[*r[:k], p, *r[k:]] for r, p in zip(rows, params)]
     widths = [max([len(c.name)] + [len(r[k]) for r in cells]) for k, c in enumerate(all_cols)]
     if _box_width(widths) <= width and not plain:
         table = Table(title=title, caption=caption)
@@ -105,14 +108,16 @@ def _stacked(title, cols, rows, params, *, width, styles, caption):
     text = Text(no_wrap=True, overflow="fold")
     text.append(title + "\n", style="bold")
     text.append(line([cols[k].name for k in keep]), style="underline")
+    tagged = [k for k in range(len(cols)) if k not in keep and cols[k].tag]
     for r, p, st in zip(rows, params, styles):
         text.append("\n" + line([r[k] for k in keep]), style=st or "")
+        p = " ".join([p, *(f"({r[k]})" for k in tagged if r[k])])
         for piece in wrap_params(p, width - INDENT):
             text.append("\n" + " " * INDENT + piece, style=st or "")
     notes = []
     if caption:
         notes.append(Text(caption, style="italic"))
-    left_out = [cols[k].name for k in range(len(cols)) if k not in keep]
+    left_out = [cols[k].name for k in range(len(cols)) if k not in keep and not cols[k].tag]
     if left_out:
         notes.append(Text(f"(left out at this width: {', '.join(left_out)}; "
                           "`--json` or a wider terminal shows them)", style="dim"))
