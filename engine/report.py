@@ -181,9 +181,26 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
         "final_pool": [r["cid"] for r in final_pool],
+        "yield": list(summary.get("yield") or []),
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def yield_table(rows: list[dict]) -> Table:
+    """Each generating rule's yield (rules/turns.py gives turns by it): children made,
+    children whose outcome is known, those better than their parent (paired on common
+    tiles) and their mean paired gain."""
+    table = Table(title="Yield of the generating rules (paired child - parent)")
+    for col, just in (("group", "left"), ("rule", "left"), ("made", "right"),
+                      ("known", "right"), ("better", "right"), ("gain", "right")):
+        # Names fold rather than being cut; numbers never wrap.
+        table.add_column(col, justify=just, no_wrap=just == "right", overflow="fold")
+    for r in rows:
+        gain = f"{r['gain'] / r['tested']:+.4f}" if r["tested"] else "–"
+        table.add_row(r["group"], r["rule"], str(r["made"]), str(r["tested"]),
+                      str(r["better"]), gain)
+    return table
 
 
 def _add_names(space, row: dict) -> None:
