@@ -466,6 +466,11 @@ def why_tree(store: Store, run: int, cid: int, *, names: bool = False) -> Tree:
         tests.add("never chosen for a test")
     fate = fates(store, run).get(cid)
     line = fate_line(fate, selected=rec.selected == cid) if n else "never tested"
+    if rec.selected == cid:
+        rep = run_report(store, run)
+        line += (f" by the goodness function (Eq 4.10) among the {len(rep['final_pool'])} "
+                 f"candidates of the last stage: {o.score} {_fmt(o.v(rep['estimate']))} ± "
+                 f"{_fmt(rep['estimate_ci95'], '.2g')} over {n} tests")
     if rec.selected and rec.selected != cid and n:
         line += f"; C{rec.selected} was selected"
     root.add(f"[bold]fate[/]: {line}")
