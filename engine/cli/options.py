@@ -27,59 +27,18 @@ scale t0.
 from __future__ import annotations
 
 import argparse
-import math
-import re
 from pathlib import Path
 
 from engine.algorithms import builder
 from engine.algorithms.stereo import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.errors import UsageError
+from knowledge_base.units import parse_duration, parse_pixels, parse_rate
 from stereo import Objective
 from stereo.database import TILE
 from stereo.objective import TIME_MODES
 
-__all__ = ["DEFAULT_EMAX", "DEFAULT_Q", "DEFAULT_T0"]  # re-exported: the options' defaults
-
-_UNITS = {"us": 1e-6, "µs": 1e-6, "ms": 1e-3, "s": 1.0, "sec": 1.0, "min": 60.0, "m": 60.0,
-          "h": 3600.0}
-_NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
-
-
-def parse_duration(text: str) -> float:
-    """Seconds in ``text``: a number with an optional unit (us, ms, s, min, h); 30ms, 2s, 1.5min.
-
-    A bare number is seconds.  Raises UsageError for anything else or a negative time.
-    """
-    m = re.fullmatch(rf"\s*({_NUMBER})\s*([a-zµ]*)\s*", str(text))
-    if not m or m.group(2) not in ("", *_UNITS):
-        raise UsageError(f"time {text!r} is not a duration; write e.g. 30ms, 2s or 1.5min")
-    value = float(m.group(1)) * (_UNITS[m.group(2)] if m.group(2) else 1.0)
-    if not math.isfinite(value) or value < 0:
-        raise UsageError(f"time {text!r} must be a duration >= 0")
-    return value
-
-
-def parse_rate(text: str) -> float:
-    """A rate in 1/second: ``300``, ``300/s``, ``0.3/ms``.  Must be > 0."""
-    m = re.fullmatch(rf"\s*({_NUMBER})\s*(?:/\s*([a-zµ]+))?\s*", str(text))
-    if not m or (m.group(2) and m.group(2) not in _UNITS):
-        raise UsageError(f"q {text!r} is not a rate; write e.g. 300 (per second) or 0.3/ms")
-    value = float(m.group(1)) / (_UNITS[m.group(2)] if m.group(2) else 1.0)
-    if not math.isfinite(value) or value <= 0:
-        raise UsageError(f"q {text!r} must be > 0 (the penalty's steepness, 1/second)")
-    return value
-
-
-def parse_pixels(text: str) -> float:
-    """A positive number of pixels (``5``, ``2.5px``)."""
-    m = re.fullmatch(rf"\s*({_NUMBER})\s*(?:px)?\s*", str(text))
-    if not m:
-        raise UsageError(f"e_max {text!r} is not a number of pixels; write e.g. 5 or 2.5px")
-    value = float(m.group(1))
-    if not math.isfinite(value) or value <= 0:
-        raise UsageError(f"e_max {text!r} must be > 0 px")
-    return value
-
+# Re-exported: the options' defaults and parsers.
+__all__ = ["DEFAULT_EMAX", "DEFAULT_Q", "DEFAULT_T0", "parse_duration", "parse_pixels", "parse_rate"]
 
 def _argtype(fn):
     def convert(text: str):
