@@ -100,7 +100,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
             "candidate": text,
             "database": _describe(evaluator),
             "objective_params": {"t0": obj.t0, "q": obj.q, "e_max": obj.e_max,
-                                 "time": obj.time, "probes": obj.probes},
+                                 "time": obj.time, "work_scale": obj.scale,
+                                 "probes": obj.probes},
+            "clock": obj.clock(),
             "objective": score,
             "tiles": records,
         }, indent=None))
@@ -126,6 +128,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         f"t0 = {1e3 * obj.t0:g}ms, q = {obj.q:g}/s, e_max = {obj.e_max:g}px, time = {obj.time}"
         f"{f', {obj.probes} probes' if obj.probes else ''}; time unit {unit})"
     )
+    console.print(f"clock: {obj.clock()}")
     return 0
 
 

@@ -144,7 +144,7 @@ def _seeds(text: str | None) -> list[str]:
 
 
 EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
-                  "q", "emax", "time", "probes")
+                  "q", "emax", "time", "work_scale", "probes")
 
 
 def _evaluator_options(args) -> dict:
@@ -192,8 +192,8 @@ def cmd_tune(args) -> int:
                         rules_dirs=list(args.rules), from_run=args.from_run,
                         width=args.width)
     config.check()
-    config.evaluator = _evaluator_options(args)
     evaluator = algorithms.evaluator_for(args)
+    config.evaluator = _evaluator_options(args)  # after: it records the clock's scale too
     store = Store.open(args.store)
     store.lock()
     waiting = store.unfinished_runs()

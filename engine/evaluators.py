@@ -150,7 +150,7 @@ class StereoEvaluator(TiledEvaluator):
             wall = time.perf_counter() - wall0
             return Measurement.failed(f"{image}: matcher failed: {exc}".splitlines()[0], wall)
         cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-        charged = {"cpu": cpu, "wall": wall, "work": result.work}[self.objective.time]
+        charged = self.objective.charge(cpu=cpu, wall=wall, work=result.work)
         score = self.objective.score(result, views.gt_tile, charged, key=image)
         diagnostics: dict[str, float] = {
             "cpu": cpu, "wall": wall, "work": result.work,

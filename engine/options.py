@@ -9,7 +9,7 @@ options, parsed and validated here once:
     --t0 TIME        time limit of Eq 5.1 (default 15ms); 30ms, 2s, 1.5min, 500us
     --q RATE         steepness of Eq 5.1 in 1/second (default 200); 200, 200/s, 0.2/ms
     --emax PX        error at which accuracy reaches 0 (default 5 px)
-    --time MODE      cpu (default), wall or work
+    --time MODE      work (default; deterministic, seconds of this machine), cpu or wall
     --probes K       score K fixed probe points per tile instead of every match
 
 Why t0 = 15 ms and q = 200/s: the thesis's runs (table 6.2) put t0 near the
@@ -19,9 +19,10 @@ everyone.  Our matcher takes 1.5-3 ms per 128x128 tile and channel (seed 5: 6-8 
 of CPU on the 2-vCPU development machine, 10 ms when it is busy), so t0 =
 15 ms with q t0 = 3 keeps that shape: p = 0.92 at 5 ms, 0.87 at 7 ms, 0.77 at
 10 ms, 0.52 at 15 ms, 0.13 at 25 ms -- a fifth channel has to buy its time
-with density, and a busy CI machine does not zero everyone.  On a slower machine use
-``--time work`` (deterministic, calibrated to this machine's CPU time) or
-scale t0.
+with density, and a busy CI machine does not zero everyone.  The default clock,
+``--time work``, charges the matcher's deterministic work count in seconds of
+this machine (stereo/clock.py): the same candidate on the same tile always costs
+the same, however busy the machine is.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from engine.evaluators import MATCHER_OPTIONS, DatabaseSpec, StereoEvaluator
 from knowledge_base.errors import UsageError
 from stereo import Objective, StereoInputError
 from stereo.database import TILE
+from stereo.clock import machine_calibration
 from stereo.objective import TIME_MODES
 
 DEFAULT_T0 = 0.015  # seconds
@@ -124,9 +126,13 @@ def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
                         f"(default {DEFAULT_Q:g})")
     g.add_argument("--emax", metavar="PX", type=_argtype(parse_pixels), default=DEFAULT_EMAX,
                    help=f"error in pixels at which accuracy reaches 0 (default {DEFAULT_EMAX:g})")
-    g.add_argument("--time", choices=TIME_MODES, default="cpu",
-                   help="time charged to a test: process CPU time (default), wall clock, or "
-                        "the matcher's deterministic work count (nominal seconds)")
+    g.add_argument("--time", choices=TIME_MODES, default="work",
+                   help="time charged to a test: work (default: the matcher's deterministic "
+                        "work count in seconds of this machine, calibrated once), process "
+                        "CPU time, or wall clock (for I/O- or GPU-bound algorithms)")
+    g.add_argument("--work-scale", metavar="S", type=float, default=None,
+                   help="seconds per work-second for --time work (default: this machine's "
+                        "calibration, measured once and stored with each run)")
     g.add_argument("--probes", metavar="K", type=int, default=0,
                    help="score K fixed probe points per tile from the dense map, as the thesis "
                         "did (default 0: every matched pixel with ground truth)")
@@ -149,9 +155,19 @@ def objective_from_args(args: argparse.Namespace) -> Objective:
     t0 = parse_duration(t0) if isinstance(t0, str) else float(t0)
     q = parse_rate(q) if isinstance(q, str) else float(q)
     e_max = parse_pixels(e_max) if isinstance(e_max, str) else float(e_max)
+    mode = getattr(args, "time", "work")
     try:
-        return Objective(t0=t0, q=q, e_max=e_max, time=getattr(args, "time", "cpu"),
-                         probes=int(getattr(args, "probes", 0) or 0))
+        scale = 1.0
+        if mode == "work":
+            # The run records the scale (cli_tune's evaluator options), so a resumed
+            # or repeated run charges the same times as the first.
+            scale = getattr(args, "work_scale", None)
+            if scale is None:
+                scale = machine_calibration().scale
+                if isinstance(args, argparse.Namespace):
+                    args.work_scale = scale
+        return Objective(t0=t0, q=q, e_max=e_max, time=mode,
+                         probes=int(getattr(args, "probes", 0) or 0), scale=float(scale))
     except StereoInputError as exc:
         raise UsageError(str(exc)) from None
 

@@ -19,6 +19,7 @@ from rich.tree import Tree
 from engine.guidance import probability_best
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
+from stereo.objective import Objective
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
@@ -141,6 +142,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "algorithm": rec.algorithm,
         "seed": rec.seed,
         "config": cfg,
+        "clock": _clock(cfg),
         "tests": len(store.results(run)),
         "selected": selected["text"] if selected else None,
         "selected_cid": rec.selected,
@@ -165,6 +167,16 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def _clock(cfg: dict) -> str | None:
+    """What the run's charged time was (stereo objective's --time), or None if not known."""
+    ev = cfg.get("evaluator") or {}
+    mode = ev.get("time")
+    if mode not in ("work", "cpu", "wall"):
+        return None
+    scale = ev.get("work_scale") or 1.0
+    return Objective(time=mode, scale=float(scale)).clock()
 
 
 def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
@@ -272,6 +284,8 @@ def print_report(console: Console, rep: dict) -> None:
             console.print(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
                           f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
+    if rep.get("clock"):
+        console.print(f"Clock: {rep['clock']}")
 
 
 def why_tree(store: Store, run: int, cid: int) -> Tree:

@@ -143,7 +143,7 @@ class SgbmEvaluator(TiledEvaluator):
         h, w = raw.shape
         ndisp = matcher.getNumDisparities()
         work = h * w * ndisp * WORK_PER_CELL
-        charged = {"cpu": cpu, "wall": wall, "work": work}[self.objective.time]
+        charged = self.objective.charge(cpu=cpu, wall=wall, work=work)
         result = _Result(disp, views.tile.roi)
         score = self.objective.score(result, views.gt_tile, charged, key=image)
         x0, y0, x1, y1 = views.tile.roi

@@ -79,11 +79,15 @@ class TileScore:
 class Objective:
     """The user's objective: Eq 5.1-5.3 with their t0, q and e_max.
 
-    t0     time limit (seconds; nominal seconds for ``time="work"``)
+    t0     time limit (seconds)
     q      steepness of the penalty (1/second)
     e_max  error (pixels) at which accuracy reaches 0
-    time   what t is: "cpu" (process CPU time of the test), "wall", or "work"
-           (the matcher's deterministic work count, see MatchResult.work)
+    time   what t is: "work" (default: the matcher's deterministic work count,
+           MatchResult.work, times ``scale``; see stereo/clock.py), "cpu"
+           (process CPU time of the test) or "wall"
+    scale  seconds of this machine per nominal work second (``time="work"``);
+           1.0 = the nominal seconds of the development machine.  TEACHER's
+           command line sets it from this machine's calibration
     probes 0 to score every matched pixel with known ground truth; k > 0 to
            score k fixed probe points per tile read from the dense
            (nearest-neighbour) map, as the thesis did with k = 10
@@ -92,8 +96,9 @@ class Objective:
     t0: float = 0.015
     q: float = 200.0
     e_max: float = 5.0
-    time: str = "cpu"
+    time: str = "work"
     probes: int = 0
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.t0) and self.t0 >= 0):
@@ -104,8 +109,25 @@ class Objective:
             raise StereoInputError(f"e_max = {self.e_max}: the largest error must be > 0 px")
         if self.time not in TIME_MODES:
             raise StereoInputError(f"time = {self.time!r}: choose one of {', '.join(TIME_MODES)}")
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise StereoInputError(f"scale = {self.scale}: seconds per work-second must be > 0")
         if self.probes < 0:
             raise StereoInputError(f"probes = {self.probes}: give 0 (every match) or k > 0")
+
+    def charge(self, *, cpu: float, wall: float, work: float) -> float:
+        """The time (seconds) charged to a test that took ``cpu``, ``wall`` and ``work``."""
+        if self.time == "work":
+            return work * self.scale
+        return cpu if self.time == "cpu" else wall
+
+    def clock(self) -> str:
+        """What the charged time is, in a few words."""
+        if self.time == "work":
+            return (f"work: deterministic work count x {self.scale:.3g} s per work-second "
+                    f"(this machine's least CPU time)")
+        if self.time == "cpu":
+            return "cpu: process CPU time of each test (varies with load)"
+        return "wall: wall-clock time of each test (varies with load)"
 
     def score(self, result: MatchResult, gt_tile: np.ndarray, seconds: float, *,
               key: str = "") -> TileScore:

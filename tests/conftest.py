@@ -3,9 +3,14 @@ the fast analytic evaluator, and the path of the shared scenes."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# The default clock (--time work) in nominal seconds, the same on every machine:
+# no test measures this machine's calibration unless it asks to (tests/stereo/test_clock.py).
+os.environ.setdefault("TEACHER_WORK_SCALE", "1")
 
 from engine.algorithms import stereo_space
 from engine.analytic import AnalyticEvaluator

@@ -45,7 +45,8 @@ def test_evaluate_json_has_the_objective_and_every_tile():
     doc = json.loads(out.stdout)
     assert doc["candidate"] == "2.4-2.0-5.0/1.0-2.0-5.0"
     assert doc["objective_params"] == {"t0": 0.03, "q": 200.0, "e_max": 3.0, "time": "work",
-                                       "probes": 0}
+                                       "work_scale": 1.0, "probes": 0}
+    assert doc["clock"].startswith("work: deterministic")
     assert len(doc["tiles"]) == 2
     tile = doc["tiles"][0]
     assert {"tile", "edgels", "matched", "density", "error", "accuracy", "time", "q"} <= set(tile)

@@ -50,11 +50,27 @@ def test_work_time_is_deterministic(synthetic):
     assert a.seconds == b.seconds and a.quality == b.quality
 
 
-def test_cpu_time_is_charged_by_default():
+def test_work_time_is_charged_by_default():
     ev = StereoEvaluator(Database((textured_plane(size=(140, 300)),)))
+    m = ev.evaluate(ev.space.parse("seed1"), ev.images()[0])
+    assert m.seconds == m.components["time"] == m.diagnostics["work"]
+    assert 0 < m.seconds < 1
+
+
+def test_cpu_time_is_charged_when_asked():
+    ev = StereoEvaluator(Database((textured_plane(size=(140, 300)),)), Objective(time="cpu"))
     m = ev.evaluate(ev.space.parse("seed1"), ev.images()[0])
     assert m.seconds == m.components["time"] == pytest.approx(m.diagnostics["cpu"])
     assert 0 < m.seconds < 1
+
+
+def test_work_time_is_scaled_to_this_machine():
+    db = Database((textured_plane(size=(140, 300)),))
+    one = StereoEvaluator(db, Objective(scale=1.0))
+    two = StereoEvaluator(db, Objective(scale=2.5))
+    p = one.space.parse("seed3")
+    a, b = one.evaluate(p, one.images()[0]), two.evaluate(p, one.images()[0])
+    assert b.seconds == pytest.approx(2.5 * a.seconds) and a.diagnostics["work"] == a.seconds
 
 
 def test_pickles_without_the_loaded_images():
