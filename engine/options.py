@@ -34,8 +34,8 @@ import re
 from engine.evaluators import MATCHER_OPTIONS, DatabaseSpec, StereoEvaluator
 from knowledge_base.errors import UsageError
 from stereo import Objective, StereoInputError
-from stereo.database import TILE
 from stereo.clock import machine_calibration
+from stereo.database import TILE
 from stereo.objective import TIME_MODES
 
 DEFAULT_T0 = 0.015  # seconds
