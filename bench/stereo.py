@@ -1,11 +1,14 @@
 """Benchmark: our edgel matcher against OpenCV's StereoSGBM on the same tiles.
 
-    /work/venv/bin/python bench/stereo.py [--candidate seed5] [--repeats 20]
+    nice /work/venv/bin/python bench/stereo.py [--candidate seed5] [--repeats 20]
         [--data ../shared/data/middlebury] [--scenes tsukuba venus Art]
+        [--held-back Books Dolls Laundry Moebius Reindeer]
 
-For every tile of the shared scenes tsukuba, venus and Art and of the built-in
-motorcycle pair, both matchers get the same crop (the tile plus a left margin
-as wide as the search range) in one process, on one thread:
+For every tile of the development scenes (the built-in motorcycle pair and the
+shared tsukuba, venus and Art, on which the matcher was developed) and of the
+held-back scenes of the 2005 set (never looked at while developing it), both
+matchers get the same crop (the tile plus a left margin as wide as the search
+range) in one process, on one thread:
 
 * ours: ``match_pair`` with the candidate's channels (seed 5 of table 6.1);
 * SGBM: block 5, numDisparities = the search range (a multiple of 16),
@@ -17,7 +20,8 @@ that other load on the machine does not favour the matcher that makes fewer
 calls; summed over the scene's tiles; the ratio is ours / SGBM.
 Accuracy: bad-2 (|d - gt| > 2 px) of both on exactly the pixels our matcher
 matched that have ground truth; an SGBM pixel without a disparity counts as bad
-and is reported separately.  Not a test: numbers depend on the machine.
+and is reported separately.  Rows: one per scene, then the development and the
+held-back scenes together.  Not a test: numbers depend on the machine.
 """
 
 from __future__ import annotations
@@ -97,16 +101,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--candidate", default="seed5")
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "middlebury"))
+    ap.add_argument("--data", default=str(_shared()))
     ap.add_argument("--scenes", nargs="*", default=["tsukuba", "venus", "Art"])
+    ap.add_argument("--held-back", nargs="*", default=list(HELD_BACK))
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     channels = channels_of(args.candidate)
-    dbs: list[tuple[str, Database]] = [("motorcycle (built-in)", Database.open(None))]
-    for name in args.scenes:
+    dbs: list[tuple[str, Database, bool]] = [("motorcycle (built-in)", Database.open(None), True)]
+    for name, dev in [(n, True) for n in args.scenes] + [(n, False) for n in args.held_back]:
         folder = Path(args.data) / name
         if folder.is_dir():
-            dbs.append((name, Database.open(folder)))
+            dbs.append((name if dev else f"{name} (held back)", Database.open(folder), dev))
         else:
             print(f"skipping {name}: {folder} not found")
     print(f"candidate {args.candidate} = {'/'.join('-'.join(f'{v:g}' for v in c) for c in channels)}"
@@ -115,21 +120,36 @@ def main(argv: list[str] | None = None) -> int:
     head = (f"{'scene':<22}{'tiles':>6}{'search':>7}{'ours ms/tile':>13}{'sgbm ms/tile':>13}"
             f"{'ratio':>7}{'our px':>8}{'bad2 ours':>10}{'bad2 sgbm':>10}{'sgbm none':>10}")
     print(head)
-    total = {"tiles": 0, "ours_s": 0.0, "sgbm_s": 0.0, "pixels": 0, "ours_bad": 0,
-             "sgbm_bad": 0, "sgbm_missing": 0}
-    for name, db in dbs:
+    zero = {"tiles": 0, "ours_s": 0.0, "sgbm_s": 0.0, "pixels": 0, "ours_bad": 0,
+            "sgbm_bad": 0, "sgbm_missing": 0}
+    totals = {True: dict(zero), False: dict(zero)}
+    for name, db, dev in dbs:
         r = bench_scene(db, channels, args.repeats)
-        for k in total:
-            total[k] += r[k]
+        for k in zero:
+            totals[dev][k] += r[k]
         _row(name, r, db.scenes[0].search)
-    _row("all", total, None)
+    _row("development", totals[True], None)
+    if totals[False]["tiles"]:
+        _row("held back", totals[False], None)
     return 0
+
+
+# Scenes of the 2005 set the matcher was not developed on.
+HELD_BACK = ("Books", "Dolls", "Laundry", "Moebius", "Reindeer")
+
+
+def _shared() -> Path:
+    """../shared/data/middlebury beside the repository (a worktree sits one level deeper)."""
+    for base in (ROOT.parent, ROOT.parent.parent):
+        if (base / "shared" / "data" / "middlebury").is_dir():
+            return base / "shared" / "data" / "middlebury"
+    return ROOT.parent / "shared" / "data" / "middlebury"
 
 
 def _row(name: str, r: dict, search: int | None) -> None:
     n = max(1, r["tiles"])
     px = max(1, r["pixels"])
-    print(f"{name:<22}{r['tiles']:>6}{search if search else '':>7}"
+    print(f"{name:<22.22}{r['tiles']:>6}{search if search else '':>7}"
           f"{1e3 * r['ours_s'] / n:>13.2f}{1e3 * r['sgbm_s'] / n:>13.2f}"
           f"{r['ours_s'] / max(r['sgbm_s'], 1e-12):>7.2f}{r['pixels']:>8}"
           f"{100 * r['ours_bad'] / px:>9.1f}%{100 * r['sgbm_bad'] / px:>9.1f}%"

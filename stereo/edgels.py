@@ -10,6 +10,7 @@ whole-array numpy/OpenCV; there is no loop over edgels or rows.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -158,12 +159,12 @@ def detect_edgels(
     contour back to the edgel's row.
     """
     _check_channel(sigma, low, high)
-    return _detect([(as_gray(image), float(sigma), float(low), float(high), roi)])[0]
+    return _detect([(as_gray(image), float(sigma), float(low), float(high), roi, True)])[0]
 
 
 def detect_channels(
     left: np.ndarray, right: np.ndarray, channels: Sequence[Sequence[float]], *,
-    roi: tuple[int, int, int, int] | None = None,
+    roi: tuple[int, int, int, int] | None = None, right_chains: bool = False,
 ) -> list[tuple[Edgels, Edgels]]:
     """The edgels of both views in every channel: :func:`detect_edgels` in one pass.
 
@@ -176,50 +177,74 @@ def detect_channels(
     roi : (x0, y0, x1, y1), optional
         Box of the *left* view whose edgels are returned (``detect_edgels``'s
         ``roi``); the right view's are all returned.
+    right_chains : bool
+        Label the right view's contours too; by default its ``chain`` is -1
+        (the matcher follows chains in the left view only).
 
     Returns
     -------
     list of (Edgels, Edgels)
         (left, right) per channel, in the order given; each exactly what
-        :func:`detect_edgels` returns for that view and channel.
+        :func:`detect_edgels` returns for that view and channel (chain ids
+        are numbered per view and channel, as there).
     """
     lg, rg = as_gray(left), as_gray(right)
     jobs = []
     for channel in channels:
         sigma, low, high = (float(v) for v in channel)
         _check_channel(sigma, low, high)
-        jobs += [(lg, sigma, low, high, roi), (rg, sigma, low, high, None)]
+        jobs += [(lg, sigma, low, high, roi, True), (rg, sigma, low, high, None, right_chains)]
     found = _detect(jobs)
     return [(found[i], found[i + 1]) for i in range(0, len(found), 2)]
 
 
-def _detect(
-    jobs: Sequence[tuple[np.ndarray, float, float, float, tuple[int, int, int, int] | None]],
-) -> list[Edgels]:
-    """The edgels of every (gray image, sigma, low, high, roi) job.
+_Job = tuple[np.ndarray, float, float, float, "tuple[int, int, int, int] | None", bool]
+_CANVAS = threading.local()
+
+
+def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """blurred, dx, dy, edges, labels arrays of ``shape``, kept per thread and reused.
+
+    Fresh arrays of a tile canvas's size come from the kernel page by page; a
+    match spent about a tenth of its time in those page faults.  dx, dy are
+    and edges zeroed (separator rows and cropped columns must read as zero
+    gradient, and Canny leaves the rows between its runs alone); blurred and
+    labels are overwritten where they are read.
+    """
+    got = getattr(_CANVAS, "arrays", None)
+    if got is None or got[0].shape != shape:
+        got = (np.empty(shape, np.float32), np.empty(shape, np.int16),
+               np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32))
+        _CANVAS.arrays = got
+    got[1].fill(0)
+    got[2].fill(0)
+    got[3].fill(0)
+    return got
+
+
+def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
+    """The edgels of every (gray image, sigma, low, high, roi, chains) job.
 
     The per-call costs of OpenCV and numpy outweigh the per-pixel work on tile-sized
     images, so every job's gradients become one band of a single canvas, one zero
     row apart.  Canny reads outside its input as zero gradient and a zero-gradient
     pixel is never an edgel, so each band is thinned, thresholded and labelled
     exactly as it would be alone; columns keep their image coordinates (a job's
-    cropped-off left part stays zero).
+    cropped-off left part stays zero).  Contours are labelled per band, and only
+    for jobs that ask for chains (others get chain -1).
     """
     if not jobs:
         return []
     bands = []  # (gray, sigma, low, high, roi, first row, first column)
     row = 0
-    for gray, sigma, low, high, roi in jobs:
+    for gray, sigma, low, high, roi, chains in jobs:
         cx0 = 0 if roi is None else max(0, int(roi[0]) - int(3 * sigma) - 3)
-        bands.append((gray, sigma, low, high, roi, row, cx0))
+        bands.append((gray, sigma, low, high, roi, row, cx0, chains))
         row += gray.shape[0] + 1
     width = max(b[0].shape[1] for b in bands)
     shape = (row - 1, width)
-    blurred = np.empty(shape, np.float32)  # read only inside the bands
-    dx = np.zeros(shape, np.int16)
-    dy = np.zeros(shape, np.int16)
-    edges = np.zeros(shape, np.uint8)
-    for gray, sigma, _, _, _, r0, c0 in bands:
+    blurred, dx, dy, edges, labels = _canvas(shape)
+    for gray, sigma, _, _, _, r0, c0, _ in bands:
         h, w = gray.shape
         box = (slice(r0, r0 + h), slice(c0, w))
         _filter_into(gray[:, c0:] if c0 else gray, sigma, blurred[box], dx[box], dy[box])
@@ -233,12 +258,14 @@ def _detect(
             cv2.Canny(dx[rows], dy[rows], max(low, 1e-3) * _FIXED, high * _FIXED,
                       edges=edges[rows], L2gradient=True)
             start = k
-    for gray, _, _, _, _, r0, c0 in bands:
+    for gray, _, _, _, _, r0, c0, chains in bands:
         h, w = gray.shape
         edges[r0, c0:w] = edges[r0 + h - 1, c0:w] = 0
         edges[r0:r0 + h, c0] = edges[r0:r0 + h, w - 1] = 0
-    _, labels = cv2.connectedComponents(edges, connectivity=8, ltype=cv2.CV_32S)
-    for gray, _, _, _, roi, r0, _ in bands:
+        if chains:
+            cv2.connectedComponents(edges[r0:r0 + h], labels=labels[r0:r0 + h],
+                                    connectivity=8, ltype=cv2.CV_32S)
+    for gray, _, _, _, roi, r0, _, _ in bands:
         if roi is not None:
             # Chains are labelled over the whole context; only the box's edgels are kept.
             h, w = gray.shape
@@ -286,6 +313,7 @@ def _detect(
     gx_out, gy_out, mag_out = gx / _FIXED, gy / _FIXED, mag / _FIXED
     orientation = np.degrees(np.arctan2(gy, gx)).astype(np.float32)
     chain = labels.ravel().take(at)
+    chain[~np.repeat(np.array([b[7] for b in bands], bool), counts)] = -1
     side_left = flat_blur.take(at - np.minimum(local_x, reach))
     side_right = flat_blur.take(at + np.minimum(last - xs, reach))
     out = []

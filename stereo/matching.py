@@ -273,13 +273,14 @@ def match_pair(
             le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
             intensity=intensity, width=w, continuity=continuity,
         )
-        ok = status == _MATCHED
-        sparse[le.y[ok], le.col[ok]] = d[ok]
-        parts.append((le.x[ok], le.y[ok], le.col[ok], d[ok], np.full(int(ok.sum()), k, np.int16)))
+        ok = np.flatnonzero(status == _MATCHED)
+        my, mcol, md = le.y.take(ok), le.col.take(ok), d.take(ok)
+        sparse.ravel()[my.astype(np.intp) * w + mcol] = md
+        parts.append((le.x.take(ok), my, mcol, md, np.full(ok.size, k, np.int16)))
         work += 2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL + pairs * WORK_PER_PAIR
         diags.append(ChannelDiagnostics(
             sigma=sigma, low=low, high=high, edgels=n, right_edgels=len(re),
-            matched=int(ok.sum()), ambiguous=int((status == _AMBIGUOUS).sum()),
+            matched=ok.size, ambiguous=int((status == _AMBIGUOUS).sum()),
             dissimilar=int((status == _DISSIMILAR).sum()), resolved=resolved,
             predicted=predicted, pairs=pairs, seconds=time.perf_counter() - t0,
         ))
@@ -334,8 +335,8 @@ def _prediction(
         q = base + dv * stride
         right = np.searchsorted(keys, q)
         for idx in (np.maximum(right - 1, 0), np.minimum(right, last)):
-            near = np.abs(keys[idx] - q) <= reach
-            votes.append(np.where(near, kd[idx], inf))
+            near = np.abs(keys.take(idx) - q) <= reach
+            votes.append(np.where(near, kd.take(idx), inf))
             count += near
     # The six votes sorted by an optimal sorting network (12 exchanges): far cheaper
     # than a row-wise sort of an (n, 6) array.
@@ -369,6 +370,15 @@ def _candidate_pairs(
 
     The row offset is None when ``rows`` holds only the edgel's own row.
     """
+    if tuple(rows) == (0,) and subset.size == lx.size:
+        # The edgel's own row for every edgel (the common case): no subsets to gather.
+        row = ly * stride + lx
+        s = np.searchsorted(keys, row - hi, side="left")
+        c_all = np.maximum(np.searchsorted(keys, row - lo, side="right") - s, 0)
+        li = np.repeat(subset, c_all)
+        ri = np.arange(li.size)
+        ri += np.repeat(s - (np.cumsum(c_all) - c_all), c_all)
+        return li, ri, None
     starts, counts, lefts, offsets = [], [], [], []
     x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
     for dv in rows:
@@ -399,18 +409,30 @@ def _similar(
 
     ``dv`` is each pair's row offset, None if all are on the left edgel's row.
     """
-    dmag = np.abs(le.magnitude[li] - re.magnitude[ri])
-    dang = _angle_difference(le.orientation[li], re.orientation[ri])
-    ok = (dmag <= gradient) & (dang <= orientation)
+    # The tests one after the other, each on the pairs the previous ones passed
+    # (the same pairs as testing all at once).  take() and flatnonzero() rather
+    # than fancy and boolean indexing: several times faster on random masks.
+    dmag = np.abs(le.magnitude.take(li) - re.magnitude.take(ri))
+    keep = np.flatnonzero(dmag <= gradient)
+    li, ri, dmag = li.take(keep), ri.take(keep), dmag.take(keep)
+    if dv is not None:
+        dv = dv.take(keep)
+    dang = _angle_difference(le.orientation.take(li), re.orientation.take(ri))
+    keep = np.flatnonzero(dang <= orientation)
     if intensity > 0:
-        ok &= np.abs(le.side_left[li] - re.side_left[ri]) <= intensity
-        ok &= np.abs(le.side_right[li] - re.side_right[ri]) <= intensity
-    li, ri = li[ok], ri[ok]
-    d = le.x[li] - re.x[ri]
-    cost = dmag[ok] / gradient + dang[ok] / orientation
+        li, ri = li.take(keep), ri.take(keep)
+        dmag, dang = dmag.take(keep), dang.take(keep)
+        if dv is not None:
+            dv = dv.take(keep)
+        ok = np.abs(le.side_left.take(li) - re.side_left.take(ri)) <= intensity
+        ok &= np.abs(le.side_right.take(li) - re.side_right.take(ri)) <= intensity
+        keep = np.flatnonzero(ok)
+    li, ri = li.take(keep), ri.take(keep)
+    d = le.x.take(li) - re.x.take(ri)
+    cost = dmag.take(keep) / gradient + dang.take(keep) / orientation
     if dv is None:
         return li, ri, d.astype(np.float32), cost
-    dv = dv[ok].astype(np.float32)
+    dv = dv.take(keep).astype(np.float32)
     if (dv != 0).any():
         # A partner on another row is moved along its contour back to the left
         # row, so one slanted contour seen on three rows gives one disparity.
@@ -539,13 +561,14 @@ def _continuity(
     medians = ds[heads + sizes // 2]
     chain_ids = cs[heads]
     # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
-    amb_pair = status[li] == _AMBIGUOUS
-    pl, pr, pd, pc = li[amb_pair], ri[amb_pair], d[amb_pair], cost[amb_pair]
-    pos = np.searchsorted(chain_ids, le.chain[pl])
+    amb_pair = np.flatnonzero(status.take(li) == _AMBIGUOUS)
+    pl, pr, pd, pc = li.take(amb_pair), ri.take(amb_pair), d.take(amb_pair), cost.take(amb_pair)
+    pchain = le.chain.take(pl)
+    pos = np.searchsorted(chain_ids, pchain)
     pos = np.minimum(pos, chain_ids.size - 1)
-    has = chain_ids[pos] == le.chain[pl]
-    near = has & (np.abs(pd - medians[pos]) <= SAME_FEATURE_PX)
-    pl, pr, pd, pc = pl[near], pr[near], pd[near], pc[near]
+    has = chain_ids.take(pos) == pchain
+    near = np.flatnonzero(has & (np.abs(pd - medians.take(pos)) <= SAME_FEATURE_PX))
+    pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
     if pl.size == 0:
         return 0
     heads, best = _groups(pl, pc)  # still grouped by left edgel

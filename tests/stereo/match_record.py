@@ -2,16 +2,20 @@
 
     PYTHONPATH=. python tests/stereo/match_record.py record FILE.npz [--full]
     PYTHONPATH=. python tests/stereo/match_record.py compare FILE.npz [--full]
+    PYTHONPATH=. python tests/stereo/match_record.py digest tests/stereo/match_record.json
 
 ``record`` stores, per (candidate, options, tile), every channel's diagnostic
 counts and the sparse disparity map; ``compare`` re-runs the same cases and
 reports every difference (counts exactly, disparities bit for bit).  The
-default set is small (the fast test ``test_match_record.py`` uses it); ``--full``
-adds the shared Middlebury scenes when they exist.
+default set is small; ``--full`` adds the shared Middlebury scenes when they
+exist.  ``digest`` writes the default set's counts and a SHA-1 of each
+disparity map to the JSON file the fast test ``test_match_record.py`` reads.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import sys
 from pathlib import Path
 
@@ -114,10 +118,24 @@ def load(path: str) -> dict:
     return out
 
 
+def digests(data: dict) -> dict[str, dict]:
+    """Counts and a SHA-1 of the matched pixels' positions and disparities, per case."""
+    out = {}
+    for key, (c, d) in sorted(data.items()):
+        at = np.flatnonzero(np.isfinite(d)).astype(np.int64)
+        h = hashlib.sha1(at.tobytes())
+        h.update(np.ascontiguousarray(d.ravel()[at], np.float32).tobytes())
+        out[key] = {"counts": c.tolist(), "sha1": h.hexdigest()}
+    return out
+
+
 if __name__ == "__main__":
     what, path = sys.argv[1], sys.argv[2]
     full = "--full" in sys.argv
-    if what == "record":
+    if what == "digest":
+        Path(path).write_text(json.dumps(digests(run(False)), indent=0, sort_keys=True) + "\n")
+        print(f"wrote {path}")
+    elif what == "record":
         save(path, run(full))
         print(f"recorded {len(load(path))} cases in {path}")
     else:

@@ -67,8 +67,13 @@ def test_one_pass_over_all_channels_finds_what_each_channel_finds_alone():
     scene = textured_plane()
     channels = [(2.4, 2.0, 5.0), (1.7, 3.0, 6.0), (1.0, 2.0, 5.0)]
     roi = (20, 4, 180, 120)
-    together = detect_channels(scene.left, scene.right, channels, roi=roi)
+    together = detect_channels(scene.left, scene.right, channels, roi=roi, right_chains=True)
     assert len(together) == len(channels)
+    # by default the right view's contours are not labelled (the matcher never reads them)
+    plain = detect_channels(scene.left, scene.right, channels, roi=roi)
+    for (lp, rp), (lt, rt) in zip(plain, together):
+        assert (rp.chain == -1).all() and (rp.x == rt.x).all()
+        np.testing.assert_array_equal(lp.chain, lt.chain)
     for (sigma, low, high), pair in zip(channels, together):
         # the roi crops the left view; the right view's edgels are all returned
         for view, box, got in zip((scene.left, scene.right), (roi, None), pair):
@@ -76,7 +81,7 @@ def test_one_pass_over_all_channels_finds_what_each_channel_finds_alone():
             assert len(got) == len(alone) > 0
             for field in ("x", "y", "col", "y_sub", "gx", "gy", "magnitude", "orientation"):
                 np.testing.assert_array_equal(getattr(got, field), getattr(alone, field))
-            # chains are numbered across the canvas: compare the partition, not the ids
+            # chains are numbered per band: compare the partition, not the ids
             _, a = np.unique(got.chain, return_inverse=True)
             _, b = np.unique(alone.chain, return_inverse=True)
             assert (a[:, None] == a[None, :]).sum() == (b[:, None] == b[None, :]).sum()
