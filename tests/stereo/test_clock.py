@@ -64,3 +64,28 @@ def test_objective_says_which_clock_it_is():
     assert Objective(scale=2.0).charge(cpu=1.0, wall=2.0, work=3.0) == 6.0
     with pytest.raises(StereoInputError, match="scale"):
         Objective(scale=0.0)
+
+
+def test_a_run_stores_its_scale_and_a_stored_scale_wins(tmp_path, monkeypatch):
+    import argparse
+
+    from engine.cli import main
+    from engine.options import objective_from_args
+    from knowledge_base.store import Store
+
+    monkeypatch.setenv("TEACHER_WORK_SCALE", "0.7")
+    db = tmp_path / "runs.db"
+    assert main(["tune", "--budget", "60", "--workers", "0", "--tiles", "2", "--quiet",
+                 "--store", str(db)]) == 0
+    store = Store.open(db)
+    run = store.runs()[-1]
+    assert run.config["evaluator"]["time"] == "work"
+    assert run.config["evaluator"]["work_scale"] == 0.7
+    for r in store.results(run.run):
+        assert r.components["time"] > 0
+    store.close()
+    # Resuming rebuilds the objective from the run's options: the stored scale,
+    # not this machine's (here: the environment's) current one.
+    monkeypatch.setenv("TEACHER_WORK_SCALE", "3.0")
+    ns = argparse.Namespace(**run.config["evaluator"])
+    assert objective_from_args(ns).scale == 0.7
