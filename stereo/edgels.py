@@ -299,8 +299,9 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
     sy = np.where(horizontal, 0, 1)
     step = sy * width + sx
-    before = _magnitude_at(dxf, dyf, at - step)
-    after = _magnitude_at(dxf, dyf, at + step)
+    # The magnitudes before and after each edgel along its axis, in one gather.
+    around = _magnitude_at(dxf, dyf, np.concatenate([at - step, at + step]))
+    before, after = around[:at.size], around[at.size:]
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
     slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
