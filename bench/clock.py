@@ -2,6 +2,7 @@
 
     nice /work/venv/bin/python bench/clock.py [--burners 2] [--calls 5] [--tiles 15]
         [--candidate seed5]
+    nice /work/venv/bin/python bench/clock.py --fit     # refit the work model's weights
 
 With ``--burners`` CPU-burning processes beside it (pure Python loops), the
 same candidate is scored on the same tiles of the built-in database ``--calls``
@@ -20,6 +21,11 @@ seed of table 6.1, the work clock's charged time is compared with the least
 thread CPU time of 5 matches on the same tiles, measured now: the ratio says
 how far a charged second is from a second of this machine under this load.
 Exit status 1 if the default clock's spread exceeds 2% -- the issue 14 bar.
+
+``--fit`` (no burners) instead measures the least thread CPU time of 5 matches
+for 11 candidates (1-5 channels) on 8 built-in tiles and fits the WORK_PER_*
+weights of stereo/matching.py to it (non-negative least squares on relative
+error), printing the current model's and the fitted model's errors.
 """
 
 from __future__ import annotations
@@ -83,14 +89,58 @@ def score_once(views, channels, clock: str, objective: Objective) -> tuple[float
     return statistics.fmean(qs), time.thread_time() - spent0
 
 
+FIT_CANDIDATES = (*SEEDS.values(), "0.5-1.0-2.0", "3.5-4.0-9.0/0.8-0.5-3.0",
+                  "1.2-10.0-30.0/0.3-2.0-5.0",
+                  "2.0-3.0-8.0/1.0-3.0-8.0/0.6-3.0-8.0/0.4-3.0-8.0/0.3-3.0-8.0")
+
+
+def fit() -> int:
+    import numpy as np
+    from scipy.optimize import nnls
+
+    from stereo import matching
+
+    db = Database.open(None, limit=8)
+    views = [db.views(t) for t in db.ids()]
+    rows, cpu, work = [], [], []
+    for text in FIT_CANDIDATES:
+        ch = _channels(text)
+        for v in views:
+            best = float("inf")
+            for _ in range(5):
+                c = time.thread_time()
+                r = match_pair(v.left, v.right, channels=ch, search=v.search, roi=v.tile.roi)
+                best = min(best, time.thread_time() - c)
+            h, w = v.left.shape
+            rows.append([2 * h * w * len(r.channels),
+                         sum(c.edgels + c.right_edgels for c in r.channels),
+                         sum(c.pairs for c in r.channels)])
+            cpu.append(best)
+            work.append(r.work)
+    x, y, now = np.array(rows, float), np.array(cpu), np.array(work)
+    scale = y.sum() / now.sum()
+    err = np.abs(now * scale / y - 1)
+    print(f"{len(y)} samples; current weights {matching.WORK_PER_PIXEL:.3g} /px, "
+          f"{matching.WORK_PER_EDGEL:.3g} /edgel, {matching.WORK_PER_PAIR:.3g} /pair: "
+          f"scale {scale:.3f}, |error| median {100 * np.median(err):.1f}% max {100 * err.max():.1f}%")
+    coef, _ = nnls(x / y[:, None], np.ones(len(y)))
+    err = np.abs(x @ coef / y - 1)
+    print(f"fitted weights {coef[0]:.3g} /px, {coef[1]:.3g} /edgel, {coef[2]:.3g} /pair: "
+          f"|error| median {100 * np.median(err):.1f}% max {100 * err.max():.1f}%")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--burners", type=int, default=2)
     ap.add_argument("--calls", type=int, default=5)
     ap.add_argument("--tiles", type=int, default=15)
     ap.add_argument("--candidate", default="seed5")
+    ap.add_argument("--fit", action="store_true")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.fit:
+        return fit()
     cal = machine_calibration()
     objective = Objective(scale=cal.scale)
     db = Database.open(None, limit=args.tiles)
