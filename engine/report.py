@@ -183,6 +183,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
         "final_pool": [r["cid"] for r in final_pool],
+        "yield": list(summary.get("yield") or []),
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
@@ -196,6 +197,22 @@ def _clock(cfg: dict) -> str | None:
         return None
     scale = ev.get("work_scale") or 1.0
     return Objective(time=mode, scale=float(scale)).clock()
+
+
+def yield_table(rows: list[dict]) -> Table:
+    """Each generating rule's yield (rules/turns.py gives turns by it): children made,
+    children whose outcome is known, those better than their parent (paired on common
+    tiles) and their mean paired gain."""
+    table = Table(title="Yield of the generating rules (paired child - parent)")
+    for col, just in (("group", "left"), ("rule", "left"), ("made", "right"),
+                      ("known", "right"), ("better", "right"), ("gain", "right")):
+        # Names fold rather than being cut; numbers never wrap.
+        table.add_column(col, justify=just, no_wrap=just == "right", overflow="fold")
+    for r in rows:
+        gain = f"{r['gain'] / r['tested']:+.4f}" if r["tested"] else "–"
+        table.add_row(r["group"], r["rule"], str(r["made"]), str(r["tested"]),
+                      str(r["better"]), gain)
+    return table
 
 
 def _add_names(space, row: dict) -> None:
@@ -463,6 +480,11 @@ def why_tree(store: Store, run: int, cid: int, *, names: bool = False) -> Tree:
         tests.add("never chosen for a test")
     fate = fates(store, run).get(cid)
     line = fate_line(fate, selected=rec.selected == cid) if n else "never tested"
+    if rec.selected == cid:
+        rep = run_report(store, run)
+        line += (f" by the goodness function (Eq 4.10) among the {len(rep['final_pool'])} "
+                 f"candidates of the last stage: {o.score} {_fmt(o.v(rep['estimate']))} ± "
+                 f"{_fmt(rep['estimate_ci95'], '.2g')} over {n} tests")
     if rec.selected and rec.selected != cid and n:
         line += f"; C{rec.selected} was selected"
     root.add(f"[bold]fate[/]: {line}")
