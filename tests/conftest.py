@@ -3,12 +3,17 @@ the fast analytic evaluator, and the path of the shared scenes."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-from engine.algorithms.analytic import AnalyticEvaluator
-from engine.algorithms.registry import stereo_space
+# The default clock (--time work) in nominal seconds, the same on every machine:
+# no test measures this machine's calibration unless it asks to (tests/stereo/test_clock.py).
+os.environ.setdefault("TEACHER_WORK_SCALE", "1")
+
+from engine.algorithms.analytic import AnalyticEvaluator  # noqa: E402
+from engine.algorithms.registry import stereo_space  # noqa: E402
 from knowledge_base.store import Store
 
 REPO = Path(__file__).resolve().parent.parent

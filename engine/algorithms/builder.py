@@ -13,7 +13,9 @@ objective that produced them.  The settings, all optional:
     tile_size     side of a test image in px (default 128)
     tiles         keep this many tiles, spread evenly (None: all)
     t0, q, emax   the objective of Eq 5.1-5.3 (seconds, 1/second, px)
-    time          "cpu", "wall" or "work"
+    time          "work" (default: the matcher's work count in seconds of this machine),
+                  "cpu" or "wall"
+    work_scale    seconds per work-second (None: this machine's calibration, stereo/clock.py)
     probes        score K probe points per tile (0: every matched pixel)
     matcher_<o>   a fixed match_pair option <o> of the run (MATCHER_OPTIONS)
 
@@ -38,11 +40,12 @@ from engine.algorithms.stereo import (
 from engine.algorithms.stereo_matcher import MatcherStereoEvaluator
 from knowledge_base.errors import UsageError
 from stereo import Objective, StereoInputError
+from stereo.clock import machine_calibration
 from stereo.database import TILE
 
 # The settings that say how an evaluator is built (besides matcher_<option>).
 EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
-                  "q", "emax", "time", "probes")
+                  "q", "emax", "time", "work_scale", "probes")
 
 
 def database_spec(settings: Mapping) -> DatabaseSpec:
@@ -56,10 +59,14 @@ def objective(settings: Mapping) -> Objective:
     def num(key, default):
         v = settings.get(key)
         return float(default if v is None else v)
+    mode = settings.get("time") or "work"
+    scale = settings.get("work_scale")
+    if scale is None:
+        scale = machine_calibration().scale if mode == "work" else 1.0
     try:
         return Objective(t0=num("t0", DEFAULT_T0), q=num("q", DEFAULT_Q),
-                         e_max=num("emax", DEFAULT_EMAX), time=settings.get("time") or "cpu",
-                         probes=int(settings.get("probes") or 0))
+                         e_max=num("emax", DEFAULT_EMAX), time=mode,
+                         probes=int(settings.get("probes") or 0), scale=float(scale))
     except StereoInputError as exc:
         raise UsageError(str(exc)) from None
 

@@ -9,7 +9,7 @@ options, parsed and validated here once:
     --t0 TIME        time limit of Eq 5.1 (default 15ms); 30ms, 2s, 1.5min, 500us
     --q RATE         steepness of Eq 5.1 in 1/second (default 200); 200, 200/s, 0.2/ms
     --emax PX        error at which accuracy reaches 0 (default 5 px)
-    --time MODE      cpu (default), wall or work
+    --time MODE      work (default; deterministic, seconds of this machine), cpu or wall
     --probes K       score K fixed probe points per tile instead of every match
 
 Why t0 = 15 ms and q = 200/s: the thesis's runs (table 6.2) put t0 near the
@@ -19,9 +19,10 @@ everyone.  Our matcher takes 1.5-3 ms per 128x128 tile and channel (seed 5: 6-8 
 of CPU on the 2-vCPU development machine, 10 ms when it is busy), so t0 =
 15 ms with q t0 = 3 keeps that shape: p = 0.92 at 5 ms, 0.87 at 7 ms, 0.77 at
 10 ms, 0.52 at 15 ms, 0.13 at 25 ms -- a fifth channel has to buy its time
-with density, and a busy CI machine does not zero everyone.  On a slower machine use
-``--time work`` (deterministic, calibrated to this machine's CPU time) or
-scale t0.
+with density, and a busy CI machine does not zero everyone.  The default clock,
+``--time work``, charges the matcher's deterministic work count in seconds of
+this machine (stereo/clock.py): the same candidate on the same tile always costs
+the same, however busy the machine is.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from engine.algorithms.stereo import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.errors import UsageError
 from knowledge_base.units import parse_duration, parse_pixels, parse_rate
 from stereo import Objective
+from stereo.clock import machine_calibration
 from stereo.database import TILE
 from stereo.objective import TIME_MODES
 
@@ -83,9 +85,13 @@ def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
                         f"(default {DEFAULT_Q:g})")
     g.add_argument("--emax", metavar="PX", type=_argtype(parse_pixels), default=DEFAULT_EMAX,
                    help=f"error in pixels at which accuracy reaches 0 (default {DEFAULT_EMAX:g})")
-    g.add_argument("--time", choices=TIME_MODES, default="cpu",
-                   help="time charged to a test: process CPU time (default), wall clock, or "
-                        "the matcher's deterministic work count (nominal seconds)")
+    g.add_argument("--time", choices=TIME_MODES, default="work",
+                   help="time charged to a test: work (default: the matcher's deterministic "
+                        "work count in seconds of this machine, calibrated once), process "
+                        "CPU time, or wall clock (for I/O- or GPU-bound algorithms)")
+    g.add_argument("--work-scale", metavar="S", type=float, default=None,
+                   help="seconds per work-second for --time work (default: this machine's "
+                        "calibration, measured once and stored with each run)")
     g.add_argument("--probes", metavar="K", type=int, default=0,
                    help="score K fixed probe points per tile from the dense map, as the thesis "
                         "did (default 0: every matched pixel with ground truth)")
@@ -100,6 +106,10 @@ def evaluator_settings(args: argparse.Namespace) -> dict:
                 v = str(Path(v).resolve())
             if isinstance(v, (str, int, float, bool, type(None))):
                 out[k] = v
+    if out.get("time", "work") == "work" and out.get("work_scale") is None:
+        # The run records the scale, so a resumed or repeated run charges the same
+        # times as the first (stereo/clock.py).
+        out["work_scale"] = machine_calibration().scale
     return out
 
 
