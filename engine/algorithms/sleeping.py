@@ -24,6 +24,7 @@ from engine.algorithms.analytic import AnalyticEvaluator, _gauss
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.units import parse_duration
 
 
 @dataclass
@@ -63,7 +64,6 @@ _SPEC = re.compile(r"sleep:([^:]+)(?::([0-9.]+)%)?")
 
 def sleeping_from_spec(spec: str, space: ParameterSpace) -> SleepingEvaluator:
     """``sleep:50ms`` or ``sleep:500ms:20%`` -> a SleepingEvaluator; UsageError otherwise."""
-    from engine.cli.options import parse_duration
 
     m = _SPEC.fullmatch(spec.strip())
     if not m:
