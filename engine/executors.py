@@ -36,7 +36,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from knowledge_base.errors import UsageError
+from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator, Measurement
 from knowledge_base.space import Params
 
@@ -257,28 +257,76 @@ def _parse_dask(target: str) -> tuple[str | None, int | None]:
     return target, None
 
 
+class RunnerLost(TeacherError):
+    """The place tests run is gone (the Dask scheduler, or every worker for too long).
+
+    The run stops; the tests in flight are not recorded, so ``teacher tune
+    --resume`` runs them again once the cluster is back.
+    """
+
+
+# Seconds a Dask cluster may have no worker at all before the run stops.
+DASK_WORKER_GRACE = 30.0
+# How often, at most, the driver asks the scheduler how many workers it has.
+DASK_POLL = 1.0
+
+
+def _quiet_dask() -> None:
+    # Dask logs to stderr (nanny warnings, reconnect attempts); in this process that
+    # would mix with the --json event stream and the live view.  What matters reaches
+    # the run as recorded failures or a RunnerLost stop instead.
+    import logging
+
+    prefixes = ("distributed", "tornado", "bokeh")
+    names = [n for n in list(logging.root.manager.loggerDict)
+             if n.split(".")[0] in prefixes]
+    for name in (*prefixes, *names):
+        # Dask's logging config gives some children levels of their own.
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 class DaskBackend:
     """A Dask cluster through ``Client.get_executor()``: an existing one, or a LocalCluster.
 
     ``target`` is a scheduler address (``tcp://host:8786``) or ``local:N``
     (N single-thread worker processes on this machine, loopback only).  The
-    evaluator is scattered to every worker once; Dask retries a test whose
-    worker died on another worker and raises KilledWorker after a few deaths.
+    evaluator is installed on every worker by a worker plugin, which the
+    scheduler also runs on each worker that joins later (a nanny's restart after
+    a kill, a new host), so a cluster that loses workers and gets them back goes
+    on.  A test whose worker died is re-run by Dask on another worker; after a
+    few deaths it raises KilledWorker, recorded as the test's failure.  With the
+    scheduler gone, or no worker at all for ``worker_grace`` seconds, the run
+    stops (:class:`RunnerLost`) and can be resumed.
     """
 
     name = "dask"
     interrupts = False  # tests run in worker threads, where no alarm reaches them
 
-    def __init__(self, evaluator: Evaluator, target: str):
+    def __init__(self, evaluator: Evaluator, target: str, *,
+                 worker_grace: float = DASK_WORKER_GRACE):
         try:
             from distributed import Client, LocalCluster
+
+            from engine.dask_plugin import EvaluatorInstaller
         except ImportError:
             raise UsageError("--dask needs Dask: pip install 'teacher[distributed]'") from None
+        import logging
+
+        _quiet_dask()
         address, local = _parse_dask(target)
+        self.target = target
+        self.worker_grace = worker_grace
         self.cluster = None
         if local is not None:
-            self.cluster = LocalCluster(n_workers=local, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None)
+            import warnings
+
+            with warnings.catch_warnings():  # e.g. "Port 8787 is already in use"
+                warnings.simplefilter("ignore")
+                self.cluster = LocalCluster(n_workers=local, threads_per_worker=1,
+                                            processes=True, host="127.0.0.1",
+                                            dashboard_address=None,
+                                            silence_logs=logging.CRITICAL + 1)
+            _quiet_dask()
             self.client = Client(self.cluster)
         else:
             try:
@@ -289,43 +337,94 @@ class DaskBackend:
                     f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
                     f"`dask scheduler` or check the address"
                 ) from None
+        self.address = self.client.scheduler.address
+        blob = pickle.dumps(evaluator)
+        self.ref = _Installed(hashlib.sha1(blob).hexdigest())
+        try:
+            self.client.wait_for_workers(1, timeout=worker_grace)
+        except (TimeoutError, OSError):
+            self.client.close()
+            raise UsageError(
+                f"--dask {target}: the scheduler at {self.address} has had no worker for "
+                f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None
         self.width = max(1, sum(self.client.nthreads().values()))
+        self.client.register_plugin(EvaluatorInstaller(self.ref.key, blob))
         self.executor = self.client.get_executor(pure=False)
-        self.ref = self.client.scatter(evaluator, broadcast=True, hash=False)
         self.tag = uuid.uuid4().hex[:8]
         self.keys: dict[cf.Future, str] = {}
         self.generation = 0
+        self._polled = 0.0
+        self._empty_since: float | None = None
+        self.restarts = 0
 
     def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
+        self.check()
         key = f"teacher-subtest-{self.tag}-{seq}-{uuid.uuid4().hex[:6]}"
         fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
         self.keys[fut] = key
         fut.add_done_callback(lambda f: self.keys.pop(f, None))
         return fut
 
+    def check(self, *, force: bool = False) -> None:
+        """Raise RunnerLost if the scheduler is gone or no worker has been left for long."""
+        if self.client.status != "running":
+            raise RunnerLost(f"the Dask scheduler at {self.address} is gone "
+                             f"(client {self.client.status})")
+        now = time.monotonic()
+        if now - self._polled < DASK_POLL and not force:
+            return
+        self._polled = now
+        try:
+            workers = len(self.client.nthreads())
+        except (OSError, TimeoutError) as exc:
+            raise RunnerLost(f"the Dask scheduler at {self.address} does not answer "
+                             f"({type(exc).__name__})") from None
+        if workers:
+            self._empty_since = None
+            return
+        if self._empty_since is None:
+            self._empty_since = now
+        elif now - self._empty_since > self.worker_grace:
+            raise RunnerLost(f"no Dask worker has been left at {self.address} for "
+                             f"{self.worker_grace:g} s")
+
     def stop(self, futures) -> bool:
-        """Cancel the tests and restart the workers running them; the others carry on."""
+        """Cancel the tests and restart the workers running them; the others carry on.
+
+        Which workers run them is asked before cancelling (the scheduler forgets a
+        cancelled test), and the restart (public ``Client.restart_workers``, nanny
+        workers only) runs in a thread so the driver goes on dispatching meanwhile.
+        """
         keys = {self.keys.get(f) for f in futures} - {None}
-        for f in futures:
-            f.cancel()
         try:
             busy = [w for w, running in self.client.processing().items()
                     if keys & {str(k) for k in running}]
-            if busy:
-                self.client.restart_workers(busy, timeout=30)
+        except Exception:  # noqa: BLE001 - the scheduler is gone; check() says so next
+            busy = []
+        for f in futures:
+            f.cancel()
+        if busy:
+            self.restarts += len(busy)
+            threading.Thread(target=self._restart, args=(busy,), daemon=True).start()
+        return False
+
+    def _restart(self, workers) -> None:
+        try:
+            self.client.restart_workers(workers, timeout=30, raise_for_error=False)
         except Exception:  # noqa: BLE001, S110 - a worker without a nanny cannot be restarted
             pass
-        return False
 
     def reset(self) -> None:
         pass
 
     def close(self) -> None:
         try:
-            self.client.close()
+            self.client.close(timeout=5)
+        except Exception:  # noqa: BLE001, S110 - a client of a lost scheduler
+            pass
         finally:
             if self.cluster is not None:
-                self.cluster.close()
+                self.cluster.close(timeout=10)
 
 
 # -------------------------------------------------------------------- runner
@@ -407,6 +506,11 @@ class ExecutorRunner:
             if self.limit is not None:
                 first = min(f.started for f in self._flight.values()) + self.limit - now
                 limit = first if limit is None else min(limit, first)
+            check = getattr(self.backend, "check", None)
+            if check is not None:
+                # A backend that can lose its workers is asked while the driver waits.
+                check()
+                limit = DASK_POLL if limit is None else min(limit, DASK_POLL)
             cf.wait([f.future for f in self._flight.values()],
                     timeout=None if limit is None else max(limit, 0.0) + 1e-3,
                     return_when=cf.FIRST_COMPLETED)
@@ -448,6 +552,13 @@ class ExecutorRunner:
                     m, wall = (Measurement.failed("the worker process died during the test"),
                                now - f.started)
                 except cf.CancelledError:
+                    # Cancelled by Dask because the scheduler went away: stop the run,
+                    # leaving this test unrecorded, to be run again on resume.
+                    check = getattr(self.backend, "check", None)
+                    if check is not None:
+                        self._flight[seq] = f
+                        check(force=True)
+                        del self._flight[seq]
                     m, wall = Measurement.failed("the test was cancelled"), now - f.started
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
                     text = f"{type(exc).__name__}: {exc}".splitlines()[0]
@@ -508,9 +619,10 @@ def process_runner(evaluator: Evaluator, workers: int | None = None, *,
 
 
 def dask_runner(evaluator: Evaluator, target: str, *, timeout: float | None = None,
-                ordered: bool = True) -> ExecutorRunner:
+                ordered: bool = True, worker_grace: float = DASK_WORKER_GRACE) -> ExecutorRunner:
     """A Dask cluster: ``tcp://host:8786`` or ``local:N``."""
-    return ExecutorRunner(DaskBackend(evaluator, target), timeout=timeout, ordered=ordered)
+    return ExecutorRunner(DaskBackend(evaluator, target, worker_grace=worker_grace),
+                          timeout=timeout, ordered=ordered)
 
 
 def runner_for(args, evaluator: Evaluator) -> ExecutorRunner:

@@ -19,7 +19,13 @@ import numpy as np
 from engine import planning
 from engine.blocked import BlockedScores
 from engine.build import engine_class
-from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
+from engine.executors import (
+    CANCELLED_AT_DEADLINE,
+    Finished,
+    InlineRunner,
+    RunnerLost,
+    expected_seconds,
+)
 from engine.guidance import get_guidance, posterior_goodness
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
@@ -284,6 +290,15 @@ class Tuner:
         except KeyboardInterrupt:
             status = "interrupted"
             raise
+        except RunnerLost as exc:
+            # Nowhere left to run tests: stop, keeping the run resumable (the tests in
+            # flight were not recorded and run again on resume), not a spent budget.
+            status = "interrupted"
+            raise RunnerLost(
+                f"{exc}; run {self.run_id} stops with {self.store.count_results(self.run_id)} "
+                f"results recorded and {self.runner.pending()} tests in flight unrecorded; "
+                f"resume it with `teacher tune --resume {self.run_id}` once the cluster is "
+                f"back") from None
         finally:
             self.store.flush()
             sel = eng.one_fact(Selected)

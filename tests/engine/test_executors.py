@@ -1,4 +1,4 @@
-"""Runners end to end: in-process, a local process pool and a real Dask LocalCluster.
+"""Runners end to end: in-process and a local process pool (Dask: tests/engine/test_dask.py).
 
 Every run uses the real engine, a real SQLite store and the analytic evaluator;
 faults (a test that raises, one that hangs, a worker that dies) come from a
@@ -20,7 +20,6 @@ from engine.analytic import AnalyticEvaluator
 from engine.executors import (
     CANCELLED_AT_DEADLINE,
     InlineRunner,
-    dask_runner,
     expected_seconds,
     process_runner,
 )
@@ -87,14 +86,6 @@ def evaluator():
     return AnalyticEvaluator(stereo_space())
 
 
-@pytest.fixture(scope="module")
-def cluster():
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as c:
-        yield c
-
-
 def _tune(evaluator, store, runner, **kw):
     cfg = TuneConfig(**{"budget": BUDGET, "seed": 3, **kw})
     tuner = Tuner(cfg, evaluator, store, runner=runner)
@@ -114,29 +105,6 @@ def _assert_every_test_recorded_once(store, out) -> None:
     seqs = [r.seq for r in store.results(out.run)] + [c.seq for c in store.cancelled(out.run)]
     assert sorted(seqs) == list(range(1, out.tests + 1))
     assert store.run(out.run).status == "finished"
-
-
-def test_dask_local_cluster_runs_a_tuning_run_with_no_test_lost_or_doubled(
-        evaluator, store, cluster):
-    runner = dask_runner(evaluator, cluster.scheduler_address)
-    assert runner.width == 2
-    _, out = _tune(evaluator, store, runner)
-    assert out.tests == BUDGET
-    assert len(store.results(out.run)) == BUDGET
-    assert not store.cancelled(out.run)
-    _assert_every_test_recorded_once(store, out)
-    assert out.selected is not None
-
-
-def test_process_pool_and_dask_record_the_tests_of_an_inline_run(evaluator, store, cluster):
-    # Results come back in test order, and with this seed and budget the decisions
-    # made with one result outstanding match those made with none.
-    _, inline = _tune(evaluator, store, InlineRunner(evaluator))
-    _, pool = _tune(evaluator, store, process_runner(evaluator, 2))
-    _, dask = _tune(evaluator, store, dask_runner(evaluator, cluster.scheduler_address))
-    assert _tests(store, pool.run) == _tests(store, inline.run)
-    assert _tests(store, dask.run) == _tests(store, inline.run)
-    assert pool.selected == inline.selected == dask.selected
 
 
 def test_a_test_that_raises_is_a_recorded_failure_and_the_run_completes(evaluator, store):
@@ -230,13 +198,6 @@ def test_expected_seconds_is_a_high_quantile_of_recent_tests():
     assert expected_seconds([1.0] * 48 + [10.0] * 2) == 1.0
     assert expected_seconds([1.0] * 40 + [10.0] * 10) == 10.0
     assert expected_seconds([10.0] + [1.0] * 60) == 1.0
-
-
-def test_dask_at_an_address_where_nothing_listens_fails_fast(evaluator):
-    t0 = time.perf_counter()
-    with pytest.raises(UsageError, match="no Dask scheduler answered"):
-        dask_runner(evaluator, "tcp://127.0.0.1:9")
-    assert time.perf_counter() - t0 < 10
 
 
 def test_runner_for_honours_the_command_line(evaluator):

@@ -1,0 +1,324 @@
+"""Dask on a real LocalCluster (worker processes, not threads): runs, faults and recovery.
+
+Every test drives the real engine and a real SQLite store; tests sleep
+(engine/sleeping.py) so that eight workers fit on a small machine.  Faults are
+real: SIGKILL of worker processes (Dask's nannies restart them), of a whole
+``dask worker`` process tree (nanny and worker), of every worker with no nanny
+to bring them back, and of the process that runs the scheduler.  Each kill test
+then reads the store's results table: no test recorded twice, no test issued
+and neither recorded nor (on a stop) left to the resume.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from engine.algorithms import stereo_space
+from engine.analytic import AnalyticEvaluator
+from engine.executors import InlineRunner, RunnerLost, dask_runner, process_runner
+from engine.sleeping import SleepingEvaluator
+from engine.tuning import TuneConfig, Tuner
+from knowledge_base.store import Store
+
+distributed = pytest.importorskip("distributed")
+
+REPO = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONPATH": str(REPO)}
+WORKERS = 8
+BUDGET = 60
+
+
+@pytest.fixture(scope="module")
+def space():
+    return stereo_space()
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=WORKERS, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=logging.CRITICAL) as c:
+        with distributed.Client(c) as client:
+            yield c, client
+
+
+def _workers(client, n=WORKERS) -> dict[str, int]:
+    client.wait_for_workers(n, timeout=60)
+    return client.run(os.getpid)
+
+
+def _tune(evaluator, store, runner, *, on_result=None, **kw):
+    cfg = TuneConfig(**{"budget": BUDGET, "seed": 3, **kw})
+    seen = []
+
+    def event(kind, data):
+        if kind == "result":
+            seen.append(data)
+            if on_result is not None:
+                on_result(len(seen))
+
+    tuner = Tuner(cfg, evaluator, store, runner=runner, on_event=event)
+    return tuner, tuner.run()
+
+
+def _check_results_table(store, run, issued) -> list:
+    """Each test 1..issued recorded exactly once; every failure says why."""
+    rows = store.conn.execute(
+        "SELECT seq, cid, image, failure FROM results WHERE run=? ORDER BY seq", (run,)
+    ).fetchall()
+    assert [r[0] for r in rows] == list(range(1, issued + 1))
+    pairs = [(r[1], r[2]) for r in rows]
+    assert len(set(pairs)) == len(pairs), "a (candidate, tile) test recorded twice"
+    assert not store.cancelled(run)
+    failures = [r[3] for r in rows if r[3]]
+    assert all("could not run" in f or "timeout" in f for f in failures), failures
+    return failures
+
+
+def _kill_after(k, pids):
+    def kill(n):
+        if n == k:
+            for pid in pids:
+                os.kill(pid, signal.SIGKILL)
+    return kill
+
+
+def test_a_tuning_run_on_the_cluster_matches_an_inline_and_a_pool_run(space, store, cluster):
+    _, client = cluster
+    ev = SleepingEvaluator(space, 0.02)
+    _, inline = _tune(ev, store, InlineRunner(ev), width=2)
+    _, pool = _tune(ev, store, process_runner(ev, 2))
+    runner = dask_runner(ev, cluster[0].scheduler_address)
+    assert runner.width == WORKERS
+    _, dask = _tune(ev, store, runner, width=2)
+    record = [(r.seq, r.cid, r.image) for r in store.results(inline.run)]
+    assert [(r.seq, r.cid, r.image) for r in store.results(pool.run)] == record
+    assert [(r.seq, r.cid, r.image) for r in store.results(dask.run)] == record
+    assert inline.selected == pool.selected == dask.selected
+    _check_results_table(store, dask.run, BUDGET)
+
+
+def test_a_worker_killed_mid_test_is_rerun_or_recorded_and_the_run_finishes(
+        space, store, cluster):
+    _, client = cluster
+    victim = next(iter(_workers(client).values()))
+    ev = SleepingEvaluator(space, 0.2)
+    runner = dask_runner(ev, cluster[0].scheduler_address)
+    _, out = _tune(ev, store, runner, on_result=_kill_after(10, [victim]))
+    assert out.tests == BUDGET and store.run(out.run).status == "finished"
+    _check_results_table(store, out.run, BUDGET)
+    assert victim not in _workers(client).values()  # it was killed, and its nanny restarted it
+
+
+def test_every_worker_killed_at_once_comes_back_with_the_evaluator(space, store, cluster):
+    # With the evaluator scattered, this lost it for good and every later test failed as
+    # "cancelled"; the worker plugin installs it again on each restarted worker.
+    _, client = cluster
+    pids = list(_workers(client).values())
+    ev = SleepingEvaluator(space, 0.2)
+    runner = dask_runner(ev, cluster[0].scheduler_address)
+    _, out = _tune(ev, store, runner, on_result=_kill_after(10, pids))
+    assert store.run(out.run).status == "finished"
+    failures = _check_results_table(store, out.run, BUDGET)
+    # each test killed on its worker was re-run (or failed, after Dask's retries)
+    assert len(failures) <= WORKERS
+    assert not set(pids) & set(_workers(client).values())
+
+
+def _worker_tree(address: str, n: int = 1) -> subprocess.Popen:
+    """``dask worker`` (a nanny process and its worker) in its own process group."""
+    return subprocess.Popen(
+        [str(Path(sys.executable).with_name("dask")), "worker", address, "--nthreads", "1",
+         "--nworkers", str(n), "--no-dashboard", "--death-timeout", "20"],
+        env=ENV, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _kill_tree(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=10)
+
+
+def test_a_whole_worker_process_tree_killed_mid_run(space, store, cluster):
+    c, client = cluster
+    _workers(client)
+    tree = _worker_tree(c.scheduler_address)
+    try:
+        _workers(client, WORKERS + 1)
+        ev = SleepingEvaluator(space, 0.2)
+        runner = dask_runner(ev, c.scheduler_address)
+        assert runner.width == WORKERS + 1
+        _, out = _tune(ev, store, runner, on_result=lambda n: n == 10 and _kill_tree(tree))
+        assert tree.poll() is not None
+        assert store.run(out.run).status == "finished"
+        _check_results_table(store, out.run, BUDGET)
+    finally:
+        _kill_tree(tree)
+
+
+def test_no_worker_left_stops_the_run_resumably_and_new_workers_finish_it(space, store):
+    ev = SleepingEvaluator(space, 0.1)
+    with distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=logging.CRITICAL) as c:
+        tree = _worker_tree(c.scheduler_address, 2)
+        try:
+            runner = dask_runner(ev, c.scheduler_address, worker_grace=60)
+            runner.backend.worker_grace = 2.0
+            t0 = time.perf_counter()
+            with pytest.raises(RunnerLost) as lost:
+                _tune(ev, store, runner, on_result=lambda n: n == 10 and _kill_tree(tree))
+            assert time.perf_counter() - t0 < 40
+        finally:
+            _kill_tree(tree)
+        text = str(lost.value)
+        assert "no Dask worker has been left" in text and "--resume" in text
+        run = store.latest_run()
+        assert run.status == "interrupted"
+        kept = store.count_results(run.run)
+        assert 10 <= kept < BUDGET
+        # workers come back (a new host, say): the run resumes and finishes
+        tree = _worker_tree(c.scheduler_address, 2)
+        try:
+            tuner = Tuner(TuneConfig(budget=BUDGET, seed=3), ev, store,
+                          runner=dask_runner(ev, c.scheduler_address), resume=run.run)
+            out = tuner.run()
+        finally:
+            _kill_tree(tree)
+    assert store.run(run.run).status == "finished"
+    _check_results_table(store, run.run, BUDGET)
+    assert out.tests == BUDGET
+
+
+_SCHEDULER = """
+import logging, sys, time
+from distributed import LocalCluster
+c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                 dashboard_address=None, silence_logs=logging.CRITICAL)
+print(c.scheduler_address, flush=True)
+time.sleep(300)
+"""
+
+
+def test_the_scheduler_killed_gives_one_line_and_a_run_that_resumes(tmp_path, cluster):
+    path = str(tmp_path / "s.db")
+    cmd = [sys.executable, "-m", "engine.cli", "tune", "--algorithm", "sleep:50ms",
+           "--budget", str(BUDGET), "--seed", "3", "--store", path, "--json"]
+    sched = subprocess.Popen([sys.executable, "-c", _SCHEDULER], env=ENV, text=True,
+                             start_new_session=True, stdout=subprocess.PIPE,
+                             stderr=subprocess.DEVNULL)
+    try:
+        address = sched.stdout.readline().strip()
+        assert address.startswith("tcp://")
+        tune = subprocess.Popen([*cmd, "--dask", address], env=ENV, text=True, cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        threading.Timer(120, tune.kill).start()  # a hung driver fails the test, not CI
+        lines, results = [], 0
+        for line in tune.stderr:
+            lines.append(line.rstrip("\n"))
+            if '"result"' in line:
+                results += 1
+                if results == 10:
+                    os.kill(sched.pid, signal.SIGKILL)  # the process that runs the scheduler
+        assert tune.wait(timeout=60) == 1
+    finally:
+        _kill_tree(sched)
+    # Dask's own logging never reaches the --json stream: every line is an event,
+    # but the last, which is the one-line stop.
+    *events, last = [x for x in lines if x]
+    assert all(json.loads(x) for x in events)
+    assert last.startswith("teacher: the Dask scheduler at ") and "--resume" in last
+    store = Store.open(path, create=False)
+    run = store.latest_run()
+    assert run.status == "interrupted"
+    assert 10 <= store.count_results(run.run) < BUDGET
+    store.close()
+    # resumed on another cluster, it finishes with every test recorded once, and with
+    # the tests of an uninterrupted run of the same seed and width
+    done = subprocess.run([*cmd, "--resume", "--dask", cluster[0].scheduler_address],
+                          env=ENV, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-500:]
+    ref = subprocess.run([*cmd, "--workers", "0", "--width", str(run.config["width"]),
+                          "--store", str(tmp_path / "ref.db"), "--quiet"],
+                         env=ENV, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert ref.returncode == 0, ref.stderr[-500:]
+    store = Store.open(path, create=False)
+    _check_results_table(store, run.run, BUDGET)
+    ref_store = Store.open(tmp_path / "ref.db", create=False)
+    assert ([(r.seq, r.cid, r.image) for r in store.results(run.run)]
+            == [(r.seq, r.cid, r.image) for r in ref_store.results(1)])
+
+
+@dataclass
+class Straggler:
+    """Sleeping tests; the first test on ``image`` sleeps ``hang`` seconds (marker file)."""
+
+    inner: SleepingEvaluator
+    image: str
+    marker: str
+    hang: float = 60.0
+
+    @property
+    def space(self):
+        return self.inner.space
+
+    def images(self):
+        return self.inner.images()
+
+    def evaluate(self, params, image):
+        if image == self.image:
+            try:
+                os.close(os.open(self.marker, os.O_CREAT | os.O_EXCL))
+                time.sleep(self.hang)
+            except FileExistsError:
+                pass
+        return self.inner.evaluate(params, image)
+
+
+def test_a_straggler_past_the_timeout_fails_and_its_worker_is_restarted(
+        space, store, cluster, tmp_path):
+    c, client = cluster
+    before = _workers(client)
+    ev = SleepingEvaluator(space, 0.05)
+    image = Tuner(TuneConfig(budget=BUDGET, seed=3), ev, store).images[1]
+    slow = Straggler(ev, image, str(tmp_path / "hung"))
+    runner = dask_runner(slow, c.scheduler_address, timeout=5.0)
+    t0 = time.perf_counter()
+    _, out = _tune(slow, store, runner)
+    assert time.perf_counter() - t0 < 50  # not the straggler's 60 s
+    failures = _check_results_table(store, out.run, BUDGET)
+    assert failures == ["exceeded the per-test timeout of 5 s"]
+    assert runner.backend.restarts == 1
+    # the worker stuck in the straggler was restarted (a new process), the others not
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        after = _workers(client)
+        if len(set(before.values()) - set(after.values())) == 1:
+            break
+        time.sleep(0.5)
+    assert len(set(before.values()) - set(after.values())) == 1
+
+
+def test_dask_at_an_address_where_nothing_listens_fails_fast(space):
+    from knowledge_base.errors import UsageError
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    with pytest.raises(UsageError, match="no Dask scheduler answered"):
+        dask_runner(AnalyticEvaluator(space), f"tcp://127.0.0.1:{port}")
+    assert time.perf_counter() - t0 < 10
