@@ -15,7 +15,10 @@ CPU is counted as the driver's; a real cluster's scheduler is elsewhere).
 Runners: ``inline`` (the test runs in the driver, 1 worker), ``threads`` (a
 thread pool in the driver: the engine's own limit, no inter-process cost),
 ``processes`` (the local process pool of ``--workers N``), ``dask`` (a
-LocalCluster of N single-thread worker processes).  Each configuration is one
+LocalCluster of N single-thread worker processes; its scheduler runs in the
+driver's process), ``dask-sub`` (optional: Dask's SubprocessCluster, scheduler
+and N workers each in a process of its own, as on a real cluster, so the
+driver's CPU is the client's alone).  Each configuration is one
 seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
@@ -134,6 +137,12 @@ def main(argv=None) -> int:
                     cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
                                            host="127.0.0.1", dashboard_address=None,
                                            silence_logs=50)
+                elif name == "dask-sub":
+                    from distributed.deploy.subprocess import SubprocessCluster
+
+                    cluster = SubprocessCluster(n_workers=w, threads_per_worker=1,
+                                                dashboard_address=None, silence_logs=50,
+                                                worker_class="distributed.Worker")
                 try:
                     for t in times:
                         ev = SleepingEvaluator(space, t, args.spread)

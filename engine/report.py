@@ -183,6 +183,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "final_pool": [r["cid"] for r in final_pool],
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
+        "width_note": width_note(cfg, stages),
     }
 
 
@@ -196,6 +197,27 @@ def _add_names(space, row: dict) -> None:
         return
     row["params"] = space.by_name(point)
     row["named"] = space.named_text(point)
+
+
+def width_note(cfg: dict, stages: list[dict]) -> str | None:
+    """A line when the decision width is a sizeable share of a stage's tests, else None.
+
+    With width K the rules decide K tests before any of their results are back; a stage
+    whose guidance reads results (not round-robin) and that spent fewer than 2K tests
+    was allocated mostly without its own results (bench/width.py measures what that
+    costs on the analytic problem).
+    """
+    width = int(cfg.get("width") or 1)
+    if width < 2:
+        return None
+    blind = [s for s in stages if s.get("guidance") != "round-robin"
+             and 0 < s.get("spent", 0) < 2 * width]
+    if not blind:
+        return None
+    names = ", ".join(f"{s['name']} ({s['spent']} tests)" for s in blind)
+    return (f"Width {width}: {names} spent fewer than twice the width, so most of its tests "
+            f"were decided before its own results came back; the answer may be worse than "
+            f"at a smaller --width or a larger budget")
 
 
 def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
@@ -362,6 +384,8 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
             say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
                           f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
+    if rep.get("width_note"):
+        say(rep["width_note"])
 
 
 def _top_table(console, rep, o, names, width) -> None:
