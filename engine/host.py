@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from engine import rete
 from engine.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
@@ -32,6 +33,9 @@ from knowledge_base.space import ParameterSpace, Params
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/test_crash_resume.py); unset in normal use.
 _KILL_AT_FIRING = int(os.environ.get("TEACHER_KILL_AT_FIRING", "0") or 0)
+
+# The same matching as experta's, with less Python per fact change (engine/rete.py).
+rete.install()
 
 
 class RuleFailure(TeacherError):

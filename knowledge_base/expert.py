@@ -44,6 +44,12 @@ from experta import (  # noqa: E402
 )
 from experta.activation import Activation  # noqa: E402
 from experta.conditionalelement import ConditionalElement  # noqa: E402
+
+# The Rete network's modules, for the host's fast paths (engine/rete.py) only.
+from experta.matchers.rete import abstract as rete_abstract  # noqa: E402
+from experta.matchers.rete import check as rete_check  # noqa: E402
+from experta.matchers.rete import nodes as rete_nodes  # noqa: E402
+from experta.matchers.rete import token as rete_token  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
 
 # Undo experta's import-time logging.basicConfig().
@@ -56,5 +62,5 @@ VERSION = getattr(experta, "__version__", "1.9.4")
 __all__ = [
     "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
     "Activation", "ConditionalElement", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
-    "VERSION",
+    "VERSION", "rete_abstract", "rete_check", "rete_nodes", "rete_token",
 ]
