@@ -158,30 +158,100 @@ def _bus_remove(self, fact):
 
 
 # -------------------------------------------------------- ordinary join
+#
+# experta compares a token with every token of the other memory.  The match is
+# SameContextCheck: two contexts match unless a variable both bind has different
+# values (or a negated binding forbids the value).  So only the tokens of the other
+# memory with the same values of the shared variables can match: the memories are
+# indexed by those values, and the rest of the memory is never looked at.  The
+# variables a port's tokens bind are fixed by the rule (the patterns above it); a
+# token that binds another set, or a value that cannot be hashed, turns the index
+# off for that node, and the node scans as experta does.  Buckets keep the
+# memory's insertion order, so matches go to the children in experta's order.
+
+_OFF = False
+
 
 def _join_reset(self):
-    # info -> context as a dict (experta keeps a list of TokenInfo and rebuilds the
-    # dict for every comparison).  Insertion order = the list's order.
-    self.left_memory = {}
+    self.left_memory = {}    # TokenInfo -> context (a dict, built once)
     self.right_memory = {}
+    self._keys = [None, None]   # the context keys of each port, once seen
+    self._shared = None         # the shared variables, () if none
+    self._index = None          # [left index, right index], or _OFF
 
 
-def _join(self, token, branch_memory, matching_memory, is_left):
-    info = _info(token)
-    if token.tag is _VALID:
-        branch_memory[info] = dict(info.context)
-    else:
-        branch_memory.pop(info, None)
-    if not matching_memory:
+def _bucket_key(context, shared):
+    return tuple([context[k] for k in shared])
+
+
+def _index_on(self):
+    """Build the two indexes once both ports have seen a token; False if no use."""
+    left, right = self._keys
+    shared = tuple(sorted(k for k in left & right if isinstance(k, str)))
+    self._shared = shared
+    if not shared:
+        self._index = _OFF
         return
-    matcher = self.matcher
+    try:
+        idx = [{}, {}]
+        for side, mem in ((0, self.left_memory), (1, self.right_memory)):
+            for info, ctx in mem.items():
+                idx[side].setdefault(_bucket_key(ctx, shared), {})[info] = ctx
+    except (TypeError, KeyError):
+        self._index = _OFF
+        return
+    self._index = idx
+
+
+def _join(self, token, side: int):
     context = token.context
+    info = _info(token)
+    mem, other = ((self.left_memory, self.right_memory) if side == 0
+                  else (self.right_memory, self.left_memory))
+    valid = token.tag is _VALID
+    if valid:
+        stored = dict(context)
+        mem[info] = stored
+    else:
+        stored = mem.pop(info, None)
+    index = self._index
+    if index is not _OFF:
+        keys = self._keys[side]
+        if keys is None:
+            self._keys[side] = frozenset(context)
+        elif keys != context.keys():
+            self._index = index = _OFF
+        if index is None and self._keys[1 - side] is not None:
+            _index_on(self)
+            index = self._index
+        elif index:
+            try:
+                key = _bucket_key(context, self._shared)
+                if valid:
+                    index[side].setdefault(key, {})[info] = stored
+                elif stored is not None:
+                    bucket = index[side].get(key)
+                    if bucket is not None:
+                        bucket.pop(info, None)
+                        if not bucket:
+                            del index[side][key]
+            except (TypeError, KeyError):
+                self._index = index = _OFF
+    if index:
+        candidates = index[1 - side].get(_bucket_key(context, self._shared))
+        if not candidates:
+            return
+    else:
+        candidates = other
+        if not candidates:
+            return
+    matcher = self.matcher
     tag = token.tag
     data = token.data
     children = self.children
     mine = {k: v for k, v in context.items() if isinstance(k, str)}
-    for other, other_context in matching_memory.items():
-        if is_left:
+    for other_info, other_context in candidates.items():
+        if side == 0:
             match = matcher(context, other_context)
         else:
             match = matcher(other_context, context)
@@ -190,17 +260,124 @@ def _join(self, token, branch_memory, matching_memory, is_left):
             for k, v in other_context.items():
                 if not isinstance(k, tuple):
                     newcontext[k] = v
-            newtoken = _token(tag, data | other.data, newcontext)
+            newtoken = _token(tag, data | other_info.data, newcontext)
             for child in children:
                 child.callback(newtoken)
 
 
 def _join_left(self, token):
-    _join(self, token, self.left_memory, self.right_memory, True)
+    _join(self, token, 0)
 
 
 def _join_right(self, token):
-    _join(self, token, self.right_memory, self.left_memory, False)
+    _join(self, token, 1)
+
+
+# ------------------------------------------------------------- not node
+#
+# The same counting as experta's NotNode, with the right memory as a dict (removal
+# O(1) instead of a list search) and contexts kept as dicts.  When the two ports
+# share no variable (``NOT(Candidate(well_tested=True))`` under an Episode), every
+# right token matches every left one, so the count is the right memory's size.
+
+def _not_reset(self):
+    self.left_memory = {}    # TokenInfo -> count of matching right tokens
+    self._left_ctx = {}      # TokenInfo -> context
+    self.right_memory = {}   # TokenInfo -> context
+    self._keys = [None, None]
+    self._trivial = None     # True: no shared or negated variable between the ports
+
+
+def _not_trivial(self):
+    left, right = self._keys
+    if left is None or right is None:
+        return False
+    if self._trivial is None:
+        negated = {k[1] for k in right if isinstance(k, tuple)}
+        self._trivial = not (left & right) and not (left & negated) and all(
+            isinstance(k, str) for k in left)
+    return self._trivial
+
+
+def _not_see(self, side: int, context) -> None:
+    keys = self._keys[side]
+    if keys is None:
+        self._keys[side] = frozenset(context)
+        self._trivial = None
+    elif keys != context.keys():
+        self._trivial = False
+        self._keys[side] = frozenset(context) | keys
+
+
+def _not_left(self, token):
+    context = token.context
+    info = _info(token)
+    right = self.right_memory
+    _not_see(self, 0, context)
+    if not right:
+        if token.tag is _VALID:
+            self.left_memory[info] = 0
+            self._left_ctx[info] = dict(context)
+        else:
+            del self.left_memory[info]
+            self._left_ctx.pop(info, None)
+        for child in self.children:
+            child.callback(token)
+        return
+    matcher = self.matcher
+    if token.tag is _VALID:
+        if _not_trivial(self):
+            count = len(right)
+        else:
+            count = 0
+            for right_context in right.values():
+                if matcher(context, right_context):
+                    count += 1
+        if count == 0:
+            for child in self.children:
+                child.callback(token)
+        self.left_memory[info] = count
+        self._left_ctx[info] = dict(context)
+    else:
+        count = 0
+        if _not_trivial(self):
+            count = 1
+        else:
+            for right_context in right.values():
+                if matcher(context, right_context):
+                    count = 1
+                    break
+        if count == 0:
+            for child in self.children:
+                child.callback(token)
+        del self.left_memory[info]
+        self._left_ctx.pop(info, None)
+
+
+def _not_right(self, token):
+    context = token.context
+    info = _info(token)
+    _not_see(self, 1, context)
+    if token.tag is _VALID:
+        self.right_memory[info] = dict(context)
+        inc = 1
+    else:
+        inc = -1
+        del self.right_memory[info]   # experta: list.remove, ValueError if absent
+    matcher = self.matcher
+    left_memory = self.left_memory
+    trivial = _not_trivial(self)
+    for left, left_context in self._left_ctx.items():
+        if trivial or matcher(left_context, context):
+            left_memory[left] += inc
+            newcount = left_memory[left]
+            if (newcount == 0 and inc == -1) or (newcount == 1 and inc == 1):
+                if inc == -1:
+                    newtoken = _token(_VALID, set(left.data), dict(left.context))
+                else:
+                    newtoken = _token(_INVALID, set(left.data), dict(left.context))
+                for child in self.children:
+                    child.callback(newtoken)
 
 
 def install() -> None:
@@ -219,6 +396,9 @@ def install() -> None:
         (nodes.OrdinaryMatchNode, "_reset", _join_reset),
         (nodes.OrdinaryMatchNode, "_activate_left", _join_left),
         (nodes.OrdinaryMatchNode, "_activate_right", _join_right),
+        (nodes.NotNode, "_reset", _not_reset),
+        (nodes.NotNode, "_activate_left", _not_left),
+        (nodes.NotNode, "_activate_right", _not_right),
         (check.TypeCheck, "__call__", _type_call),
         (check.FeatureCheck, "__call__", _feature_call),
         (check.WhereCheck, "__call__", _where_call),
@@ -236,7 +416,8 @@ def uninstall() -> None:
         cls_name, name = key.split(".", 1)
         cls = {c.__name__: c for c in (abstract.OneInputNode, abstract.TwoInputNode,
                                        nodes.FeatureTesterNode, nodes.BusNode,
-                                       nodes.OrdinaryMatchNode, check.TypeCheck,
+                                       nodes.OrdinaryMatchNode, nodes.NotNode,
+                                       check.TypeCheck,
                                        check.FeatureCheck, check.WhereCheck,
                                        check.FactCapture, Token)}[cls_name]
         if fn is None:
