@@ -27,7 +27,7 @@ from engine import rete
 from engine.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
-from knowledge_base.facts import Candidate, FactError, Pending, Pool
+from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool
 from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
@@ -325,4 +325,19 @@ class TeacherEngine(KnowledgeEngine):
         return self.images[k % len(self.images)]
 
     def pending_for(self, cid: int) -> int:
-        return sum(1 for f in self.all_facts(Pending) if f["cid"] == cid)
+        """Tests of ``cid`` in flight: its Action(kind="test") facts."""
+        return sum(1 for f in self.all_facts(Action) if f["kind"] == "test" and f["cid"] == cid)
+
+    def sync_deadline(self, deadline=None, **values):
+        """Bring the Deadline's counters up to date (and set ``values``): tests issued,
+        used (for a budget in tests), and free slots, the width minus the tests in
+        flight.  The fold of every result calls it; it is what wakes the deciding rules."""
+        d = deadline if deadline is not None else self.one_fact(Deadline)
+        in_flight = sum(1 for a in self.all_facts(Action) if a["kind"] == "test")
+        now = {"issued": self.tests_issued, "free": d["width"] - in_flight}
+        if d["unit"] == "tests":
+            now["used"] = self.tests_issued
+        now.update(values)
+        if all(d[k] == v for k, v in now.items()):
+            return d
+        return self.change(d, **now)

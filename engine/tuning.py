@@ -23,7 +23,7 @@ from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expe
 from engine.guidance import get_guidance, posterior_goodness
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
-from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
+from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -351,7 +351,7 @@ class Tuner:
         ahead = expected_seconds(self.test_seconds)
         used = min(self.elapsed() + ahead, self.config.deadline_seconds)
         if d["used"] != used:
-            eng.change(d, used=used)
+            eng.sync_deadline(d, used=used)
 
     def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
         m = f.measurement
@@ -363,11 +363,10 @@ class Tuner:
             self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
                                      stage=stage_index, seconds=f.wall,
                                      reason=m.failure or CANCELLED_AT_DEADLINE)
-            for p in list(eng.all_facts(Pending)):
-                if p["seq"] == f.seq:
-                    eng.retract(p)
-                    d = eng.one_fact(Deadline)
-                    eng.change(d, free=d["free"] + 1)
+            for a in list(eng.all_facts(Action)):
+                if a["kind"] == "test" and a["seq"] == f.seq:
+                    eng.retract(a)
+                    eng.sync_deadline()
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return

@@ -91,9 +91,10 @@ class Deadline(Checked):
 
     ``issued`` counts tests issued so far (pending ones included); for a
     budget in tests it equals ``used``.  ``free`` is the number of evaluator
-    slots free for a new test (the executor's ``width`` minus pending tests):
-    it lives here because it changes with every test, as the budget does,
-    and one fact changing is cheaper to match than two.
+    slots free for a new test (the executor's ``width`` minus the tests in
+    flight).  The counters are brought up to date once per test, when its
+    result is folded (``sync_deadline``), which is what wakes the deciding
+    rules: only they join on this fact.
     """
 
     budget = Field(_NUMBER, mandatory=True)
@@ -147,7 +148,8 @@ class Candidate(Checked):
     ...) to their running means over the candidate's successful tests; domain
     rules read it.  ``score`` is the candidate's quality on the average image
     (engine/blocked.py): what rules compare candidates by, because candidates
-    with different test counts have seen different images.
+    with different test counts have seen different images.  ``exhausted``: it has
+    been tested on every image of the database (another test would repeat one).
     """
 
     cid = Field(int, mandatory=True)
@@ -164,10 +166,12 @@ class Candidate(Checked):
     alive = Field(bool, default=True)
     diagnostics = Field(object, default=None)
     score = Field(_NUMBER, default=0.0)
+    exhausted = Field(bool, default=False)
     _types = {
         "cid": int, "params": Params, "text": str, "origin": str, "parent": int, "n": int,
         "mean": _NUMBER, "m2": _NUMBER, "var": _NUMBER, "failures": int,
         "well_tested": bool, "alive": bool, "diagnostics": object, "score": _NUMBER,
+        "exhausted": bool,
     }
     _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
                "mean": (_finite, "finite")}
@@ -192,7 +196,10 @@ class Action(Checked):
 
 
 class Pending(Checked):
-    """A test issued to the evaluator whose result has not come back."""
+    """A test issued to the evaluator whose result has not come back.
+
+    Not used by the built-in rules: a test in flight is its Action(kind="test"),
+    which stays in working memory until its result is folded."""
 
     cid = Field(int, mandatory=True)
     image = Field(str, mandatory=True)

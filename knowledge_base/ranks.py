@@ -54,7 +54,11 @@ RANK: dict[str, int] = {
     "decide_terminate": 40,
     "decide_advance": 39,
     "decide_generate": 38,
-    "decide_test": 37,
+    # the test decision, one rule per case (rules/scheduling.py)
+    "decide_test_no_candidates": 37,
+    "decide_test_all_images_seen": 36,
+    "decide_test_all_images_seen_barren": 35,
+    "decide_test": 34,
 }
 
 _USER: dict[str, int] = {}

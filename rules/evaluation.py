@@ -7,7 +7,8 @@ committed it, and is folded at once into the candidate's running statistics
 (Welford's mean and variance) and its diagnostics, then retracted, so working
 memory holds summaries, never raw results.  A failed subtest counts as
 quality 0, and the candidate's failure count goes up; a candidate that fails
-on most of its images leaves the pool.
+on most of its images leaves the pool.  A test in flight is its Action(kind="test"),
+which stays in working memory from the decision until its result is folded.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import math
 
 from knowledge_base.expert import AS, MATCH, TEST, Rule
-from knowledge_base.facts import Action, Candidate, Deadline, Pending, Result
+from knowledge_base.facts import Action, Candidate, Result
 from knowledge_base.ranks import rank
 
 # A candidate whose tests failed on more than this share of at least
@@ -30,24 +31,25 @@ class Evaluation:
         salience=rank("run_test"),
     )
     def run_test(self, action, cid, image, seq):
-        """Hand the candidate and its next image to the evaluator; the test is now pending."""
+        """Hand the candidate and its next image to the evaluator.  The Action stays in
+        working memory while the test is in flight, until its result is folded."""
         # The candidate is looked up by cid, not joined in the pattern: a join would
         # scan every candidate in working memory for every test.
         params = self.candidate(cid)["params"]
-        self.retract(action)
-        self.assert_fact(Pending(cid=cid, image=image, seq=seq))
         self.tests.submit(cid=cid, params=params, image=image, seq=seq)
 
     @Rule(
         AS.result << Result(cid=MATCH.cid, image=MATCH.image, quality=MATCH.q, seq=MATCH.seq,
                             failure=MATCH.failure),
-        AS.pending << Pending(cid=MATCH.cid, seq=MATCH.seq),
-        AS.deadline << Deadline(free=MATCH.free),
+        AS.action << Action(kind="test", cid=MATCH.cid, seq=MATCH.seq),
         salience=rank("fold_result"),
     )
-    def fold_result(self, result, pending, deadline, cid, image, q, seq, failure, free):
+    def fold_result(self, result, action, cid, image, q, seq, failure):
         """Fold a committed result into its candidate's running mean, variance and score
-        (its quality on the average image, discounting which images it has seen)."""
+        (its quality on the average image, discounting which images it has seen).
+
+        One change of the candidate, one of the Deadline (its counters, which wake the
+        deciding rules), and the Result and the test's Action leave working memory."""
         cand = self.candidate(cid)
         n = cand["n"] + 1
         d = q - cand["mean"]
@@ -55,8 +57,8 @@ class Evaluation:
         m2 = cand["m2"] + d * (q - mean)
         var = m2 / (n - 1) if n >= 2 else math.nan
         self.retract(result)
-        self.retract(pending)
-        self.change(deadline, free=free + 1)
+        self.retract(action)
+        self.sync_deadline()
         diag = self.last_diagnostics.pop(seq, None)
         values = dict(cand["diagnostics"] or {})
         if diag and not failure:
@@ -67,7 +69,7 @@ class Evaluation:
         self.scores.add(cid, image, q)
         self.change(cand, n=n, mean=mean, m2=m2, var=var, score=self.scores.score(cid, mean),
                     failures=cand["failures"] + (1 if failure else 0),
-                    diagnostics=values or None)
+                    diagnostics=values or None, exhausted=n >= len(self.images))
 
     @Rule(
         AS.cand << Candidate(alive=True, n=MATCH.n, failures=MATCH.failures),

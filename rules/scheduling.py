@@ -18,9 +18,9 @@ import numpy as np
 from knowledge_base.expert import AS, MATCH, NOT, TEST, Rule
 from knowledge_base.facts import (
     Action,
+    Candidate,
     Deadline,
     Episode,
-    Pending,
     Pool,
     Selected,
     Stage,
@@ -46,21 +46,32 @@ def _out_of_budget(used, budget) -> bool:
     return used >= budget
 
 
+def _generation_due(size: int, barren: int, n: int, start: int, spent: int, tests: int) -> bool:
+    """decide_generate's condition: the stage wants more candidates than the pool holds."""
+    return barren < BARREN_LIMIT and size < wanted_pool(n, start, spent, tests)
+
+
 class Scheduling:
     # ------------------------------------------------------------ decide
 
     # Deciding rules hold the lowest ranks of the rule base (knowledge_base/ranks.py):
     # they fire only when no Result waits to be folded, no Action to be carried out
     # and no generation episode is under way, because every rule that consumes those
-    # facts ranks above them.  So they need no NOT(Action()), NOT(Result()),
-    # NOT(Episode()) patterns of their own, which each fact change of every test would
-    # otherwise run through (a quarter of the matcher's work).  They wait explicitly
-    # only for what no rule consumes: tests in flight (Pending) and the selection.
-    # Patterns that change with every test (Deadline) come last, so that their
-    # changes reach only the last join of each rule.
+    # facts ranks above them.  So they need no NOT(Result()), NOT(Episode()) patterns
+    # of their own, which each fact change of every test would otherwise run through.
+    # They wait explicitly only for what no rule consumes at once: tests in flight
+    # (an Action(kind="test") stays in working memory until its result is folded) and
+    # the selection.  Patterns that change with every test (Deadline) come last, so
+    # that their changes reach only the last join of each rule.
+    #
+    # Deadline's counters (issued, used, free) change once per test: the fold of a
+    # result brings them up to date (host.sync_deadline), which is what wakes the deciding
+    # rules.  decide_test issues as many tests in one firing as would be decided one
+    # after the other anyway, and brings Deadline up to date itself only when another
+    # decision may follow before the next result (a free slot left, or generation due).
 
     @Rule(
-        NOT(Pending()), NOT(Selected()),
+        NOT(Action(kind="test")), NOT(Selected()),
         Stage(opened=MATCH.opened, tests=MATCH.tests, last=MATCH.last),
         Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
         TEST(lambda used, budget, last, issued, opened, tests:
@@ -75,7 +86,7 @@ class Scheduling:
         self.assert_fact(Action(kind="terminate", reason=why))
 
     @Rule(
-        NOT(Pending()),
+        NOT(Action(kind="test")),
         Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
         Deadline(issued=MATCH.issued),
         TEST(lambda issued, opened, tests: issued - opened >= tests),
@@ -92,7 +103,7 @@ class Scheduling:
         Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
         TEST(lambda used, budget: used < budget),
         TEST(lambda size, n, start, issued, opened, tests, barren:
-             barren < BARREN_LIMIT and size < wanted_pool(n, start, issued - opened, tests)),
+             _generation_due(size, barren, n, start, issued - opened, tests)),
         salience=rank("decide_generate"),
     )
     def decide_generate(self, n, size, start, issued, opened, tests):
@@ -101,9 +112,66 @@ class Scheduling:
         self.assert_fact(Action(kind="generate",
                                 reason=f"stage wants {want} of its n={n}, pool holds {size}"))
 
+    # The test decision, one rule per case: no candidate left, every candidate has
+    # seen every image (with generation still fruitful, or barren), and the test the
+    # stage's guidance picks.  They share the conditions of a test decision: a free
+    # slot, and budget left in the stage and the run.
+
+    @Rule(
+        AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
+        Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
+        TEST(lambda free: free > 0),
+        TEST(lambda issued, opened, tests, used, budget:
+             issued - opened < tests and used < budget),
+        NOT(Candidate(alive=True)),
+        salience=rank("decide_test_no_candidates"),
+    )
+    def decide_test_no_candidates(self, stage, index, issued, opened):
+        """A stage without candidates tests nothing more: close it."""
+        self.change(stage, tests=issued - opened)
+        self.note(f"stage {index} has no candidates left; closing it")
+
+    @Rule(
+        AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
+        Pool(barren=MATCH.barren),
+        Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
+        TEST(lambda free: free > 0),
+        TEST(lambda issued, opened, tests, used, budget:
+             issued - opened < tests and used < budget),
+        TEST(lambda barren: barren < BARREN_LIMIT),
+        NOT(Candidate(alive=True, exhausted=False)),
+        salience=rank("decide_test_all_images_seen"),
+    )
+    def decide_test_all_images_seen(self, stage, index):
+        """A candidate that has seen every image of the database is known exactly (the
+        objective is the mean over the database): another test would only repeat one.
+        When every candidate has, the stage asks for one more candidate instead."""
+        alive = len(self.candidates(alive=True))
+        self.change(stage, n=max(stage["n"], alive + 1), start_pool=alive)
+        self.note(f"every candidate of stage {index} has seen all {len(self.images)} images; "
+                  "the stage asks for one more candidate")
+
+    @Rule(
+        AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
+        Pool(barren=MATCH.barren),
+        Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
+        TEST(lambda free: free > 0),
+        TEST(lambda issued, opened, tests, used, budget:
+             issued - opened < tests and used < budget),
+        TEST(lambda barren: barren >= BARREN_LIMIT),
+        NOT(Candidate(alive=True, exhausted=False)),
+        salience=rank("decide_test_all_images_seen_barren"),
+    )
+    def decide_test_all_images_seen_barren(self, stage, index, issued, opened):
+        """Every candidate has seen every image and generation is barren: close the stage."""
+        self.change(stage, tests=issued - opened)
+        self.note(f"every candidate of stage {index} has seen all {len(self.images)} images "
+                  "and generation is barren; closing the stage")
+
     @Rule(
         AS.stage << Stage(index=MATCH.index, guidance=MATCH.guidance, opened=MATCH.opened,
-                          tests=MATCH.tests),
+                          tests=MATCH.tests, n=MATCH.n, start_pool=MATCH.start),
+        Pool(size=MATCH.size, barren=MATCH.barren),
         AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free,
                                 issued=MATCH.issued),
         TEST(lambda free: free > 0),
@@ -111,48 +179,53 @@ class Scheduling:
              issued - opened < tests and used < budget),
         salience=rank("decide_test"),
     )
-    def decide_test(self, stage, deadline, index, guidance, issued, opened, tests):
-        """Test the candidate the stage's guidance strategy picks (thesis 4.2)."""
+    def decide_test(self, stage, deadline, index, guidance, issued, opened, tests, n, start,
+                    size, barren, free, used, budget):
+        """Test the candidate the stage's guidance strategy picks (thesis 4.2).
+
+        Up to ``free`` tests are decided in this one firing, each its own Action, for as
+        long as no other decision would come first: the same tests, in the same order,
+        as deciding them one firing at a time."""
         spent = issued - opened
-        alive = self.candidates(alive=True)
-        if not alive:
-            self.change(stage, tests=spent)
-            self.note(f"stage {index} has no candidates left; closing it")
-            return
-        pending = {}
-        for p in self.all_facts(Pending):
-            pending[p["cid"]] = pending.get(p["cid"], 0) + 1
-        # A candidate that has seen every image of the database is known exactly
-        # (the objective is the mean over the database): another test would only
-        # repeat one.  Spend the budget on new candidates instead.
-        images = len(self.images)
-        pool = [c for c in alive if c["n"] + pending.get(c["cid"], 0) < images]
-        if not pool:
-            barren = self.one_fact(Pool)["barren"]
-            if barren < BARREN_LIMIT:
-                self.change(stage, n=max(stage["n"], len(alive) + 1), start_pool=len(alive))
-                self.note(f"every candidate of stage {index} has seen all {images} images; "
-                          "the stage asks for one more candidate")
-            else:
-                self.change(stage, tests=spent)
-                self.note(f"every candidate of stage {index} has seen all {images} images "
-                          "and generation is barren; closing the stage")
-            return
-        # Pending tests count as taken, so parallel decisions spread out.
-        n = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
-        mean, var = self.pool_statistics(pool)
+        room = min(free, tests - spent)
+        if deadline["unit"] == "tests":
+            room = min(room, int(math.ceil(budget - used)))
         strategy = self.guidance_for(guidance)
-        i = int(strategy.choose(n, mean, var, rng=self.rng, remaining=tests - spent))
-        chosen = pool[i]
-        image = self.image_for(chosen)
-        self.tests_issued += 1
-        seq = self.tests_issued
-        self.current.cids.add(chosen["cid"])
-        self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image, seq=seq,
-                                reason=f"{guidance} in stage {index}"))
-        used = deadline["used"] + 1 if deadline["unit"] == "tests" else deadline["used"]
-        self.change(deadline, used=used, issued=deadline["issued"] + 1,
-                    free=deadline["free"] - 1)
+        images = len(self.images)
+        pending: dict[int, int] = {}
+        for a in self.all_facts(Action):
+            if a["kind"] == "test":
+                pending[a["cid"]] = pending.get(a["cid"], 0) + 1
+        issued_now = 0
+        while issued_now < room:
+            if issued_now and _generation_due(size, barren, n, start, spent + issued_now, tests):
+                break
+            alive = self.candidates(alive=True)
+            # A candidate that has seen every image (tests in flight count as seen) is
+            # not tested again: that would only repeat one.
+            pool = [c for c in alive if c["n"] + pending.get(c["cid"], 0) < images]
+            if not pool:
+                if not issued_now:
+                    self.note(f"every candidate of stage {index} with images left to see "
+                              "has them in flight; waiting for results")
+                break
+            # Tests in flight count as taken, so parallel decisions spread out.
+            counts = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
+            mean, var = self.pool_statistics(pool)
+            i = int(strategy.choose(counts, mean, var, rng=self.rng,
+                                    remaining=tests - spent - issued_now))
+            chosen = pool[i]
+            image = self.image_for(chosen)
+            self.tests_issued += 1
+            self.current.cids.add(chosen["cid"])
+            self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image,
+                                    seq=self.tests_issued, reason=f"{guidance} in stage {index}"))
+            pending[chosen["cid"]] = pending.get(chosen["cid"], 0) + 1
+            issued_now += 1
+        if issued_now and (issued_now < free or _generation_due(
+                size, barren, n, start, spent + issued_now, tests)):
+            # Another decision may come before the next result: let the rules see it.
+            self.sync_deadline(deadline)
 
     # ---------------------------------------------------------- carry out
 
