@@ -43,6 +43,7 @@ import importlib
 import importlib.util
 import inspect
 import math
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -289,6 +290,11 @@ def load_object(spec: str):
                 sys.modules[name] = module
                 loader_spec.loader.exec_module(module)
         else:
+            # `teacher tune --evaluator mymod:obj` run from the folder that holds
+            # mymod.py finds it, as `python -c 'import mymod'` would there.
+            here = os.getcwd()
+            if here not in sys.path and "" not in sys.path:
+                sys.path.insert(0, here)
             module = importlib.import_module(module_part)
     except UsageError:
         raise

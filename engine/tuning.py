@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from engine import planning
-from engine.blocked import BlockedScores
+from engine.blocked import BlockedScores, fit_additive
 from engine.build import engine_class
 from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
 from engine.guidance import get_guidance, posterior_goodness
@@ -137,17 +137,7 @@ class Tuner:
             origin = f"seed:{name}" if name in self.space.named else "seed"
             out.append((self.space.parse(name), origin))
         if self.config.from_run is not None:
-            run = self.store.run(self.config.from_run)
-            stats = {}
-            for r in self.store.results(run.run):
-                stats.setdefault(r.cid, []).append(r.quality)
-            ranked = sorted(
-                ((float(np.mean(v)), cid) for cid, v in stats.items() if len(v) >= 2),
-                reverse=True,
-            )
-            for _, cid in ranked[:7]:
-                rec = self.store.candidate(run.run, cid)
-                out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+            out.extend(self._carried_over(self.config.from_run))
         unique: list[tuple[Params, str]] = []
         seen = set()
         for p, o in out:
@@ -157,6 +147,40 @@ class Tuner:
         if not unique:
             raise UsageError("no seed candidates; give --seeds NAMES or candidate strings")
         return unique
+
+    # How many of an earlier run's candidates `--from RUN` carries over.
+    CARRIED_OVER = 7
+
+    def _carried_over(self, from_run: int) -> list[tuple[Params, str]]:
+        """The earlier run's answer first, then its best by score.
+
+        The answer is the candidate that run selected.  The rest are ranked by
+        their score on the average image (the additive model over all that run's
+        results), not by raw sample means, which favour candidates lucky on
+        their few first images (the winner's curse).
+        """
+        run = self.store.run(from_run)
+        cids: list[int] = []
+        if run.selected is not None:
+            cids.append(int(run.selected))
+        results = [r for r in self.store.results(run.run) if r.failure is None]
+        if results:
+            cand_ids = sorted({r.cid for r in results})
+            image_ids = sorted({r.image for r in results})
+            ci = {c: k for k, c in enumerate(cand_ids)}
+            ii = {m: k for k, m in enumerate(image_ids)}
+            mu, _ = fit_additive(
+                np.array([ci[r.cid] for r in results]), np.array([ii[r.image] for r in results]),
+                np.array([r.quality for r in results], dtype=float),
+                n_cand=len(cand_ids), n_image=len(image_ids))
+            ranked = sorted(((float(mu[ci[c]]), c) for c in cand_ids if np.isfinite(mu[ci[c]])),
+                            key=lambda sc: (-sc[0], sc[1]))
+            cids.extend(c for _, c in ranked if c not in cids)
+        out = []
+        for cid in cids[: self.CARRIED_OVER]:
+            rec = self.store.candidate(run.run, cid)
+            out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+        return out
 
     def _presample(self, seeds: int) -> PlannedStage:
         each = planning.PRESAMPLE_TESTS

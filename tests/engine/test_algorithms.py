@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import pickle
 import subprocess
 import sys
@@ -165,3 +166,19 @@ def test_tune_sgbm_from_the_command_line(tmp_path):
     assert out.returncode == 0, out.stderr
     text, estimate = out.stdout.strip().splitlines()[-1].split("\t")
     assert len(text.split("-")) == 8 and float(estimate) > 0
+
+
+def test_a_module_evaluator_imports_from_the_working_directory(user_file, tmp_path):
+    # `--evaluator mymod:obj` from the folder that holds mymod.py, no PYTHONPATH.
+    (tmp_path / "mymod.py").write_text(Path(user_file).read_text())
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(REPO)  # where the package lives, never the user's folder
+    out = subprocess.run(
+        # The console script, as a user runs it: unlike `python -m`, it does not put
+        # the working directory on sys.path by itself.
+        [str(Path(sys.executable).parent / "teacher"), "tune", "--evaluator", "mymod:", "--budget", "80",
+         "--workers", "2", "--store", str(tmp_path / "t.db"), "--quiet"],
+        capture_output=True, text=True, check=False, cwd=tmp_path, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr
+    _, estimate = out.stdout.strip().splitlines()[-1].split("\t")
+    assert float(estimate) > 0

@@ -127,13 +127,21 @@ def test_seeded_run_fires_identically_in_fresh_processes(tmp_path):
     assert len(outs[0]) > 100
 
 
-def test_from_run_seeds_with_earlier_best(analytic, store):
+def test_from_run_seeds_with_the_earlier_answer_first(analytic, store):
     first = _run(analytic, store, budget=100)
+    selected = store.run(first.run).selected
+    assert selected is not None
     cfg = TuneConfig(budget=160, seed=4, from_run=first.run)
     t = Tuner(cfg, analytic, store)
-    origins = [o for _, o in t.seed_params]
-    assert any(o.startswith(f"from:run{first.run}:") for o in origins)
-    t.run()
+    carried = t._carried_over(first.run)
+    # The earlier run's answer leads, then its best by score, at most seven in all.
+    assert carried[0][1] == f"from:run{first.run}:C{selected}"
+    assert 1 < len(carried) <= Tuner.CARRIED_OVER
+    assert len({o for _, o in carried}) == len(carried)
+    selected_params = analytic.space.parse(store.candidate(first.run, selected).text)
+    assert selected_params in [p for p, _ in t.seed_params]
+    outcome = t.run()
+    assert store.run(outcome.run).status == "finished"
 
 
 def test_budget_smaller_than_presample_is_a_usage_error(analytic, store):
