@@ -74,14 +74,24 @@ def _candidate_source(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", type=int, default=None, help="run of C<id> (default: the latest)")
 
 
+def selected_cid(run) -> int:
+    """The candidate a stored run selected (``selected`` on the command line)."""
+    if run.selected is None:
+        raise UsageError(f"run {run.run} has selected no candidate yet ({run.status}); "
+                         f"name one as C<id> (see `teacher show {run.run}`)")
+    return int(run.selected)
+
+
 def resolve(text: str, space, args) -> tuple[str, Params]:
-    """A label and the point for ``text``: a seed name, a candidate string or C<id>."""
+    """A label and the point for ``text``: a seed name, a candidate string, C<id>, or
+    ``selected`` (the run's answer)."""
     m = _CID.match(text.strip())
-    if m:
+    if m or text.strip().lower() == "selected":
         store = Store.open(args.store, create=False)
         try:
             rec = store.run(args.run) if args.run is not None else store.latest_run()
-            cand = store.candidate(rec.run, int(m.group(1)))
+            cid = int(m.group(1)) if m else selected_cid(rec)
+            cand = store.candidate(rec.run, cid)
         finally:
             store.close()
         return f"C{cand.cid} {cand.text}", space.parse(cand.text)

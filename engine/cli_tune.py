@@ -14,6 +14,7 @@ from rich.table import Table
 
 from engine import algorithms, options
 from engine.build import engine_class
+from engine.cli_pictures import selected_cid
 from engine.executors import runner_for
 from engine.live import observer_for
 from engine.report import print_report, run_report, why_tree
@@ -114,7 +115,8 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
-    p.add_argument("cid", metavar="CID", help="candidate id, e.g. C41 or 41")
+    p.add_argument("cid", metavar="CID",
+                   help="candidate id, e.g. C41 or 41, or `selected` for the run's answer")
     p.add_argument("--run", type=int, default=None, help="run (default: the latest)")
     _store_arg(p)
     p.set_defaults(func=cmd_why)
@@ -248,7 +250,9 @@ def _cid(text: str) -> int:
 def cmd_why(args) -> int:
     store = Store.open(args.store, create=False)
     run = _latest(store, args.run)
-    tree = why_tree(store, run, _cid(args.cid))
+    cid = (selected_cid(store.run(run)) if args.cid.strip().lower() == "selected"
+           else _cid(args.cid))
+    tree = why_tree(store, run, cid)
     _console().print(tree)
     return 0
 
