@@ -167,7 +167,11 @@ def _resume(args) -> int:
     if args.resume == -1:
         unfinished = store.unfinished_runs()
         if not unfinished:
-            raise UsageError(f"store {args.store} holds no unfinished run; nothing to resume")
+            # Resuming whatever was cut short is safe to ask for at any time.
+            print(f"teacher: nothing to resume: every run in {args.store} has finished "
+                  f"(`teacher runs --store {args.store}` lists them)", file=sys.stderr)
+            store.close()
+            return 0
         run = unfinished[-1]
     else:
         run = store.run(args.resume)
