@@ -1,7 +1,8 @@
 """Every `teacher` command the README shows runs as written, after its main job.
 
-The commands are read from the README itself, in order, and run in a scratch
-folder laid out like a fresh clone with `../shared` beside it, so that an example
+The commands are read from the README itself and run in scratch folders laid
+out like a fresh clone with `../shared` beside it (in three lanes side by side,
+each in README order, see `lanes`), so that an example
 which names a file, a store or a candidate the main job does not make fails
 here.  Lines that need things a test machine cannot have (a scheduler on
 another host, a package install) are the only ones left out, and they are named.
@@ -14,6 +15,7 @@ import re
 import shlex
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -48,18 +50,52 @@ def _runnable(cmd: str) -> list[str]:
     return argv
 
 
+def _cost(cmd: str) -> int:
+    """A rough cost in tests, to spread independent examples over the lanes."""
+    m = re.search(r"--budget (\d+)", cmd)
+    return int(m.group(1)) if m else (200 if " tune " in f" {cmd} " else 20)
+
+
+def lanes(cmds: list[str]) -> list[list[str]]:
+    """The examples split into three lanes that can run side by side.
+
+    Each lane runs in a folder of its own, in README order.  The examples that
+    read runs.db go with the run that writes it; the main job leads the lane
+    of the examples that read teacher.db; the rest are independent and go to
+    whichever lane has the least work so far.
+    """
+    out: list[list[str]] = [[], [], []]
+    cost = [0, 0, 0]
+    main, rest = cmds[0], cmds[1:]
+    out[1].append(main)
+    cost[1] += _cost(main)
+    for cmd in rest:
+        if "runs.db" in cmd:
+            k = 0
+        elif "teacher.db" in cmd:
+            k = 1
+        else:
+            k = min(range(3), key=lambda i: (cost[i], i))
+        out[k].append(cmd)
+        cost[k] += _cost(cmd)
+    return out
+
+
 @pytest.fixture(scope="module")
-def clone(tmp_path_factory):
-    """A folder shaped like a fresh clone: docs/ and bench/ in it, ../shared beside it."""
+def clones(tmp_path_factory):
+    """Three folders shaped like a fresh clone: docs/ and bench/ in each, ../shared beside."""
     root = tmp_path_factory.mktemp("readme")
-    work = root / "teacher"
-    work.mkdir()
-    for name in ("docs", "bench"):
-        (work / name).symlink_to(REPO / name)
     shared = REPO.parent / "shared"
     if shared.exists():
         (root / "shared").symlink_to(shared)
-    return work
+    folders = []
+    for k in range(3):
+        work = root / f"clone{k}"
+        work.mkdir()
+        for name in ("docs", "bench"):
+            (work / name).symlink_to(REPO / name)
+        folders.append(work)
+    return folders
 
 
 def test_the_readme_has_examples_and_leaves_out_only_what_it_names():
@@ -68,17 +104,26 @@ def test_the_readme_has_examples_and_leaves_out_only_what_it_names():
     assert len(cmds) >= 15
     left_out = [c for c in cmds if LEFT_OUT.search(c)]
     assert len(left_out) <= 2, left_out
+    spread = lanes([c for c in cmds if not LEFT_OUT.search(c)])
+    assert sum(map(len, spread)) == len(cmds) - len(left_out)
 
 
-def test_every_readme_example_runs_as_written_after_the_main_job(clone):
-    cmds = [c for c in readme_commands(README.read_text()) if not LEFT_OUT.search(c)]
-    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
-    env["COLUMNS"] = "80"
+def _run_lane(cmds: list[str], folder: Path, env: dict) -> list[str]:
     failures = []
     for cmd in cmds:
-        res = subprocess.run(_runnable(cmd), cwd=clone, env=env, capture_output=True, text=True,
+        res = subprocess.run(_runnable(cmd), cwd=folder, env=env, capture_output=True, text=True,
                              timeout=900, stdin=subprocess.DEVNULL)
         if res.returncode != 0 or "Traceback" in res.stderr:
             last = (res.stderr.strip().splitlines() or ["(no output)"])[-1]
             failures.append(f"{cmd}\n    exit {res.returncode}: {last}")
+    return failures
+
+
+def test_every_readme_example_runs_as_written_after_the_main_job(clones):
+    cmds = [c for c in readme_commands(README.read_text()) if not LEFT_OUT.search(c)]
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    env["COLUMNS"] = "80"
+    with ThreadPoolExecutor(3) as pool:
+        got = list(pool.map(lambda lane: _run_lane(*lane, env), zip(lanes(cmds), clones)))
+    failures = [f for lane in got for f in lane]
     assert not failures, "README examples that do not run:\n" + "\n".join(failures)
