@@ -229,6 +229,10 @@ def _resume(args) -> int:
     config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
     ns = argparse.Namespace(**config.evaluator)
     evaluator = algorithms.evaluator_for(ns)
+    if not (args.json or args.quiet):
+        recorded = store.count_results(run.run)
+        print(f"teacher: resuming run {run.run} of {args.store} ({run.status}): replaying its "
+              f"{recorded} recorded results through the rules, then going on", file=sys.stderr)
     return _drive(args, config, evaluator, store, resume=run.run)
 
 

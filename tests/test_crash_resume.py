@@ -90,3 +90,20 @@ def test_resume_of_a_finished_run_is_refused(tmp_path):
     res = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "1",
                           "--store", str(store)], cwd=REPO, capture_output=True, text=True)
     assert res.returncode == 2 and "finished" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_resume_says_what_it_replays_and_nothing_left_is_not_an_error(tmp_path):
+    store = tmp_path / "crash.db"
+    killed = _teacher(store, env={"TEACHER_KILL_AT_FIRING": "60"}, check=False)
+    assert killed.returncode == -signal.SIGKILL
+    _, _, partial, _ = _outcome(store)
+    resumed = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "--plain",
+                              "--store", str(store)], cwd=REPO, capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"resuming run 1 of {store} (running): replaying its {len(partial)} recorded" \
+        in " ".join(resumed.stderr.split())
+    again = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume",
+                            "--store", str(store)], cwd=REPO, capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0 and "nothing to resume" in again.stderr
