@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
 BIN = Path(sys.executable).parent
 # Left out: they need a Dask scheduler on another host, or install packages.
-LEFT_OUT = re.compile(r"\bHOST\b|pip install")
+LEFT_OUT = re.compile(r"\b(HOST|SCHEDULER)\b|pip install")
 
 
 def readme_commands(text: str) -> list[str]:
