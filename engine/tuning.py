@@ -9,6 +9,7 @@ ends when a rule selects a candidate and halts.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import deque
 from collections.abc import Callable
@@ -17,9 +18,15 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from engine import planning
-from engine.blocked import BlockedScores
+from engine.blocked import BlockedScores, fit_additive
 from engine.build import engine_class
-from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
+from engine.executors import (
+    CANCELLED_AT_DEADLINE,
+    Finished,
+    InlineRunner,
+    RunnerLost,
+    expected_seconds,
+)
 from engine.guidance import get_guidance, posterior_goodness
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
@@ -59,6 +66,11 @@ class TuneConfig:
     # How the command line built the evaluator (algorithm, database, objective), so
     # that `teacher tune --resume` can build the same one again.
     evaluator: dict = field(default_factory=dict)
+    # Filled in by the Tuner from the evaluator, so that reports can name parameters
+    # and orient values without the algorithm: the space (ParameterSpace.to_dict) and
+    # the direction (quality >= 0, maximize or minimize, engine/algorithms.py).
+    space: dict = field(default_factory=dict)
+    direction: str = "quality"
 
     def check(self) -> None:
         if self.budget is None and self.deadline_seconds is None:
@@ -127,6 +139,8 @@ class Tuner:
         self.images = [images[i] for i in order]
         self.rng = rng
         self.test_seconds: list[float] = []
+        self.direction = str(getattr(evaluator, "direction", None) or "quality")
+        self.worst_quality: float | None = None
 
     # -------------------------------------------------------------- setup
 
@@ -137,17 +151,7 @@ class Tuner:
             origin = f"seed:{name}" if name in self.space.named else "seed"
             out.append((self.space.parse(name), origin))
         if self.config.from_run is not None:
-            run = self.store.run(self.config.from_run)
-            stats = {}
-            for r in self.store.results(run.run):
-                stats.setdefault(r.cid, []).append(r.quality)
-            ranked = sorted(
-                ((float(np.mean(v)), cid) for cid, v in stats.items() if len(v) >= 2),
-                reverse=True,
-            )
-            for _, cid in ranked[:7]:
-                rec = self.store.candidate(run.run, cid)
-                out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+            out.extend(self._carried_over(self.config.from_run))
         unique: list[tuple[Params, str]] = []
         seen = set()
         for p, o in out:
@@ -157,6 +161,40 @@ class Tuner:
         if not unique:
             raise UsageError("no seed candidates; give --seeds NAMES or candidate strings")
         return unique
+
+    # How many of an earlier run's candidates `--from RUN` carries over.
+    CARRIED_OVER = 7
+
+    def _carried_over(self, from_run: int) -> list[tuple[Params, str]]:
+        """The earlier run's answer first, then its best by score.
+
+        The answer is the candidate that run selected.  The rest are ranked by
+        their score on the average image (the additive model over all that run's
+        results), not by raw sample means, which favour candidates lucky on
+        their few first images (the winner's curse).
+        """
+        run = self.store.run(from_run)
+        cids: list[int] = []
+        if run.selected is not None:
+            cids.append(int(run.selected))
+        results = [r for r in self.store.results(run.run) if r.failure is None]
+        if results:
+            cand_ids = sorted({r.cid for r in results})
+            image_ids = sorted({r.image for r in results})
+            ci = {c: k for k, c in enumerate(cand_ids)}
+            ii = {m: k for k, m in enumerate(image_ids)}
+            mu, _ = fit_additive(
+                np.array([ci[r.cid] for r in results]), np.array([ii[r.image] for r in results]),
+                np.array([r.quality for r in results], dtype=float),
+                n_cand=len(cand_ids), n_image=len(image_ids))
+            ranked = sorted(((float(mu[ci[c]]), c) for c in cand_ids if np.isfinite(mu[ci[c]])),
+                            key=lambda sc: (-sc[0], sc[1]))
+            cids.extend(c for _, c in ranked if c not in cids)
+        out = []
+        for cid in cids[: self.CARRIED_OVER]:
+            rec = self.store.candidate(run.run, cid)
+            out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+        return out
 
     def _presample(self, seeds: int) -> PlannedStage:
         each = planning.PRESAMPLE_TESTS
@@ -231,6 +269,8 @@ class Tuner:
     def run(self) -> RunOutcome:
         cfg = self.config
         cfg.workers = int(getattr(self.runner, "width", 1))
+        cfg.space = self.space.to_dict()
+        cfg.direction = self.direction
         if self.resume is not None:
             # A resumed run keeps its own width, whatever runs its tests now.
             stored = self.store.run(self.resume).config
@@ -276,7 +316,7 @@ class Tuner:
                               n=ps.n, start_pool=len(self.seed_params), last=False))
         self.store.add_stage(self.run_id, 0, ps.name, ps.guidance, ps.tests, ps.n, 0)
         self.on_event("start", {"run": self.run_id, "budget": budget, "unit": unit,
-                                "seeds": len(self.seed_params)})
+                                "seeds": len(self.seed_params), "presample_tests": ps.tests})
         status = "failed"
         try:
             self._loop(eng)
@@ -284,6 +324,15 @@ class Tuner:
         except KeyboardInterrupt:
             status = "interrupted"
             raise
+        except RunnerLost as exc:
+            # Nowhere left to run tests: stop, keeping the run resumable (the tests in
+            # flight were not recorded and run again on resume), not a spent budget.
+            status = "interrupted"
+            raise RunnerLost(
+                f"{exc}; run {self.run_id} stops with {self.store.count_results(self.run_id)} "
+                f"results recorded and {self.runner.pending()} tests in flight unrecorded; "
+                f"resume it with `teacher tune --resume {self.run_id}` once the cluster is "
+                f"back") from None
         finally:
             self.store.flush()
             sel = eng.one_fact(Selected)
@@ -370,6 +419,15 @@ class Tuner:
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
+        if self.direction != "quality":
+            # A value of any sign has no natural "nothing": a failed test counts as the
+            # worst value of the run so far (results come back in test order, so this
+            # is the same whatever runs the tests; a replayed result has it stored).
+            if m.failure and not getattr(f, "recorded", False):
+                m = dataclasses.replace(m, quality=self.worst_quality or 0.0)
+            elif not m.failure:
+                q = float(m.quality)
+                self.worst_quality = q if self.worst_quality is None else min(self.worst_quality, q)
         # The store first: a result is committed before working memory sees it
         # (a result replayed from the store on resume is there already).
         if not getattr(f, "recorded", False):
