@@ -4,10 +4,11 @@
 name (``seed5``), a candidate string, ``C41`` (a candidate of a run in the
 store) or ``selected`` (the run's answer).  When a candidate is ``C<id>`` or
 ``selected``, or ``--store`` is given, the candidates are tested as their run
-tested them: the evaluator is rebuilt from the run's stored settings (its algorithm -- stereo, ``--tune-matcher``, sgbm or a
-user's ``--evaluator`` --, space, database and objective) by
-engine/algorithms/builder.py; ``--db`` then tests them on another database.
-Otherwise the command's own options describe the (stereo) evaluator.
+tested them: the evaluator is rebuilt from the run's stored settings (its
+algorithm -- stereo, ``--tune-matcher``, sgbm or a user's ``--evaluator`` --,
+space, database and objective) by engine/algorithms/builder.py; ``--db`` then
+tests them on another database.  Otherwise the command's own options describe
+the (stereo) evaluator.
 """
 
 from __future__ import annotations
