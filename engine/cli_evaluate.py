@@ -1,7 +1,7 @@
 """``teacher evaluate`` and ``teacher db``: test one candidate, look at a database.
 
     teacher evaluate CANDIDATE [--db PATH] [--t0 10ms --q 300 --emax 5] [--json]
-    teacher db [PATH] [--tile-size 128] [--json]
+    teacher db [PATH] [--tile 128] [--json]
 
 ``evaluate`` runs the candidate (``seed5`` or ``2.4-2.0-5.0/1.7-2.0-5.0``) on
 every tile and prints one row per tile and the objective O(P) of Eq 5.3;
@@ -51,7 +51,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     db.add_argument("path", metavar="PATH", nargs="?", default=None,
                     help="scene folder or folder of scene folders (default: built-in)")
-    db.add_argument("--tile-size", metavar="PX", type=int, default=TILE,
+    db.add_argument("--tile-size", "--tile", dest="tile_size", metavar="PX", type=int,
+                    default=TILE,
                     help=f"side of a test image in pixels (default {TILE})")
     db.add_argument("--json", action="store_true", help="print one JSON object")
     db.set_defaults(func=run_db)

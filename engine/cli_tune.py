@@ -143,7 +143,8 @@ def _seeds(text: str | None) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()]
 
 
-EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
+EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles",
+                  "tile_seed", "t0",
                   "q", "emax", "time", "probes")
 
 

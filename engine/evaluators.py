@@ -37,18 +37,21 @@ class DatabaseSpec:
                motorcycle pair
     tile_size  side of a test image (pixels)
     limit      keep only this many tiles, spread evenly over the database
+    sample_seed  with ``limit``: draw the tiles at random with this seed instead
     """
 
     path: str | None = None
     tile_size: int = TILE
     limit: int | None = None
+    sample_seed: int | None = None
 
     def open(self) -> Database:
         """The database, read once per process."""
         db = _OPEN.get(self)
         if db is None:
             try:
-                db = Database.open(self.path, tile_size=self.tile_size, limit=self.limit)
+                db = Database.open(self.path, tile_size=self.tile_size, limit=self.limit,
+                                   sample_seed=self.sample_seed)
             except StereoInputError as exc:
                 raise UsageError(str(exc)) from None
             _OPEN[self] = db
@@ -56,7 +59,11 @@ class DatabaseSpec:
 
     def describe(self) -> str:
         where = "built-in motorcycle pair (scikit-image)" if self.path is None else self.path
-        extra = f", first {self.limit} tiles spread" if self.limit else ""
+        extra = ""
+        if self.limit and self.sample_seed is not None:
+            extra = f", {self.limit} tiles drawn at random (tile seed {self.sample_seed})"
+        elif self.limit:
+            extra = f", {self.limit} tiles spread evenly"
         return f"{where}, {self.tile_size}px tiles{extra}"
 
 

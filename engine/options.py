@@ -4,8 +4,11 @@
 options, parsed and validated here once:
 
     --db PATH        a scene folder or a folder of scene folders (default: built-in)
-    --tile-size PX   side of a test image (default 128, the thesis's)
+    --tile-size PX   side of a test image (default 128, the thesis's); also --tile PX
+                     where the command has no --tile ID of its own
     --tiles N        keep N tiles spread evenly over the database (default: all)
+    --tile-seed S    with --tiles: draw the N tiles at random with seed S instead
+                     (a fixed random subset; stored with a run, so a resume is exact)
     --t0 TIME        time limit of Eq 5.1 (default 15ms); 30ms, 2s, 1.5min, 500us
     --q RATE         steepness of Eq 5.1 in 1/second (default 200); 200, 200/s, 0.2/ms
     --emax PX        error at which accuracy reaches 0 (default 5 px)
@@ -101,16 +104,33 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be 0 or more")
+    return value
+
+
 def add_database_arguments(parser: argparse.ArgumentParser) -> None:
-    """--db, --tile-size, --tiles."""
+    """--db, --tile-size (or --tile), --tiles, --tile-seed."""
     g = parser.add_argument_group("image database")
     g.add_argument("--db", metavar="PATH", default=None,
-                   help="a scene folder or a folder of scene folders (default: the built-in "
+                   help="a scene folder or a folder holding scene folders at any depth, e.g. "
+                        "../shared/data for every shared scene (default: the built-in "
                         "motorcycle pair from scikit-image)")
-    g.add_argument("--tile-size", metavar="PX", type=_positive_int, default=TILE,
-                   help=f"side of a test image in pixels (default {TILE})")
+    # `teacher picture` has a --tile ID of its own; elsewhere --tile PX is the size.
+    names = ["--tile-size"] if "--tile" in parser._option_string_actions else \
+        ["--tile-size", "--tile"]
+    g.add_argument(*names, dest="tile_size", metavar="PX", type=_positive_int, default=TILE,
+                   help=f"side of a test image in pixels, e.g. 64 (default {TILE})")
     g.add_argument("--tiles", metavar="N", type=_positive_int, default=None,
                    help="use only N tiles, spread evenly over the database (default: all)")
+    g.add_argument("--tile-seed", metavar="S", type=_seed_int, default=None,
+                   help="with --tiles N: draw the N tiles at random with seed S (a fixed "
+                        "random subset, stored with the run)")
 
 
 def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
@@ -134,10 +154,14 @@ def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
 
 def database_from_args(args: argparse.Namespace) -> DatabaseSpec:
     """The database the options name (not yet opened)."""
+    if getattr(args, "tile_seed", None) is not None and getattr(args, "tiles", None) is None:
+        raise UsageError(f"--tile-seed {args.tile_seed} draws a subset of tiles; give its size "
+                         "with --tiles N as well")
     return DatabaseSpec(
         path=getattr(args, "db", None),
         tile_size=getattr(args, "tile_size", TILE),
         limit=getattr(args, "tiles", None),
+        sample_seed=getattr(args, "tile_seed", None),
     )
 
 

@@ -18,9 +18,12 @@ or ``disparity.*`` (PNG/PGM with scale 1 and 0 = unknown, or PFM, NPZ, NPY in
 pixels).  Float ground truth marks unknown pixels as NaN or +-inf.  Positive
 disparity means ``x_right = x_left - d``.
 
-A database is one scene folder, or a folder of scene folders (symlinks are
-followed), or the built-in default: the Middlebury motorcycle pair that
-scikit-image ships (its unknown disparities are +inf).
+A database is one scene folder, or a folder holding scene folders at any
+depth (``/work/shared/data`` finds every scene under ``middlebury/``; symlinks
+are followed, a folder that is a scene is not searched further), or the
+built-in default: the Middlebury motorcycle pair that scikit-image ships (its
+unknown disparities are +inf).  Scenes are ordered by folder name, and their
+names must be unique.
 
 Tiles are ``tile`` x ``tile`` squares (128 by default, the thesis's size) on a
 grid that starts ``search`` pixels from the left border, because the leftmost
@@ -31,6 +34,10 @@ matched; only the tile itself is scored.  A tile whose ground truth is
 unknown on more than 3/4 of its pixels is left out.  Tile ids read
 ``scene@x,y`` (the tile's top-left pixel) and do not change when other scenes
 are added.
+
+``limit`` keeps K tiles: spread evenly over the database order, or, with
+``sample_seed``, K tiles drawn at random without replacement by that seed
+(kept in database order).  The same seed gives the same tiles in every process.
 """
 
 from __future__ import annotations
@@ -129,6 +136,7 @@ class Database:
     scenes: tuple[Scene, ...]
     tile_size: int = TILE
     limit: int | None = None
+    sample_seed: int | None = None
     tiles: tuple[Tile, ...] = field(init=False)
     _views: dict[str, TileViews] = field(init=False, default_factory=dict, repr=False)
 
@@ -144,21 +152,32 @@ class Database:
                 "the database has no tile with enough ground truth; "
                 "use a smaller --tile-size or check the scenes' ground truth"
             )
-        if self.limit is not None and self.limit < len(tiles):
+        if self.limit is not None:
             if self.limit < 1:
                 raise StereoInputError(f"tile limit {self.limit} must be at least 1")
-            picks = np.unique(np.linspace(0, len(tiles) - 1, self.limit).round().astype(int))
-            tiles = [tiles[i] for i in picks]
+            if self.limit > len(tiles):
+                raise StereoInputError(
+                    f"--tiles {self.limit} asks for more tiles than the database has "
+                    f"({len(tiles)} of {self.tile_size} px); give at most {len(tiles)}")
+        if self.limit is not None and self.limit < len(tiles):
+            if self.sample_seed is not None:
+                if self.sample_seed < 0:
+                    raise StereoInputError(f"tile seed {self.sample_seed} must be >= 0")
+                rng = np.random.default_rng(self.sample_seed)
+                picks = np.sort(rng.choice(len(tiles), size=self.limit, replace=False))
+            else:
+                picks = np.unique(np.linspace(0, len(tiles) - 1, self.limit).round().astype(int))
+            tiles = [tiles[int(i)] for i in picks]
         self.tiles = tuple(tiles)
         self._scene = {s.name: s for s in self.scenes}
         self._tile = {t.id: t for t in self.tiles}
 
     @classmethod
     def open(cls, path: str | os.PathLike | None = None, *, tile_size: int = TILE,
-             limit: int | None = None) -> Database:
+             limit: int | None = None, sample_seed: int | None = None) -> Database:
         """The database at ``path`` (a scene folder or a folder of them), or the built-in one."""
         scenes = (builtin_scene(),) if path is None else tuple(load_scenes(path))
-        return cls(scenes, tile_size=tile_size, limit=limit)
+        return cls(scenes, tile_size=tile_size, limit=limit, sample_seed=sample_seed)
 
     def ids(self) -> list[str]:
         return [t.id for t in self.tiles]
@@ -263,7 +282,7 @@ def default_search(max_disparity: float) -> int:
 
 
 def load_scenes(path: str | os.PathLike) -> list[Scene]:
-    """The scenes at ``path``: one scene folder, or a folder whose subfolders are scenes."""
+    """The scenes at ``path``: one scene folder, or every scene folder below it (any depth)."""
     root = Path(path)
     if not root.exists():
         raise StereoInputError(f"{root}: no such folder; give a scene folder or a folder of them")
@@ -271,13 +290,42 @@ def load_scenes(path: str | os.PathLike) -> list[Scene]:
         raise StereoInputError(f"{root}: not a folder; give a scene folder or a folder of them")
     if is_scene_folder(root):
         return [load_scene(root)]
-    subs = sorted((p for p in root.iterdir() if p.is_dir() and is_scene_folder(p)),
-                  key=lambda p: p.name)
+    subs = sorted(find_scene_folders(root), key=lambda p: (p.name, str(p)))
     if not subs:
         raise StereoInputError(
             f"{root}: neither a scene folder nor a folder of scene folders; a scene holds "
             "meta.json, or left.png, right.png and gt.pfm/disp.png")
     return [load_scene(p) for p in subs]
+
+
+MAX_DEPTH = 4  # how far below --db scene folders are looked for
+
+
+def find_scene_folders(root: Path, depth: int = MAX_DEPTH) -> list[Path]:
+    """Every scene folder below ``root`` (not ``root`` itself), a scene's own subfolders skipped.
+
+    Symlinked folders are followed once each (a link cycle is not walked twice).
+    """
+    out: list[Path] = []
+    seen: set[str] = set()
+
+    def walk(folder: Path, left: int) -> None:
+        try:
+            real = os.path.realpath(folder)
+            if real in seen:
+                return
+            seen.add(real)
+            children = sorted(p for p in folder.iterdir() if p.is_dir())
+        except OSError:
+            return
+        for child in children:
+            if is_scene_folder(child):
+                out.append(child)
+            elif left > 1 and not child.name.startswith("."):
+                walk(child, left - 1)
+
+    walk(root, depth)
+    return out
 
 
 def is_scene_folder(folder: Path) -> bool:
