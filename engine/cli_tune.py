@@ -15,6 +15,7 @@ from rich.table import Table
 from engine import algorithms, options
 from engine.build import engine_class
 from engine.executors import runner_for
+from engine.guidance import DEFAULT_SELECTION, SELECTIONS
 from engine.live import observer_for
 from engine.report import print_report, run_report, why_tree
 from engine.tuning import (
@@ -67,6 +68,12 @@ def register(sub) -> None:
     p.add_argument("--strategy", default=DEFAULT_STRATEGY,
                    help=f"guidance of the last stage (default {DEFAULT_STRATEGY})")
     p.add_argument("--stages", type=int, default=2, help="stages after the presample (default 2)")
+    p.add_argument("--split", type=float, default=None, metavar="F",
+                   help="give stage 1 of 2 a fixed share F of the tests, as the thesis's "
+                        "chapter 6 did with 0.5 (default: planned from the presample)")
+    p.add_argument("--selection", default=DEFAULT_SELECTION, metavar="RULE",
+                   help=f"how the last stage selects: {', '.join(SELECTIONS)} "
+                        f"(default {DEFAULT_SELECTION}: Eq 4.10's shrunk means)")
     p.add_argument("--delta", type=float, default=DEFAULT_DELTA,
                    help=f"well-tested tolerance, relative to the mean (default {DEFAULT_DELTA})")
     p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
@@ -189,6 +196,7 @@ def cmd_tune(args) -> int:
         budget = 200
     config = TuneConfig(budget=budget, deadline_seconds=deadline, seeds=_seeds(args.seeds),
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
+                        split=args.split, selection=args.selection,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
                         width=args.width)

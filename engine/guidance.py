@@ -50,6 +50,7 @@ __all__ = [
     "Guidance",
     "MinimumRisk",
     "RoundRobin",
+    "SELECTIONS",
     "expected_loss",
     "get_guidance",
     "goodness",
@@ -326,6 +327,41 @@ def posterior_goodness(n, mean, var) -> int:
     s0 = max(s0, 1e-12 * max(1.0, mu0 * mu0))
     post = (s0 * mean + noise * mu0) / (s0 + noise)
     return int(np.argmax(np.where(tested, post, -np.inf)))
+
+
+def probable_best_goodness(n, mean, var) -> int:
+    """The candidate most likely to have the highest population mean (P_i of Eq 4.18).
+
+    Untested candidates are never selected; ties go to the lowest index.
+    """
+    n, mean, var = _as_pool(n, mean, var)
+    if not (n > 0).any():
+        raise ValueError("goodness needs at least one tested candidate")
+    p = probability_best(n, mean, var)
+    return int(np.argmax(np.where(n > 0, p, -np.inf)))
+
+
+goodness.reason = "highest sample mean (score on the average image)"
+posterior_goodness.reason = ("highest expected quality (Eq 4.10, sample means shrunk by how "
+                             "little they are tested)")
+probable_best_goodness.reason = "highest probability of being the best (P_i, Eq 4.18)"
+
+# The selection rule at the end of the last stage (`teacher tune --selection`).
+SELECTIONS: dict[str, Callable] = {
+    "expected": posterior_goodness,
+    "mean": goodness,
+    "p-best": probable_best_goodness,
+}
+DEFAULT_SELECTION = "expected"
+
+
+def get_selection(name: str) -> Callable:
+    """The selection rule registered as ``name``; UsageError naming the known ones otherwise."""
+    try:
+        return SELECTIONS[name]
+    except KeyError:
+        raise UsageError(f"unknown selection rule {name!r}; known: "
+                         f"{', '.join(SELECTIONS)}") from None
 
 
 class MinimumRisk(_Batched):

@@ -440,7 +440,8 @@ _DYNAMIC_MIN_TESTS = 4  # dynamic strategies need four tests a candidate before 
 
 
 def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: float,
-                strategy: str = "minimum-risk", stages: int = 2) -> list[StageSpec]:
+                strategy: str = "minimum-risk", stages: int = 2,
+                split: float | None = None) -> list[StageSpec]:
     """Stages for the budget left after the presample (thesis 4.3.3, 4.4).
 
     The sizes and durations are those of the best round-robin plan with the
@@ -459,6 +460,10 @@ def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: flo
         Guidance of the last stage, a ``STRATEGIES`` key.
     stages : int
         Number of stages, >= 1.
+    split : float, optional
+        A fixed share of the tests for stage 1 of two (the thesis's chapter 6 ran
+        with f = 0.5); n1 and n2 are then the best for that share (Eq 4.14).
+        None (default): the share is planned too.
     """
     from engine.guidance import STRATEGIES, get_guidance
 
@@ -470,14 +475,24 @@ def plan_stages(budget_left: int, *, mu0: float, sigma0_sq: float, mean_var: flo
         raise UsageError(f"{budget_left} tests cannot fill {stages} stages")
     sigma0_sq = max(float(sigma0_sq), 1e-12)
     mean_var = max(float(mean_var), 0.0)
+    if split is not None:
+        if stages != 2:
+            raise UsageError(f"a fixed split divides two stages; give --stages 2, not {stages}")
+        if not 0 < split < 1:
+            raise UsageError(f"split {split}: give the share of stage 1, between 0 and 1")
     if strategy == "screening":
         # it decides itself between new candidates and more tests: one stage, open pool
         return [StageSpec("stage 1", strategy, budget_left, budget_left)]
     if stages == 1:
         n = best_single_stage(budget_left, sigma0_sq=sigma0_sq, sigma_sq=mean_var)
         return [StageSpec("stage 1", strategy, budget_left, n)]
-    fractions, sizes = best_multistage(budget_left, stages, sigma0_sq=sigma0_sq,
-                                       sigma_sq=mean_var)
+    if split is not None:
+        _, n1, n2 = best_two_stage(budget_left, sigma0_sq=sigma0_sq, sigma_sq=mean_var,
+                                   r=float(split))
+        fractions, sizes = (float(split), 1.0 - float(split)), (n1, n2)
+    else:
+        fractions, sizes = best_multistage(budget_left, stages, sigma0_sq=sigma0_sq,
+                                           sigma_sq=mean_var)
     tests = [round(f * budget_left) for f in fractions[:-1]]
     tests.append(budget_left - sum(tests))
     specs = [StageSpec(f"stage {i + 1}", "round-robin", t, k)

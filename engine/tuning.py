@@ -20,7 +20,7 @@ from engine import planning
 from engine.blocked import BlockedScores
 from engine.build import engine_class
 from engine.executors import CANCELLED_AT_DEADLINE, Finished, InlineRunner, expected_seconds
-from engine.guidance import get_guidance, posterior_goodness
+from engine.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
 from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
@@ -47,6 +47,10 @@ class TuneConfig:
     seed: int = 0
     strategy: str = DEFAULT_STRATEGY
     stages: int = 2
+    # A fixed share of the tests for stage 1 of 2 (thesis ch. 6: f = 0.5); None = planned.
+    split: float | None = None
+    # The rule that selects at the end (engine.guidance.SELECTIONS).
+    selection: str = DEFAULT_SELECTION
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -77,7 +81,12 @@ class TuneConfig:
             raise UsageError(f"--stages {self.stages}: give at least 1")
         if self.width is not None and self.width < 1:
             raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
+        if self.split is not None and not 0 < self.split < 1:
+            raise UsageError(f"--split {self.split}: give the share of stage 1, between 0 and 1")
+        if self.split is not None and self.stages != 2:
+            raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
+        get_selection(self.selection)
 
 
 @dataclass(frozen=True)
@@ -199,7 +208,8 @@ class Tuner:
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
-                                             stages=self.config.stages)
+                                             stages=self.config.stages,
+                                             split=self.config.split)
             except UsageError:
                 specs = []
             eng.note(f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
@@ -248,7 +258,7 @@ class Tuner:
         eng.run_id = self.run_id
         eng.rng = self.rng
         eng.guidance_for = get_guidance
-        eng.goodness = posterior_goodness
+        eng.goodness = get_selection(cfg.selection)
         eng.next_stage = self.next_stage
         eng.tests = self.runner
         eng.images = self.images

@@ -217,8 +217,9 @@ class Scheduling:
         mean, var = self.pool_statistics(alive)
         k = int(self.goodness(n, mean, var))
         best = alive[k]
-        reason = (f"highest expected quality (Eq 4.10, sample means shrunk by how little they "
-                  f"are tested) among the {len(alive)} candidates of the last stage: score "
+        rule = getattr(self.goodness, "reason", "highest expected quality (Eq 4.10, sample "
+                       "means shrunk by how little they are tested)")
+        reason = (f"{rule} among the {len(alive)} candidates of the last stage: score "
                   f"{mean[k]:.5g} on the average image (sample mean {best['mean']:.5g}) over "
                   f"{best['n']} tests")
         self.assert_fact(Selected(cid=best["cid"], reason=reason))
