@@ -308,7 +308,11 @@ def main(argv: list[str] | None = None) -> int:
         for j in jobs:
             done(j, _job(j))
     else:
-        with ProcessPoolExecutor(args.workers) as pool:
+        # spawn, not fork: a forked child of a process that has used OpenCV can hang
+        import multiprocessing
+
+        with ProcessPoolExecutor(args.workers,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
             for j, o in zip(jobs, pool.map(_job, jobs)):
                 done(j, o)
     from engine.guidance import SELECTIONS

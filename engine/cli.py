@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "engine.cli_evaluate",
     "engine.cli_pictures",
     "engine.cli_simulate",
+    "engine.cli_assess",
 )
 
 

@@ -1,0 +1,370 @@
+"""Chapter 6 on a stored run: full assessment (table 6.4), re-scoring (table 6.3).
+
+**Full assessment.**  The thesis judged a run by evaluating *every* candidate it
+generated on *every* image of the database afterwards: the performance loss
+is the true best's objective minus the selected one's, the time gain what the
+guided run saved against that exhaustive evaluation.  :func:`assess` does the
+same for a stored run: each (candidate, tile) value is measured once with the
+run's own evaluator (rebuilt from the run's record), in parallel, and cached in
+the store's ``assessment`` table under a signature of that evaluator, so an
+interrupted assessment resumes where it stopped and a second one is free.
+
+**Re-scoring.**  A stereo result records its components -- density, error and
+the charged time (with cpu, wall and work seconds in its diagnostics) -- so
+its quality under another t0, q or e_max is arithmetic, not a new match:
+:func:`rescore_result` recomputes q = d · a(e; e_max) · p(t; t0, q) (Eq
+5.1-5.3) exactly as ``stereo.Objective.score`` does.  A result without those
+components (a user's evaluator that records none) cannot be re-scored, and
+:func:`rescore_run` says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from knowledge_base.errors import UsageError
+from knowledge_base.evaluator import Measurement
+from knowledge_base.store import RunRecord, Store
+from stereo.objective import accuracy, penalty, quality
+
+_TABLE = """
+CREATE TABLE IF NOT EXISTS assessment (
+    signature TEXT NOT NULL,          -- JSON: the evaluator options the value was measured with
+    text TEXT NOT NULL,               -- the candidate string
+    image TEXT NOT NULL,
+    quality REAL NOT NULL,
+    seconds REAL NOT NULL,
+    components TEXT NOT NULL,         -- JSON
+    diagnostics TEXT NOT NULL,        -- JSON
+    failure TEXT,
+    PRIMARY KEY (signature, text, image)
+)
+"""
+
+# Options of a run's evaluator record that choose *which* tiles, not what a tile's value is.
+_SUBSET_KEYS = ("tiles", "tile_seed")
+RESCORE_COMPONENTS = ("density", "error", "time")
+
+
+# ------------------------------------------------------------- evaluators
+
+
+def run_evaluator(run: RunRecord, overrides: Mapping[str, object] | None = None):
+    """The evaluator that made ``run``'s results, rebuilt from its record (plus ``overrides``)."""
+    from engine import algorithms
+
+    options = dict(run.config.get("evaluator") or {})
+    options.update(overrides or {})
+    return algorithms.evaluator_for(argparse.Namespace(**options))
+
+
+def signature(run: RunRecord, overrides: Mapping[str, object] | None = None) -> str:
+    """What a cached value depends on: the run's evaluator options less the tile subset."""
+    options = dict(run.config.get("evaluator") or {})
+    options.update(overrides or {})
+    for k in _SUBSET_KEYS:
+        options.pop(k, None)
+    options["algorithm_label"] = run.algorithm
+    return json.dumps(options, sort_keys=True, default=str)
+
+
+# ------------------------------------------------------------------ cache
+
+
+class AssessmentCache:
+    """(signature, candidate, tile) -> Measurement, in the store file (table ``assessment``)."""
+
+    def __init__(self, store: Store, sig: str):
+        self.store = store
+        self.sig = sig
+        store.conn.execute(_TABLE)
+
+    def known(self) -> dict[tuple[str, str], Measurement]:
+        rows = self.store.conn.execute(
+            "SELECT text, image, quality, seconds, components, diagnostics, failure "
+            "FROM assessment WHERE signature=?", (self.sig,)).fetchall()
+        return {(t, i): Measurement(q, json.loads(c), s, json.loads(d), f)
+                for t, i, q, s, c, d, f in rows}
+
+    def add(self, text: str, values: Iterable[tuple[str, Measurement]]) -> None:
+        c = self.store.conn
+        c.execute("BEGIN IMMEDIATE")
+        try:
+            for image, m in values:
+                c.execute("INSERT OR REPLACE INTO assessment VALUES (?,?,?,?,?,?,?,?)",
+                          (self.sig, text, image, float(m.quality), float(m.seconds),
+                           json.dumps(dict(m.components), sort_keys=True),
+                           json.dumps(dict(m.diagnostics), sort_keys=True), m.failure))
+            c.execute("COMMIT")
+        except BaseException:
+            c.execute("ROLLBACK")
+            raise
+
+
+# --------------------------------------------------------- the evaluation
+
+_WORKER_EVALUATOR = None
+
+
+def _init_worker(evaluator) -> None:
+    global _WORKER_EVALUATOR
+    _WORKER_EVALUATOR = evaluator
+
+
+def _measure(evaluator, text: str, images: Sequence[str]) -> list[tuple[str, Measurement]]:
+    params = evaluator.space.parse(text)
+    out = []
+    for image in images:
+        try:
+            m = evaluator.evaluate(params, image)
+        except UsageError:
+            raise
+        except Exception as exc:  # noqa: BLE001 -- as the runners: a failure is a value
+            m = Measurement.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        out.append((image, m.checked()))
+    return out
+
+
+def _worker_job(job: tuple[str, list[str]]) -> tuple[str, list[tuple[str, Measurement]]]:
+    text, images = job
+    return text, _measure(_WORKER_EVALUATOR, text, images)
+
+
+def evaluate_all(evaluator, texts: Sequence[str], images: Sequence[str], cache: AssessmentCache,
+                 *, workers: int = 0,
+                 progress: Callable[[int, int], None] | None = None
+                 ) -> dict[tuple[str, str], Measurement]:
+    """Every text on every image; what ``cache`` lacks is measured (in ``workers`` processes)
+    and stored a candidate at a time, so an interruption loses at most one candidate per
+    worker."""
+    known = cache.known()
+    jobs = [(t, [i for i in images if (t, i) not in known]) for t in texts]
+    jobs = [j for j in jobs if j[1]]
+    total = len(jobs)
+    if progress:
+        progress(0, total)
+    if jobs and workers and workers > 0:
+        import multiprocessing
+
+        # spawn: a forked child of a process that has run OpenCV can hang
+        with ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(evaluator,),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            for k, (text, values) in enumerate(pool.map(_worker_job, jobs), 1):
+                cache.add(text, values)
+                known.update({(text, i): m for i, m in values})
+                if progress:
+                    progress(k, total)
+    else:
+        for k, (text, missing) in enumerate(jobs, 1):
+            values = _measure(evaluator, text, missing)
+            cache.add(text, values)
+            known.update({(text, i): m for i, m in values})
+            if progress:
+                progress(k, total)
+    return {(t, i): known[(t, i)] for t in texts for i in images}
+
+
+# ---------------------------------------------------------- the assessment
+
+
+@dataclass
+class CandidateTruth:
+    cid: int
+    text: str
+    origin: str
+    tests: int          # tests the run gave it
+    in_run: float       # its score in the run (additive model, engine/blocked.py)
+    sample_mean: float  # its plain sample mean in the run
+    truth: float        # O(P) over every tile of the database
+    rank: int = 0       # 1 = the true best
+
+
+def in_run_scores(store: Store, run: int) -> dict[int, tuple[int, float, float]]:
+    """cid -> (tests, score on the average image, sample mean) from the run's results."""
+    from engine.blocked import fit_additive
+
+    results = store.results(run)
+    if not results:
+        return {}
+    cids = sorted({r.cid for r in results})
+    images = sorted({r.image for r in results})
+    ci = {c: k for k, c in enumerate(cids)}
+    ii = {m: k for k, m in enumerate(images)}
+    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
+                         np.array([ii[r.image] for r in results]),
+                         np.array([r.quality for r in results]),
+                         n_cand=len(cids), n_image=len(images))
+    per: dict[int, list[float]] = {}
+    for r in results:
+        per.setdefault(r.cid, []).append(r.quality)
+    return {c: (len(per[c]), float(mu[ci[c]]), float(np.mean(per[c]))) for c in cids}
+
+
+def resolve_run(store: Store, run: int | None) -> RunRecord:
+    rec = store.run(run) if run is not None else store.latest_run()
+    return rec
+
+
+def assess(store: Store, run: int | None = None, *, workers: int = 0,
+           overrides: Mapping[str, object] | None = None,
+           progress: Callable[[int, int], None] | None = None) -> dict:
+    """Every candidate of ``run`` on every tile of its database (table 6.4's full evaluation).
+
+    Returns a dict: run, tiles, tests (the run's), full_tests, rows (CandidateTruth,
+    best first), selected (its row or None), best, loss, loss_share, time_gain,
+    speedup, estimate_error, spearman, best_seed.
+    """
+    rec = resolve_run(store, run)
+    cands = store.candidates(rec.run)
+    if not cands:
+        raise UsageError(f"run {rec.run} has no candidates to assess; see `teacher show {rec.run}`")
+    evaluator = run_evaluator(rec, overrides)
+    images = list(evaluator.images())
+    if not images:
+        raise UsageError(f"the database of run {rec.run} holds no tiles; give another --db")
+    for c in cands:  # a candidate the evaluator cannot read fails here, before any work
+        try:
+            evaluator.space.parse(c.text)
+        except UsageError as exc:
+            raise UsageError(f"C{c.cid} of run {rec.run} does not fit this algorithm "
+                             f"({exc})") from None
+    cache = AssessmentCache(store, signature(rec, overrides))
+    texts = [c.text for c in cands]
+    values = evaluate_all(evaluator, texts, images, cache, workers=workers, progress=progress)
+    inrun = in_run_scores(store, rec.run)
+    rows = []
+    for c in cands:
+        n, score, mean = inrun.get(c.cid, (0, math.nan, math.nan))
+        truth = float(np.mean([values[(c.text, i)].quality for i in images]))
+        rows.append(CandidateTruth(c.cid, c.text, c.origin, n, score, mean, truth))
+    rows.sort(key=lambda r: (-r.truth, r.cid))
+    for k, r in enumerate(rows, 1):
+        r.rank = k
+    best = rows[0]
+    selected = next((r for r in rows if r.cid == rec.selected), None)
+    tests = store.count_results(rec.run)
+    full = len(cands) * len(images)
+    seeds = [r for r in rows if r.origin.startswith("seed")]
+    tested = [r for r in rows if r.tests >= 2 and math.isfinite(r.in_run)]
+    spearman = math.nan
+    if len(tested) >= 3:
+        from scipy import stats
+
+        spearman = float(stats.spearmanr([r.in_run for r in tested],
+                                         [r.truth for r in tested]).statistic)
+    loss = best.truth - selected.truth if selected else math.nan
+    return {
+        "run": rec.run, "status": rec.status, "tiles": len(images), "tests": tests,
+        "candidates": len(cands), "full_tests": full, "rows": rows, "selected": selected,
+        "best": best, "loss": loss,
+        "loss_share": loss / best.truth if selected and best.truth else math.nan,
+        "time_gain": 1.0 - tests / full if full else math.nan,
+        "speedup": full / tests if tests else math.nan,
+        "estimate_error": (selected.in_run - selected.truth) if selected else math.nan,
+        "spearman": spearman, "spearman_over": len(tested),
+        "best_seed": seeds[0] if seeds else None,
+        "evaluator": repr(evaluator),
+        "database": (overrides or {}).get("db") if overrides else None,
+    }
+
+
+# -------------------------------------------------------------- re-scoring
+
+
+def rescore_result(components: Mapping[str, float], diagnostics: Mapping[str, float] | None,
+                   *, t0: float, q: float, e_max: float, time: str | None = None) -> float:
+    """q = d · a · p of Eq 5.1-5.3 from a result's recorded components under another objective.
+
+    ``time`` None charges the time the result was charged (``components['time']``);
+    cpu, wall or work charge that clock's seconds from its diagnostics instead.
+    """
+    density = components.get("density")
+    error = components.get("error")
+    seconds = components.get("time") if time is None else (diagnostics or {}).get(time)
+    if density is None or seconds is None:
+        raise KeyError("density" if density is None else "time")
+    error = math.inf if error is None else float(error)
+    return quality(float(density), accuracy(error, e_max), penalty(float(seconds), t0, q))
+
+
+def can_rescore(components: Mapping[str, float]) -> bool:
+    return all(k in components for k in RESCORE_COMPONENTS)
+
+
+def rescore_run(store: Store, run: int | None, objectives: Sequence[tuple[float, float, float]],
+                *, time: str | None = None, use_assessment: bool = True) -> dict:
+    """The run's results (and its full assessment, where cached) under other objectives.
+
+    ``objectives`` are (t0, q, e_max) triples.  For each, every candidate's mean of
+    the re-scored values is computed over (a) the run's own tests and (b) every tile,
+    if the run has been assessed with the same evaluator; the answer of each cell is
+    the candidate with the highest Eq 4.10 expected quality from the run's tests, and
+    the true best where the assessment allows.
+    """
+    from engine.guidance import posterior_goodness
+
+    rec = resolve_run(store, run)
+    results = store.results(rec.run)
+    if not results:
+        raise UsageError(f"run {rec.run} has no results to re-score")
+    ok = [r for r in results if r.failure or can_rescore(r.components)]
+    if len(ok) < len(results):
+        bad = next(r for r in results if not (r.failure or can_rescore(r.components)))
+        raise UsageError(
+            f"run {rec.run}'s results hold no {'/'.join(RESCORE_COMPONENTS)} components "
+            f"(test {bad.seq} has {sorted(bad.components) or 'none'}); re-scoring needs an "
+            "evaluator that records them, as the built-in stereo and sgbm ones do")
+    if time is not None:
+        missing = next((r for r in results if not r.failure and time not in r.diagnostics),
+                       None)
+        if missing is not None:
+            raise UsageError(f"test {missing.seq} of run {rec.run} recorded no {time} seconds; "
+                             "re-score with the run's own clock (leave out --time)")
+    cands = {c.cid: c for c in store.candidates(rec.run)}
+    full: dict[tuple[str, str], Measurement] = {}
+    if use_assessment:
+        cache = AssessmentCache(store, signature(rec))
+        full = cache.known()
+    texts = [cands[c].text for c in sorted(cands)]
+    full_images = sorted({i for (_, i) in full})
+    complete = bool(full_images) and all((t, i) in full for t in texts for i in full_images)
+    cells = []
+    for t0, qq, e_max in objectives:
+        per: dict[int, list[float]] = {}
+        for r in results:
+            v = 0.0 if r.failure else rescore_result(r.components, r.diagnostics, t0=t0, q=qq,
+                                                      e_max=e_max, time=time)
+            per.setdefault(r.cid, []).append(v)
+        cids = sorted(per)
+        n = np.array([len(per[c]) for c in cids])
+        mean = np.array([float(np.mean(per[c])) for c in cids])
+        var = np.array([float(np.var(per[c], ddof=1)) if len(per[c]) >= 2 else math.nan
+                        for c in cids])
+        k = posterior_goodness(n, mean, var)
+        cell = {"t0": t0, "q": qq, "e_max": e_max, "selected": cids[k],
+                "selected_text": cands[cids[k]].text, "selected_mean": float(mean[k]),
+                "selected_tests": int(n[k]), "values": {c: per[c] for c in cids}}
+        if complete:
+            truth = {}
+            for c in sorted(cands):
+                vals = []
+                for i in full_images:
+                    m = full[(cands[c].text, i)]
+                    vals.append(0.0 if m.failure else rescore_result(
+                        m.components, m.diagnostics, t0=t0, q=qq, e_max=e_max, time=time))
+                truth[c] = float(np.mean(vals))
+            best = max(truth, key=lambda c: (truth[c], -c))
+            cell.update(true_best=best, true_best_text=cands[best].text,
+                        true_best_value=truth[best], selected_truth=truth[cids[k]],
+                        true_rank=1 + sum(v > truth[cids[k]] for v in truth.values()))
+        cells.append(cell)
+    return {"run": rec.run, "tests": len(results), "candidates": len(cands),
+            "assessed_tiles": len(full_images) if complete else 0, "cells": cells,
+            "time": time or rec.config.get("evaluator", {}).get("time", "cpu")}
