@@ -286,11 +286,18 @@ def cmd_rescore(args) -> int:
 # -------------------------------------------------------------------- grid
 
 
+# Evaluator settings a run fills in when they are not given (the work clock's scale).
+_FILLED = ("work_scale",)
+
+
 def _same_run(rec, budget: int, cfg_evaluator: dict, ns) -> bool:
     c = rec.config
+    stored = c.get("evaluator") or {}
+    same_evaluator = all(stored.get(k) == v for k, v in cfg_evaluator.items()
+                         if not (v is None and k in _FILLED))
     return (rec.status == "finished" and c.get("budget") == budget
             and c.get("seed") == ns.seed and c.get("strategy") == ns.strategy
-            and c.get("stages") == ns.stages and c.get("evaluator") == cfg_evaluator
+            and c.get("stages") == ns.stages and same_evaluator
             and c.get("split") == ns.split and c.get("selection", "expected") == ns.selection)
 
 
