@@ -123,8 +123,8 @@ class Objective:
     def clock(self) -> str:
         """What the charged time is, in a few words."""
         if self.time == "work":
-            return (f"work: deterministic work count x {self.scale:.3g} s per work-second "
-                    f"(this machine's least CPU time)")
+            return (f"work: deterministic work count x {self.scale:.3g} s "
+                    f"(least CPU time of this machine)")
         if self.time == "cpu":
             return "cpu: process CPU time of each test (varies with load)"
         return "wall: wall-clock time of each test (varies with load)"
