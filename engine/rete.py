@@ -1,0 +1,427 @@
+"""Lean fast paths for experta 1.9.4's Rete network: the same matching, less Python.
+
+experta's Rete is pure Python, and most of what it does per fact change is not
+matching (measured with cProfile on a 2,000-test run, bench/engine.py):
+
+* the bus node copies the token for *every* fact class of the rule base, and each
+  copy re-validates its facts (``all(isinstance(f, Fact) ...)``), only for the
+  type test of all classes but one to fail;
+* every node activation and every check calls ``logging`` (``MATCHER.debug``,
+  ``MATCH.info``/``debug``, ``watchers.worth``): about 1,200 logging calls per test,
+  none of which log anything unless ``watch()`` is on;
+* a two-input node converts every stored context back into a dict for every
+  comparison, and removes tokens from its memories by a linear search.
+
+``install()`` replaces those methods, once per process, with versions that give
+the same tokens in the same order to the same children: the bus node hands a
+fact only to the type test of its own class (``TypeCheck`` compares
+``type(fact) ==``, so no other child would pass it on), tokens are copied without
+re-validation, checks and nodes do not log, and ordinary join nodes keep their
+memories as insertion-ordered dicts of ready-made contexts (iteration order equal
+to experta's lists, removal O(1)).  What changes: experta's ``watch()`` no longer
+shows the matcher's MATCH/MATCHER lines (the RULES, FACTS, AGENDA and ACTIVATIONS
+watchers are untouched).  Firings are identical; tests/engine/test_rete.py
+compares a run with and without the fast paths.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from knowledge_base.expert import VERSION, rete_token
+from knowledge_base.expert import rete_abstract as abstract
+from knowledge_base.expert import rete_check as check
+from knowledge_base.expert import rete_nodes as nodes
+
+Token = rete_token.Token
+TokenInfo = rete_token.TokenInfo
+
+_tuple_new = tuple.__new__
+_VALID = Token.TagType.VALID
+_INVALID = Token.TagType.INVALID
+_installed: dict[str, object] = {}
+
+
+def _token(tag, data: set, context: dict) -> Token:
+    return _tuple_new(Token, (tag, data, context))
+
+
+def _copy(self: Token) -> Token:
+    return _tuple_new(Token, (self.tag, self.data.copy(), self.context.copy()))
+
+
+def _info(token: Token) -> TokenInfo:
+    return _tuple_new(TokenInfo, (frozenset(token.data), frozenset(token.context.items())))
+
+
+# ------------------------------------------------------------- one input
+
+def _one_activate(self, token):
+    return self._activate(_copy(token))
+
+
+def _two_activate_left(self, token):
+    return self._activate_left(_copy(token))
+
+
+def _two_activate_right(self, token):
+    return self._activate_right(_copy(token))
+
+
+def _feature_activate(self, token):
+    if len(token.data) != 1:
+        raise ValueError("a feature test takes a token of one fact")
+    (fact,) = token.data
+    match = self.matcher(fact)
+    if match:
+        if isinstance(match, Mapping):
+            context = token.context
+            for key, value in match.items():
+                if isinstance(key, tuple):  # negated condition
+                    if key[1] in context and context[key[1]] == value:
+                        return False
+                else:
+                    if context.get(key, value) != value:
+                        return False
+                    if (False, key) in context and context[(False, key)] == value:
+                        return False
+            context.update(match)
+        for child in self.children:
+            child.callback(token)
+
+
+# ---------------------------------------------------------------- checks
+
+def _type_call(self, fact):
+    return type(fact) is self.fact_type
+
+
+def _feature_call(self, data, is_fact=True):
+    if is_fact:
+        what = self.what
+        if isinstance(what, str):
+            record = data
+            if not what.startswith("__") and not what.endswith("__"):
+                try:
+                    for p in what.split("__"):
+                        if p.isnumeric():
+                            p = int(p)
+                        record = record[p]
+                except (IndexError, KeyError, TypeError):
+                    return False
+        else:
+            try:
+                record = data[what]
+            except (IndexError, KeyError, TypeError):
+                return False
+    else:
+        record = data
+    return self.check(record, self.expected)
+
+
+def _where_call(self, context):
+    return self.test(**{k: context.get(k) for k in self.parameters})
+
+
+def _fact_capture_call(self, fact):
+    return {self.bind: fact}
+
+
+# ------------------------------------------------------------------ bus
+
+def _children_for(self, fact_type) -> list:
+    """The bus node's children that can pass a fact of ``fact_type`` on."""
+    table = self.__dict__.get("_by_type")
+    if table is None or self.__dict__.get("_by_type_n") != len(self.children):
+        table = {}
+        self._by_type = table
+        self._by_type_n = len(self.children)
+    got = table.get(fact_type)
+    if got is None:
+        got = [c for c in self.children
+               if not (isinstance(getattr(c.node, "matcher", None), check.TypeCheck)
+                       and c.node.matcher.fact_type != fact_type)]
+        table[fact_type] = got
+    return got
+
+
+def _bus_add(self, fact):
+    token = _token(_VALID, {fact}, {})
+    for child in _children_for(self, type(fact)):
+        child.callback(token)
+
+
+def _bus_remove(self, fact):
+    token = _token(_INVALID, {fact}, {})
+    for child in _children_for(self, type(fact)):
+        child.callback(token)
+
+
+# -------------------------------------------------------- ordinary join
+#
+# experta compares a token with every token of the other memory.  The match is
+# SameContextCheck: two contexts match unless a variable both bind has different
+# values (or a negated binding forbids the value).  So only the tokens of the other
+# memory with the same values of the shared variables can match: the memories are
+# indexed by those values, and the rest of the memory is never looked at.  The
+# variables a port's tokens bind are fixed by the rule (the patterns above it); a
+# token that binds another set, or a value that cannot be hashed, turns the index
+# off for that node, and the node scans as experta does.  Buckets keep the
+# memory's insertion order, so matches go to the children in experta's order.
+
+_OFF = False
+
+
+def _join_reset(self):
+    self.left_memory = {}    # TokenInfo -> context (a dict, built once)
+    self.right_memory = {}
+    self._keys = [None, None]   # the context keys of each port, once seen
+    self._shared = None         # the shared variables, () if none
+    self._index = None          # [left index, right index], or _OFF
+
+
+def _bucket_key(context, shared):
+    return tuple([context[k] for k in shared])
+
+
+def _index_on(self):
+    """Build the two indexes once both ports have seen a token; False if no use."""
+    left, right = self._keys
+    shared = tuple(sorted(k for k in left & right if isinstance(k, str)))
+    self._shared = shared
+    if not shared:
+        self._index = _OFF
+        return
+    try:
+        idx = [{}, {}]
+        for side, mem in ((0, self.left_memory), (1, self.right_memory)):
+            for info, ctx in mem.items():
+                idx[side].setdefault(_bucket_key(ctx, shared), {})[info] = ctx
+    except (TypeError, KeyError):
+        self._index = _OFF
+        return
+    self._index = idx
+
+
+def _join(self, token, side: int):
+    context = token.context
+    info = _info(token)
+    mem, other = ((self.left_memory, self.right_memory) if side == 0
+                  else (self.right_memory, self.left_memory))
+    valid = token.tag is _VALID
+    if valid:
+        stored = dict(context)
+        mem[info] = stored
+    else:
+        stored = mem.pop(info, None)
+    index = self._index
+    if index is not _OFF:
+        keys = self._keys[side]
+        if keys is None:
+            self._keys[side] = frozenset(context)
+        elif keys != context.keys():
+            self._index = index = _OFF
+        if index is None and self._keys[1 - side] is not None:
+            _index_on(self)
+            index = self._index
+        elif index:
+            try:
+                key = _bucket_key(context, self._shared)
+                if valid:
+                    index[side].setdefault(key, {})[info] = stored
+                elif stored is not None:
+                    bucket = index[side].get(key)
+                    if bucket is not None:
+                        bucket.pop(info, None)
+                        if not bucket:
+                            del index[side][key]
+            except (TypeError, KeyError):
+                self._index = index = _OFF
+    if index:
+        candidates = index[1 - side].get(_bucket_key(context, self._shared))
+        if not candidates:
+            return
+    else:
+        candidates = other
+        if not candidates:
+            return
+    matcher = self.matcher
+    tag = token.tag
+    data = token.data
+    children = self.children
+    mine = {k: v for k, v in context.items() if isinstance(k, str)}
+    for other_info, other_context in candidates.items():
+        if side == 0:
+            match = matcher(context, other_context)
+        else:
+            match = matcher(other_context, context)
+        if match:
+            newcontext = dict(mine)
+            for k, v in other_context.items():
+                if not isinstance(k, tuple):
+                    newcontext[k] = v
+            newtoken = _token(tag, data | other_info.data, newcontext)
+            for child in children:
+                child.callback(newtoken)
+
+
+def _join_left(self, token):
+    _join(self, token, 0)
+
+
+def _join_right(self, token):
+    _join(self, token, 1)
+
+
+# ------------------------------------------------------------- not node
+#
+# The same counting as experta's NotNode, with the right memory as a dict (removal
+# O(1) instead of a list search) and contexts kept as dicts.  When the two ports
+# share no variable (``NOT(Candidate(well_tested=True))`` under an Episode), every
+# right token matches every left one, so the count is the right memory's size.
+
+def _not_reset(self):
+    self.left_memory = {}    # TokenInfo -> count of matching right tokens
+    self._left_ctx = {}      # TokenInfo -> context
+    self.right_memory = {}   # TokenInfo -> context
+    self._keys = [None, None]
+    self._trivial = None     # True: no shared or negated variable between the ports
+
+
+def _not_trivial(self):
+    left, right = self._keys
+    if left is None or right is None:
+        return False
+    if self._trivial is None:
+        negated = {k[1] for k in right if isinstance(k, tuple)}
+        self._trivial = not (left & right) and not (left & negated) and all(
+            isinstance(k, str) for k in left)
+    return self._trivial
+
+
+def _not_see(self, side: int, context) -> None:
+    keys = self._keys[side]
+    if keys is None:
+        self._keys[side] = frozenset(context)
+        self._trivial = None
+    elif keys != context.keys():
+        self._trivial = False
+        self._keys[side] = frozenset(context) | keys
+
+
+def _not_left(self, token):
+    context = token.context
+    info = _info(token)
+    right = self.right_memory
+    _not_see(self, 0, context)
+    if not right:
+        if token.tag is _VALID:
+            self.left_memory[info] = 0
+            self._left_ctx[info] = dict(context)
+        else:
+            del self.left_memory[info]
+            self._left_ctx.pop(info, None)
+        for child in self.children:
+            child.callback(token)
+        return
+    matcher = self.matcher
+    if token.tag is _VALID:
+        if _not_trivial(self):
+            count = len(right)
+        else:
+            count = 0
+            for right_context in right.values():
+                if matcher(context, right_context):
+                    count += 1
+        if count == 0:
+            for child in self.children:
+                child.callback(token)
+        self.left_memory[info] = count
+        self._left_ctx[info] = dict(context)
+    else:
+        count = 0
+        if _not_trivial(self):
+            count = 1
+        else:
+            for right_context in right.values():
+                if matcher(context, right_context):
+                    count = 1
+                    break
+        if count == 0:
+            for child in self.children:
+                child.callback(token)
+        del self.left_memory[info]
+        self._left_ctx.pop(info, None)
+
+
+def _not_right(self, token):
+    context = token.context
+    info = _info(token)
+    _not_see(self, 1, context)
+    if token.tag is _VALID:
+        self.right_memory[info] = dict(context)
+        inc = 1
+    else:
+        inc = -1
+        del self.right_memory[info]   # experta: list.remove, ValueError if absent
+    matcher = self.matcher
+    left_memory = self.left_memory
+    trivial = _not_trivial(self)
+    for left, left_context in self._left_ctx.items():
+        if trivial or matcher(left_context, context):
+            left_memory[left] += inc
+            newcount = left_memory[left]
+            if (newcount == 0 and inc == -1) or (newcount == 1 and inc == 1):
+                if inc == -1:
+                    newtoken = _token(_VALID, set(left.data), dict(left.context))
+                else:
+                    newtoken = _token(_INVALID, set(left.data), dict(left.context))
+                for child in self.children:
+                    child.callback(newtoken)
+
+
+def install() -> None:
+    """Put the fast paths in place (idempotent); refuse an experta they were not written for."""
+    if _installed:
+        return
+    if VERSION != "1.9.4":
+        raise RuntimeError(f"engine/rete.py was written for experta 1.9.4, not {VERSION}")
+    patches = [
+        (abstract.OneInputNode, "activate", _one_activate),
+        (abstract.TwoInputNode, "activate_left", _two_activate_left),
+        (abstract.TwoInputNode, "activate_right", _two_activate_right),
+        (nodes.FeatureTesterNode, "_activate", _feature_activate),
+        (nodes.BusNode, "add", _bus_add),
+        (nodes.BusNode, "remove", _bus_remove),
+        (nodes.OrdinaryMatchNode, "_reset", _join_reset),
+        (nodes.OrdinaryMatchNode, "_activate_left", _join_left),
+        (nodes.OrdinaryMatchNode, "_activate_right", _join_right),
+        (nodes.NotNode, "_reset", _not_reset),
+        (nodes.NotNode, "_activate_left", _not_left),
+        (nodes.NotNode, "_activate_right", _not_right),
+        (check.TypeCheck, "__call__", _type_call),
+        (check.FeatureCheck, "__call__", _feature_call),
+        (check.WhereCheck, "__call__", _where_call),
+        (check.FactCapture, "__call__", _fact_capture_call),
+        (Token, "copy", _copy),
+    ]
+    for cls, name, fn in patches:
+        _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
+        setattr(cls, name, fn)
+
+
+def uninstall() -> None:
+    """Put experta's own methods back (for the test that compares both)."""
+    for key, fn in list(_installed.items()):
+        cls_name, name = key.split(".", 1)
+        cls = {c.__name__: c for c in (abstract.OneInputNode, abstract.TwoInputNode,
+                                       nodes.FeatureTesterNode, nodes.BusNode,
+                                       nodes.OrdinaryMatchNode, nodes.NotNode,
+                                       check.TypeCheck,
+                                       check.FeatureCheck, check.WhereCheck,
+                                       check.FactCapture, Token)}[cls_name]
+        if fn is None:
+            delattr(cls, name)
+        else:
+            setattr(cls, name, fn)
+    _installed.clear()
