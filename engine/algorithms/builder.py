@@ -12,6 +12,7 @@ objective that produced them.  The settings, all optional:
     db            scene folder or folder of scene folders (None: built-in pair)
     tile_size     side of a test image in px (default 128)
     tiles         keep this many tiles, spread evenly (None: all)
+    tile_seed     with tiles: draw them at random with this seed instead
     t0, q, emax   the objective of Eq 5.1-5.3 (seconds, 1/second, px)
     time          "work" (default: the matcher's work count in seconds of this machine),
                   "cpu" or "wall"
@@ -44,14 +45,14 @@ from stereo.clock import machine_calibration
 from stereo.database import TILE
 
 # The settings that say how an evaluator is built (besides matcher_<option>).
-EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles", "t0",
-                  "q", "emax", "time", "work_scale", "probes")
+EVALUATOR_KEYS = ("evaluator", "algorithm", "tune_matcher", "db", "tile_size", "tiles",
+                  "tile_seed", "t0", "q", "emax", "time", "work_scale", "probes")
 
 
 def database_spec(settings: Mapping) -> DatabaseSpec:
     """The database the settings name (not yet opened)."""
     return DatabaseSpec(path=settings.get("db"), tile_size=int(settings.get("tile_size") or TILE),
-                        limit=settings.get("tiles"))
+                        limit=settings.get("tiles"), sample_seed=settings.get("tile_seed"))
 
 
 def objective(settings: Mapping) -> Objective:

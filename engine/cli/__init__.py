@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "engine.cli.evaluate",
     "engine.cli.pictures",
     "engine.cli.simulate",
+    "engine.cli.assess",
 )
 
 
