@@ -107,7 +107,6 @@ def _problem() -> Problem:
 def run_arm(arm: str, budget: int, seed: int) -> Outcome:
     """One TEACHER run of ``arm`` on the shared problem, scored on the held-back tiles."""
     from engine.run.tuning import TuneConfig, Tuner
-
     from engine.statistics import planning
     from knowledge_base.store import Store
 

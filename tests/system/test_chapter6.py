@@ -7,10 +7,10 @@ import sqlite3
 
 import numpy as np
 import pytest
-from engine.algorithms.stereo import DatabaseSpec, StereoEvaluator
 
-from engine.report import assessment
+from engine.algorithms.stereo import DatabaseSpec, StereoEvaluator
 from engine.cli import main
+from engine.report import assessment
 from knowledge_base.store import Store
 from stereo import Objective
 from tests.stereo.test_database import write_scene

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from engine.algorithms.stereo import DatabaseSpec
 
+from engine.algorithms.stereo import DatabaseSpec
 from engine.cli import main
 from stereo import Database, StereoInputError, load_scenes
 from tests.stereo.test_database import write_scene

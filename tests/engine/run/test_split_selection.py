@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from engine.statistics.guidance import SELECTIONS, get_selection, probability_best
-from engine.run.tuning import TuneConfig, Tuner
 
+from engine.run.tuning import TuneConfig, Tuner
 from engine.statistics import planning
+from engine.statistics.guidance import SELECTIONS, get_selection, probability_best
 from knowledge_base.errors import UsageError
 
 
