@@ -162,7 +162,7 @@ def test_a_database_with_no_tiles(run_store, tmp_path, capsys):
 
 
 def test_a_run_whose_algorithm_records_no_components(tmp_path, capsys):
-    from tests.engine.test_algorithms import USER_ALGORITHM
+    from tests.engine.algorithms.test_algorithms import USER_ALGORITHM
 
     user = tmp_path / "toy_algorithm.py"
     user.write_text(USER_ALGORITHM)
