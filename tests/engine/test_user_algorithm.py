@@ -186,3 +186,27 @@ def test_runs_at_any_scale_report_no_absurd_ratio(tmp_path, level):
         assert result.score == pytest.approx(0.5)
     if level == "negative":
         assert result.score < -99 and abs(result.params["x"] - 0.3) < 0.35
+
+
+def test_plots_of_a_user_run_have_parameters_and_no_stereo_penalty(tmp_path, capsys):
+    from engine import plots
+
+    def value(params, image):
+        return 1.0 - (params["x"] - 0.5) ** 2 + 0.0 * params["y"] + 0.01 * int(image)
+
+    db = tmp_path / "p.db"
+    result = tune(value, {"x": (0.0, 1.0), "y": (0.0, 1.0)}, images=["0", "1", "2"],
+                  budget=60, store=db)
+    assert main(["plots", str(result.run), "--store", str(db), "--out", str(tmp_path / "out"),
+                 "--replications", "20"]) == 0
+    written = capsys.readouterr().out.split()
+    names = {p.rsplit("_", 1)[-1] for p in written}
+    assert "penalty.png" not in names and "channels.png" not in names
+    assert {"progress.png", "slices.png", "importance.png", "strategies.png"} <= names
+    with Store.open(db, create=False) as store:
+        imp = plots.parameter_importance(store, result.run)
+        assert imp["x"] > imp["y"]
+        assert all(0.0 <= v <= 1.0 + 1e-9 for v in imp.values())
+        budget = store.run(result.run).config["budget"]
+        assert plots.strategy_deadlines_for(store, result.run) == (15, 30, 60, 120)
+        assert budget == 60
