@@ -20,6 +20,7 @@ from engine.guidance import probability_best
 from engine.layout import Col, candidate_table, wrap_params
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
+from stereo.objective import Objective
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
@@ -152,6 +153,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "algorithm": rec.algorithm,
         "seed": rec.seed,
         "config": cfg,
+        "clock": _clock(cfg),
         "tests": len(store.results(run)),
         "selected": selected["text"] if selected else None,
         "selected_cid": rec.selected,
@@ -185,6 +187,16 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def _clock(cfg: dict) -> str | None:
+    """What the run's charged time was (stereo objective's --time), or None if not known."""
+    ev = cfg.get("evaluator") or {}
+    mode = ev.get("time")
+    if mode not in ("work", "cpu", "wall"):
+        return None
+    scale = ev.get("work_scale") or 1.0
+    return Objective(time=mode, scale=float(scale)).clock()
 
 
 def yield_table(rows: list[dict]) -> Table:
@@ -379,6 +391,8 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
             say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
                           f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
+    if rep.get("clock"):
+        say(f"Clock: {rep['clock']}")
 
 
 def _top_table(console, rep, o, names, width) -> None:
