@@ -15,6 +15,7 @@ from rich.table import Table
 
 from engine import algorithms, options
 from engine.build import engine_class
+from engine.cli_pictures import selected_cid
 from engine.executors import runner_for
 from engine.live import observer_for
 from engine.report import print_report, run_report, why_tree
@@ -138,7 +139,8 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
-    p.add_argument("cid", metavar="CID", help="candidate id, e.g. C41 or 41")
+    p.add_argument("cid", metavar="CID",
+                   help="candidate id, e.g. C41 or 41, or `selected` for the run's answer")
     p.add_argument("--run", type=int, default=None, help="run (default: the latest)")
     p.add_argument("--names", action="store_true",
                    help="show the parameters as name=value pairs")
@@ -212,7 +214,11 @@ def _resume(args) -> int:
     if args.resume == -1:
         unfinished = store.unfinished_runs()
         if not unfinished:
-            raise UsageError(f"store {args.store} holds no unfinished run; nothing to resume")
+            # Resuming whatever was cut short is safe to ask for at any time.
+            print(f"teacher: nothing to resume: every run in {args.store} has finished "
+                  f"(`teacher runs --store {args.store}` lists them)", file=sys.stderr)
+            store.close()
+            return 0
         run = unfinished[-1]
     else:
         run = store.run(args.resume)
@@ -223,6 +229,10 @@ def _resume(args) -> int:
     config = TuneConfig(**{k: v for k, v in run.config.items() if k in known})
     ns = argparse.Namespace(**config.evaluator)
     evaluator = algorithms.evaluator_for(ns)
+    if not (args.json or args.quiet):
+        recorded = store.count_results(run.run)
+        print(f"teacher: resuming run {run.run} of {args.store} ({run.status}): replaying its "
+              f"{recorded} recorded results through the rules, then going on", file=sys.stderr)
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
@@ -299,7 +309,9 @@ def _cid(text: str) -> int:
 def cmd_why(args) -> int:
     store = Store.open(args.store, create=False)
     run = _latest(store, args.run)
-    tree = why_tree(store, run, _cid(args.cid), names=getattr(args, "names", False))
+    cid = (selected_cid(store.run(run)) if args.cid.strip().lower() == "selected"
+           else _cid(args.cid))
+    tree = why_tree(store, run, cid, names=getattr(args, "names", False))
     _console().print(tree)
     return 0
 
