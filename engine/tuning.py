@@ -27,10 +27,10 @@ from engine.executors import (
     RunnerLost,
     expected_seconds,
 )
-from engine.guidance import get_guidance, posterior_goodness
+from engine.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
-from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
+from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -54,6 +54,10 @@ class TuneConfig:
     seed: int = 0
     strategy: str = DEFAULT_STRATEGY
     stages: int = 2
+    # A fixed share of the tests for stage 1 of 2 (thesis ch. 6: f = 0.5); None = planned.
+    split: float | None = None
+    # The rule that selects at the end (engine.guidance.SELECTIONS).
+    selection: str = DEFAULT_SELECTION
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -89,7 +93,12 @@ class TuneConfig:
             raise UsageError(f"--stages {self.stages}: give at least 1")
         if self.width is not None and self.width < 1:
             raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
+        if self.split is not None and not 0 < self.split < 1:
+            raise UsageError(f"--split {self.split}: give the share of stage 1, between 0 and 1")
+        if self.split is not None and self.stages != 2:
+            raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
+        get_selection(self.selection)
 
 
 @dataclass(frozen=True)
@@ -237,7 +246,8 @@ class Tuner:
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
-                                             stages=self.config.stages)
+                                             stages=self.config.stages,
+                                             split=self.config.split)
             except UsageError:
                 specs = []
             eng.note(f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
@@ -288,7 +298,7 @@ class Tuner:
         eng.run_id = self.run_id
         eng.rng = self.rng
         eng.guidance_for = get_guidance
-        eng.goodness = posterior_goodness
+        eng.goodness = get_selection(cfg.selection)
         eng.next_stage = self.next_stage
         eng.tests = self.runner
         eng.images = self.images
@@ -400,7 +410,7 @@ class Tuner:
         ahead = expected_seconds(self.test_seconds)
         used = min(self.elapsed() + ahead, self.config.deadline_seconds)
         if d["used"] != used:
-            eng.change(d, used=used)
+            eng.sync_deadline(d, used=used)
 
     def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
         m = f.measurement
@@ -412,11 +422,10 @@ class Tuner:
             self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
                                      stage=stage_index, seconds=f.wall,
                                      reason=m.failure or CANCELLED_AT_DEADLINE)
-            for p in list(eng.all_facts(Pending)):
-                if p["seq"] == f.seq:
-                    eng.retract(p)
-                    d = eng.one_fact(Deadline)
-                    eng.change(d, free=d["free"] + 1)
+            for a in list(eng.all_facts(Action)):
+                if a["kind"] == "test" and a["seq"] == f.seq:
+                    eng.retract(a)
+                    eng.sync_deadline()
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
