@@ -189,7 +189,7 @@ def test_runs_at_any_scale_report_no_absurd_ratio(tmp_path, level):
 
 
 def test_plots_of_a_user_run_have_parameters_and_no_stereo_penalty(tmp_path, capsys):
-    from engine import plots
+    from engine.report import plots
 
     def value(params, image):
         return 1.0 - (params["x"] - 0.5) ** 2 + 0.0 * params["y"] + 0.01 * int(image)
