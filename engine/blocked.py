@@ -121,11 +121,15 @@ class BlockedScores:
     def arrays(self, cids: list[int], fallback_mean, fallback_var) -> tuple[np.ndarray, np.ndarray]:
         """Scores and residual variances of ``cids`` (fallbacks where untested)."""
         self._refit()
-        mean = np.array(fallback_mean, dtype=float).copy()
-        var = np.array(fallback_var, dtype=float).copy()
-        for k, cid in enumerate(cids):
-            i = self._cids.get(cid)
-            if i is not None and np.isfinite(self._mu[i]):
-                mean[k] = self._mu[i]
-                var[k] = self._resid_var[i]
+        mean = np.array(fallback_mean, dtype=float)
+        var = np.array(fallback_var, dtype=float)
+        get = self._cids.get
+        idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
+        known = idx >= 0
+        if known.any():
+            at = idx[known]
+            use = np.zeros(len(idx), dtype=bool)
+            use[known] = np.isfinite(self._mu[at])
+            mean[use] = self._mu[idx[use]]
+            var[use] = self._resid_var[idx[use]]
         return mean, var

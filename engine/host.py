@@ -226,13 +226,17 @@ class TeacherEngine(KnowledgeEngine):
             raise FactError(f"{type(fact).__name__} change made a duplicate: {values}")
         return new
 
-    # experta keeps facts in one dict; rules ask "all Pending", "the Deadline",
-    # "candidate 17" many times per test, so the engine keeps an index by class
-    # (and candidates by cid), updated on every declare and retract.
+    # experta keeps facts in one dict; rules ask "all Action", "the Deadline",
+    # "candidate 17", "the alive candidates" many times per test, so the engine keeps
+    # an index by class, and candidates by cid (all of them, and the alive ones), updated
+    # on every declare and retract.  The cid indexes keep cid order without sorting: a
+    # change (retract + declare) keeps the candidate's place, and cids are made ascending.
 
     def reset(self, **kwargs):
         self._by_class: dict[type, dict[int, object]] = {}
         self._by_cid: dict[int, object] = {}
+        self._alive: dict[int, object] = {}
+        self._alive_sorted = True
         super().reset(**kwargs)
 
     def declare(self, *facts):
@@ -243,8 +247,19 @@ class TeacherEngine(KnowledgeEngine):
             if fid is not None and self.facts.get(fid) is f:
                 index.setdefault(type(f), {})[fid] = f
                 if type(f) is Candidate:
-                    self._by_cid[f["cid"]] = f
+                    self._index_candidate(f)
         return out
+
+    def _index_candidate(self, f) -> None:
+        cid = f["cid"]
+        self._by_cid[cid] = f
+        alive = self.__dict__.setdefault("_alive", {})
+        if f["alive"]:
+            if cid not in alive and alive and cid < next(reversed(alive)):
+                self._alive_sorted = False
+            alive[cid] = f
+        else:
+            alive.pop(cid, None)
 
     def retract(self, idx_or_declared_fact):
         f = idx_or_declared_fact
@@ -253,8 +268,13 @@ class TeacherEngine(KnowledgeEngine):
         out = super().retract(idx_or_declared_fact)
         if f is not None:
             self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
-            if type(f) is Candidate and self._by_cid.get(f["cid"]) is f:
-                del self._by_cid[f["cid"]]
+            if type(f) is Candidate:
+                cid = f["cid"]
+                # A placeholder keeps the candidate's place for the declare of a change.
+                if self._by_cid.get(cid) is f:
+                    self._by_cid[cid] = None
+                if self._alive.get(cid) is f:
+                    self._alive[cid] = None
         return out
 
     def all_facts(self, cls) -> Iterator:
@@ -266,9 +286,16 @@ class TeacherEngine(KnowledgeEngine):
         return None
 
     def candidates(self, *, alive: bool | None = None) -> list:
-        out = [f for f in self._by_cid.values() if alive is None or f["alive"] == alive]
-        out.sort(key=lambda f: f["cid"])
-        return out
+        """Candidates in cid order: all of them, or the alive (or dead) ones."""
+        if alive:
+            if not self._alive_sorted:
+                self._alive = dict(sorted(self._alive.items()))
+                self._alive_sorted = True
+            return [f for f in self._alive.values() if f is not None]
+        out = [f for f in self._by_cid.values() if f is not None]
+        if alive is None:
+            return out
+        return [f for f in out if f["alive"] == alive]
 
     def candidate(self, cid: int):
         return self.__dict__.get("_by_cid", {}).get(cid)

@@ -203,6 +203,27 @@ def _gauss(z: np.ndarray) -> np.ndarray:
     return np.exp(-0.5 * z * z) * (1.0 / np.sqrt(2.0 * np.pi))
 
 
+@lru_cache(maxsize=512)
+def _stage_one(tau: float, s1: float, points: int):
+    """What Eq 4.14 needs of stage 1 that does not depend on n2: the mu grid, the c.d.f.
+    of xbar1's marginal on its grid, and P(xbar1 in cell | mu).  A plan search asks for
+    many n2 at one (r, n1); this is computed once for them (read-only arrays)."""
+    mu = _normal_grid(1.0, points)
+    dmu = mu[1] - mu[0]
+    # stage 1: xbar1 | mu ~ N(mu, tau^2/s1); marginal N(0, 1 + tau^2/s1)
+    sd1 = max(tau / np.sqrt(s1), 1e-9)
+    spread = np.sqrt(1 + sd1**2)
+    x = _normal_grid(spread, points)
+    cdf1 = special.ndtr(x / spread)
+    # P(xbar1 in cell | mu) by c.d.f. differences, so a tiny sd1 is no trouble
+    edges = np.concatenate([[-np.inf], (x[:-1] + x[1:]) / 2, [np.inf]])
+    like = np.diff(special.ndtr((edges[None, :] - mu[:, None]) / sd1), axis=1)
+    prior = _gauss(mu)
+    for a in (mu, cdf1, like, prior):
+        a.flags.writeable = False
+    return mu, dmu, cdf1, like, prior
+
+
 def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0,
                        sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
                        points: int = 161) -> float:
@@ -214,17 +235,9 @@ def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0
     """
     tau = _tau(sigma0_sq, sigma_sq)
     s1, s2 = r * T / n1, (1 - r) * T / n2
-    mu = _normal_grid(1.0, points)
-    dmu = mu[1] - mu[0]
-    # stage 1: xbar1 | mu ~ N(mu, tau^2/s1); marginal N(0, 1 + tau^2/s1)
-    sd1 = max(tau / np.sqrt(s1), 1e-9)
-    spread = np.sqrt(1 + sd1**2)
-    x = _normal_grid(spread, points)
-    weight = _top_k_weight(special.ndtr(x / spread), n1, n2)
-    # P(xbar1 in cell | mu) by c.d.f. differences, so a tiny sd1 is no trouble
-    edges = np.concatenate([[-np.inf], (x[:-1] + x[1:]) / 2, [np.inf]])
-    like = np.diff(special.ndtr((edges[None, :] - mu[:, None]) / sd1), axis=1)
-    g = _gauss(mu) * (like @ weight)  # Eq 4.14
+    mu, dmu, cdf1, like, prior = _stage_one(tau, s1, points)
+    weight = _top_k_weight(cdf1, n1, n2)
+    g = prior * (like @ weight)  # Eq 4.14
     g /= g.sum() * dmu
     if n2 == 1:
         return mu0 + np.sqrt(sigma0_sq) * float((mu * g).sum() * dmu)
