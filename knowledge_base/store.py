@@ -41,6 +41,24 @@ CREATE TABLE IF NOT EXISTS cancelled (
 );
 """
 
+# What reports read of a run's decisions, as data (kind, candidate, stage, reason);
+# the firings' notes are sentences for people.  Kinds: dropped (a candidate
+# leaves the pool; at a stage cut in rank order).
+_EVENTS_TABLE = """
+CREATE TABLE IF NOT EXISTS events (
+    run INTEGER NOT NULL REFERENCES runs(run),
+    seq INTEGER NOT NULL,             -- event number in the run, from 1
+    fire INTEGER NOT NULL,            -- the firing that made it (0: none)
+    tests INTEGER NOT NULL,           -- tests issued when it happened
+    rule TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    cid INTEGER NOT NULL,             -- 0: no candidate
+    stage INTEGER NOT NULL,
+    reason TEXT NOT NULL,
+    PRIMARY KEY (run, seq)
+);
+"""
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS runs (
@@ -103,7 +121,7 @@ CREATE TABLE IF NOT EXISTS stages (
     started_at INTEGER NOT NULL,      -- tests issued when it began
     PRIMARY KEY (run, idx)
 );
-""" + _CANCELLED_TABLE
+""" + _CANCELLED_TABLE + _EVENTS_TABLE
 
 
 class StoreError(TeacherError):
@@ -173,6 +191,19 @@ class FiringRecord:
     note: str
 
 
+@dataclass(frozen=True)
+class EventRecord:
+    run: int
+    seq: int
+    fire: int
+    tests: int
+    rule: str
+    kind: str
+    cid: int
+    stage: int
+    reason: str
+
+
 def _json(value) -> str:
     return json.dumps(value, sort_keys=True, default=_jsonable)
 
@@ -198,6 +229,7 @@ class Store:
         self.path = path
         self.conn = conn
         self._pending_firings: list[tuple] = []
+        self._pending_events: list[tuple] = []
 
     # ------------------------------------------------------------- opening
 
@@ -270,6 +302,7 @@ class Store:
                     self._migrate(version)
                 try:
                     c.execute(_CANCELLED_TABLE)
+                    c.execute(_EVENTS_TABLE)
                 except sqlite3.OperationalError:
                     pass  # a read-only store: readers find no cancelled tests
             else:
@@ -313,14 +346,17 @@ class Store:
             for row in self._pending_firings:
                 c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, facts, "
                           "bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
+            for row in self._pending_events:
+                c.execute("INSERT OR REPLACE INTO events VALUES (?,?,?,?,?,?,?,?,?)", row)
             c.execute("COMMIT")
         except BaseException:
             c.execute("ROLLBACK")
             raise
         self._pending_firings.clear()
+        self._pending_events.clear()
 
     def flush(self) -> None:
-        if self._pending_firings:
+        if self._pending_firings or self._pending_events:
             self._tx(())
 
     def new_run(self, *, seed: int, algorithm: str, config: dict) -> int:
@@ -366,6 +402,27 @@ class Store:
             episode, _json(facts), _json(bindings), note,
         ))
 
+    def add_event(self, run: int, *, seq: int, fire: int, tests: int, rule: str, kind: str,
+                  cid: int = 0, stage: int = 0, reason: str = "") -> None:
+        """Record one decision as data (written with the next firings)."""
+        self._pending_events.append((run, seq, fire, tests, rule, kind, int(cid or 0),
+                                     int(stage), reason))
+
+    def events(self, run: int, kind: str | None = None) -> list[EventRecord]:
+        """The run's events in order (of one ``kind`` if given)."""
+        self.flush()
+        sql = ("SELECT run, seq, fire, tests, rule, kind, cid, stage, reason FROM events "
+               "WHERE run=?")
+        args: list = [run]
+        if kind is not None:
+            sql += " AND kind=?"
+            args.append(kind)
+        try:
+            rows = self.conn.execute(sql + " ORDER BY seq", args).fetchall()
+        except sqlite3.OperationalError:
+            return []  # a read-only store of before events: none recorded
+        return [EventRecord(*r) for r in rows]
+
     def add_stage(self, run: int, idx: int, name: str, guidance: str, tests: int, n: int,
                   started_at: int) -> None:
         self._tx([(
@@ -380,8 +437,10 @@ class Store:
         is replayed from its results (engine/run/resume.py).
         """
         self._pending_firings.clear()
+        self._pending_events.clear()
         self._tx([
             ("DELETE FROM firings WHERE run=?", (run,)),
+            ("DELETE FROM events WHERE run=?", (run,)),
             ("DELETE FROM candidates WHERE run=?", (run,)),
             ("DELETE FROM stages WHERE run=?", (run,)),
             ("UPDATE runs SET status='running', finished=NULL, selected=NULL, summary=NULL "

@@ -26,7 +26,7 @@ import numpy as np
 from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
-from knowledge_base.facts import Candidate, FactError, Pending, Pool
+from knowledge_base.facts import Candidate, FactError, Pending, Pool, Stage
 from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
@@ -98,10 +98,14 @@ class TeacherEngine(KnowledgeEngine):
     clock: Callable[[], float]
     images: list[str]        # the run's common image order
     on_event: Callable[[str, dict], None] = staticmethod(lambda kind, data: None)
+    # The sentence that tells people a candidate left the pool; readers use the
+    # ``dropped`` event instead (tests/engine/report/test_reworded_notes.py rewords it).
+    DROPPED_NOTE = "C{cid} leaves the pool: {reason}"
 
     def __init__(self) -> None:
         super().__init__()
         self.fire_count = 0
+        self.event_count = 0
         self.current: Firing | None = None
         self.firings: list[Firing] = []
         self.next_cid = 1
@@ -191,14 +195,41 @@ class TeacherEngine(KnowledgeEngine):
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
 
-    def note(self, text: str, *, cids=(), episode: int = 0) -> None:
-        """Attach a sentence in domain words to the firing under way."""
+    def note(self, text: str, *, cids=(), episode: int = 0, event: str = "") -> None:
+        """Attach a sentence in domain words to the firing under way (for people).
+
+        ``event`` names the structured event (:meth:`event`) the sentence tells,
+        so that a reader can leave the sentence out without reading it.
+        """
         if self.current is not None:
             self.current.notes.append(text)
             self.current.cids.update(int(c) for c in cids if c)
             if episode:
                 self.current.episode = episode
-        self.on_event("note", {"rule": self.current.rule if self.current else "", "text": text})
+        data = {"rule": self.current.rule if self.current else "", "text": text}
+        if event:
+            data["event"] = event
+        self.on_event("note", data)
+
+    def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
+              reason: str = "") -> None:
+        """Record a decision as data: reports, the live view and plots read these fields.
+
+        Kinds: ``dropped`` (a candidate leaves the pool).  ``stage`` defaults to
+        the current stage's index.
+        """
+        if stage is None:
+            st = self.one_fact(Stage)
+            stage = int(st["index"]) if st is not None else 0
+        self.event_count += 1
+        rule = self.current.rule if self.current else ""
+        if self.store is not None:
+            self.store.add_event(self.run_id, seq=self.event_count,
+                                 fire=self.current.fire if self.current else 0,
+                                 tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
+                                 stage=stage, reason=reason)
+        self.on_event("event", {"kind": kind, "cid": int(cid), "stage": stage,
+                                "reason": reason, "rule": rule})
 
     # -------------------------------------------------------------- facts
 
@@ -292,7 +323,9 @@ class TeacherEngine(KnowledgeEngine):
     def retire(self, cand, reason: str) -> None:
         self.change(cand, alive=False)
         self._resize_pool(-1)
-        self.note(f"C{cand['cid']} leaves the pool: {reason}", cids=[cand["cid"]])
+        self.event("dropped", cand["cid"], reason=reason)
+        self.note(self.DROPPED_NOTE.format(cid=cand["cid"], reason=reason),
+                  cids=[cand["cid"]], event="dropped")
 
     def _resize_pool(self, by: int) -> None:
         pool = self.one_fact(Pool)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import sys
 import textwrap
 import threading
@@ -45,9 +44,9 @@ from knowledge_base.confidence import interval, is_well_tested
 REFRESH_PER_SECOND = 4
 TOP_ROWS = 8
 FEED_LINES = 8
-_LEAVES = re.compile(r"\bC(\d+) leaves the pool")
-# Bookkeeping notes the stage line already summarises, kept out of the feed.
-_QUIET_NOTE = re.compile(r"leaves the pool|^C\d+ neighbours:|well-tested after|no longer well-tested")
+# Bookkeeping the stage line already summarises, kept out of the feed: notes that
+# tell a structured event, and the notes of these rules.
+_QUIET_RULES = frozenset({"raise_well_tested", "lower_well_tested", "link_neighbourhood"})
 
 
 class Quiet:
@@ -203,12 +202,13 @@ class LiveView:
             elif kind == "candidate":
                 self.tally[data["cid"]] = _Tally(data["cid"], self._shown(data["text"]),
                                                  data["origin"])
-            elif kind == "note":
-                for m in _LEAVES.finditer(data["text"]):
-                    t = self.tally.get(int(m.group(1)))
+            elif kind == "event":
+                if data.get("kind") == "dropped":
+                    t = self.tally.get(int(data["cid"]))
                     if t is not None:
                         t.alive = False
-                if not _QUIET_NOTE.search(data["text"]):
+            elif kind == "note":
+                if not data.get("event") and data.get("rule") not in _QUIET_RULES:
                     text = data["text"]
                     if data.get("rule") == "carry_out_terminate" and ": " in text:
                         # The rule's numbers come from the engine's running model; the

@@ -8,7 +8,6 @@ chain of rule firings back to the seeds.
 from __future__ import annotations
 
 import math
-import re
 from collections import Counter, defaultdict
 
 import numpy as np
@@ -24,7 +23,6 @@ from stereo.objective import Objective
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
-_LEAVES = re.compile(r"\bC(\d+) leaves the pool")
 # The report fits the additive model to convergence (the engine refits warm, a
 # round or two after each result); what it prints is this one number per candidate.
 REPORT_ROUNDS = 60
@@ -260,23 +258,22 @@ def fates(store: Store, run: int) -> dict[int, dict]:
     for a stage cut (rank k by score among the pool, only the top n kept) or
     ``{"failed": True, "tests": t}`` for a candidate dropped for failing.
 
-    Read from the stored firings: a stage cut's firing lists the retired in rank
-    order after the kept ones (rules/scheduling.py ``carry_out_advance``).
+    Read from the stored events (kind ``dropped``), never from notes: a stage cut
+    retires in rank order (rules/scheduling.py ``carry_out_advance``).
     """
     out: dict[int, dict] = {}
     names = {s[0]: s[1] for s in store.stages(run)}
     kept_n = {s[0]: s[4] for s in store.stages(run)}
-    for f in store.firings(run):
-        if f.rule == "drop_failing_candidate":
-            for cid in f.cids:
-                out.setdefault(cid, {"failed": True, "tests": f.tests})
-        elif f.rule == "carry_out_advance" and f.note and "leaves the pool" in f.note:
-            index = int((f.bindings or {}).get("index", 0))
-            n = kept_n.get(index + 1, 0)
-            for k, m in enumerate(_LEAVES.finditer(f.note)):
-                out.setdefault(int(m.group(1)), {
-                    "stage": index, "name": names.get(index, f"stage {index}"),
-                    "rank": n + k + 1, "kept": n, "tests": f.tests})
+    rank_in_cut: dict[int, int] = {}
+    for ev in store.events(run, "dropped"):
+        if ev.rule == "drop_failing_candidate":
+            out.setdefault(ev.cid, {"failed": True, "tests": ev.tests})
+        elif ev.rule == "carry_out_advance":
+            n = kept_n.get(ev.stage + 1, 0)
+            k = rank_in_cut[ev.fire] = rank_in_cut.get(ev.fire, 0) + 1
+            out.setdefault(ev.cid, {
+                "stage": ev.stage, "name": names.get(ev.stage, f"stage {ev.stage}"),
+                "rank": n + k, "kept": n, "tests": ev.tests})
     return out
 
 
