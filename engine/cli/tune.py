@@ -15,6 +15,7 @@ from rich.table import Table
 from engine.algorithms import builder
 from engine.algorithms.registry import ALGORITHMS, SLEEP
 from engine.cli import options
+from engine.cli.candidates import selected_cid
 from engine.inference.loader import engine_class
 from engine.report.live import observer_for
 from engine.report.summary import print_report, run_report, why_tree
@@ -27,6 +28,7 @@ from engine.run.tuning import (
     Tuner,
 )
 from engine.runners.executors import runner_for
+from engine.statistics.guidance import DEFAULT_SELECTION, SELECTIONS
 from knowledge_base.errors import UsageError
 from knowledge_base.store import Store
 
@@ -96,6 +98,12 @@ def register(sub) -> None:
     p.add_argument("--strategy", default=DEFAULT_STRATEGY,
                    help=f"guidance of the last stage (default {DEFAULT_STRATEGY})")
     p.add_argument("--stages", type=int, default=2, help="stages after the presample (default 2)")
+    p.add_argument("--split", type=float, default=None, metavar="F",
+                   help="give stage 1 of 2 a fixed share F of the tests, as the thesis's "
+                        "chapter 6 did with 0.5 (default: planned from the presample)")
+    p.add_argument("--selection", default=DEFAULT_SELECTION, metavar="RULE",
+                   help=f"how the last stage selects: {', '.join(SELECTIONS)} "
+                        f"(default {DEFAULT_SELECTION}: Eq 4.10's shrunk means)")
     p.add_argument("--delta", type=float, default=DEFAULT_DELTA,
                    help=f"well-tested tolerance, relative to the mean (default {DEFAULT_DELTA})")
     p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
@@ -147,7 +155,8 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("why", help="why a candidate exists, was tested, was (not) selected")
-    p.add_argument("cid", metavar="CID", help="candidate id, e.g. C41 or 41")
+    p.add_argument("cid", metavar="CID",
+                   help="candidate id, e.g. C41 or 41, or `selected` for the run's answer")
     p.add_argument("--run", type=int, default=None, help="run (default: the latest)")
     p.add_argument("--names", action="store_true",
                    help="show the parameters as name=value pairs")
@@ -205,7 +214,11 @@ def _resume(args) -> int:
     if args.resume == -1:
         unfinished = store.unfinished_runs()
         if not unfinished:
-            raise UsageError(f"store {args.store} holds no unfinished run; nothing to resume")
+            # Resuming whatever was cut short is safe to ask for at any time.
+            print(f"teacher: nothing to resume: every run in {args.store} has finished "
+                  f"(`teacher runs --store {args.store}` lists them)", file=sys.stderr)
+            store.close()
+            return 0
         run = unfinished[-1]
     else:
         run = store.run(args.resume)
@@ -214,6 +227,10 @@ def _resume(args) -> int:
                          f"(`teacher show {run.run}` prints its report)")
     config = TuneConfig.from_stored(run.config)
     evaluator = builder.build_evaluator(config)
+    if not (args.json or args.quiet):
+        recorded = store.count_results(run.run)
+        print(f"teacher: resuming run {run.run} of {args.store} ({run.status}): replaying its "
+              f"{recorded} recorded results through the rules, then going on", file=sys.stderr)
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
@@ -226,6 +243,7 @@ def cmd_tune(args) -> int:
         budget = 200
     config = TuneConfig(budget=budget, deadline_seconds=deadline, seeds=_seeds(args.seeds),
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
+                        split=args.split, selection=args.selection,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
                         width=args.width, evaluator=options.evaluator_settings(args))
@@ -293,7 +311,9 @@ def _cid(text: str) -> int:
 def cmd_why(args) -> int:
     store = Store.open(args.store, create=False)
     run = _latest(store, args.run)
-    tree = why_tree(store, run, _cid(args.cid), names=getattr(args, "names", False))
+    cid = (selected_cid(store.run(run)) if args.cid.strip().lower() == "selected"
+           else _cid(args.cid))
+    tree = why_tree(store, run, cid, names=getattr(args, "names", False))
     _console().print(tree)
     return 0
 
