@@ -1,0 +1,53 @@
+"""Rules reach the host only through knowledge_base/host.py's RuleHost (plus LEGACY)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from engine.inference.host import TeacherEngine
+from knowledge_base.host import LEGACY, LEGACY_WRITES, MEMBERS
+
+RULES = Path(__file__).resolve().parents[2] / "rules"
+
+
+def _used_on_self() -> dict[str, set[str]]:
+    used: dict[str, set[str]] = {}
+    for path in sorted(RULES.glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        own = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in ("self", "engine") and node.attr not in own):
+                used.setdefault(node.attr, set()).add(path.name)
+    return used
+
+
+def test_rules_use_only_the_documented_host():
+    used = _used_on_self()
+    assert used  # the parse sees the rules' calls
+    unknown = {k: sorted(v) for k, v in used.items() if k not in MEMBERS | LEGACY}
+    assert not unknown, f"undocumented host members used by rules: {unknown}"
+
+
+def test_every_documented_method_exists_on_the_host():
+    methods = {n for n in MEMBERS if callable(getattr(TeacherEngine, n, None))}
+    assert {"assert_fact", "retire", "note", "event", "halt"} <= methods
+    missing = sorted(n for n in MEMBERS - methods
+                     if n not in ("space", "rng", "images", "tests", "scores", "guidance_for",
+                                  "goodness", "on_event", "tests_issued"))
+    assert not missing
+
+
+def test_rules_assign_no_host_attribute_but_the_legacy_counters():
+    written = set()
+    for path in sorted(RULES.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            targets = (node.targets if isinstance(node, ast.Assign)
+                       else [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign))
+                       else [])
+            for t in targets:
+                if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) \
+                        and t.value.id == "self":
+                    written.add(t.attr)
+    assert written <= LEGACY_WRITES, sorted(written - LEGACY_WRITES)
