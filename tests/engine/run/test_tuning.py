@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from engine.inference.loader import engine_class
 from engine.run.tuning import TuneConfig, Tuner
 from knowledge_base.errors import UsageError
 from knowledge_base.store import Store
@@ -49,8 +50,9 @@ def test_candidates_are_generated_by_table_5_2_and_traced(analytic, store):
     cands = store.candidates(out.run)
     generated = [c for c in cands if not c.origin.startswith("seed")]
     assert generated, "no candidate was generated"
+    loaded = {r.name for r in engine_class([])[1]}
     for c in generated:
-        assert c.origin.startswith(("rule", "domain")) or c.origin
+        assert c.origin in loaded, f"C{c.cid}'s origin {c.origin!r} names no loaded rule"
         assert c.parent > 0 and c.episode > 0
         rules = [f.rule for f in store.firings(out.run, episode=c.episode)]
         assert c.origin in rules
