@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import math
 import os
-import pickle
 import subprocess
 import sys
 import textwrap
@@ -12,14 +10,16 @@ from pathlib import Path
 
 import pytest
 
+from engine.algorithms.analytic import AnalyticEvaluator
 from engine.algorithms.registry import MATCHER_PARAMETERS, load_evaluator, stereo_space, user_space
 from engine.algorithms.sgbm import SgbmEvaluator
+from engine.algorithms.stereo import StereoEvaluator
 from engine.algorithms.stereo_matcher import MatcherStereoEvaluator
 from knowledge_base.errors import UsageError
-from knowledge_base.evaluator import Evaluator, Measurement
 from knowledge_base.space import Params
 from stereo import Database, Objective
 from stereo.synthetic import layered, textured_plane
+from tests.conformance import EvaluatorConformance
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -58,37 +58,59 @@ def user_file(tmp_path):
     return path
 
 
-def conforms(evaluator: Evaluator, bad: Params) -> None:
-    """The evaluator contract every algorithm meets (knowledge_base/evaluator.py)."""
-    assert isinstance(evaluator, Evaluator)
-    images = list(evaluator.images())
-    assert images and all(isinstance(i, str) for i in images)
-    assert list(evaluator.images()) == images
-    seed = evaluator.space.parse(next(iter(evaluator.space.named)))
-    m = evaluator.evaluate(seed, images[0])
-    assert isinstance(m, Measurement) and m.failure is None
-    assert math.isfinite(m.quality) and m.quality >= 0
-    twin = pickle.loads(pickle.dumps(evaluator))
-    assert list(twin.images()) == images
-    assert twin.evaluate(seed, images[0]).quality == pytest.approx(m.quality)
-    failed = evaluator.evaluate(bad, images[0])
-    assert isinstance(failed, Measurement) and failed.failure and failed.quality == 0
+class TestSgbm(EvaluatorConformance):
+    @pytest.fixture
+    def evaluator(self, database):
+        return SgbmEvaluator(database, Objective(time="work"))
+
+    @pytest.fixture
+    def bad(self):
+        return Params(())
 
 
-def test_sgbm_conforms(database):
-    conforms(SgbmEvaluator(database, Objective(time="work")), Params(()))
+class TestUserCallable(EvaluatorConformance):
+    @pytest.fixture
+    def evaluator(self, user_file):
+        return load_evaluator(f"{user_file}:")
+
+    @pytest.fixture
+    def bad(self):
+        return Params(((9.8, 3.0),))
+
+    def test_its_space_reads_the_user_parameters(self, evaluator):
+        space = evaluator.space
+        assert space.channel[1].integer and space.format(space.parse("default")) == "5.00-10"
 
 
-def test_user_callable_conforms(user_file):
-    ev = load_evaluator(f"{user_file}:")
-    conforms(ev, Params(((9.8, 3.0),)))
-    assert ev.space.channel[1].integer and ev.space.format(ev.space.parse("default")) == "5.00-10"
+class TestMatcherStereo(EvaluatorConformance):
+    @pytest.fixture
+    def evaluator(self, database):
+        return MatcherStereoEvaluator(database, Objective(time="work"), tune_matcher=True)
+
+    @pytest.fixture
+    def bad(self):
+        # low above high: the matcher refuses it, the evaluator reports a failed test.
+        return Params(((2.0, 9.0, 5.0),), tuple(p.default for p in MATCHER_PARAMETERS))
 
 
-def test_matcher_stereo_conforms(database):
-    ev = MatcherStereoEvaluator(database, Objective(time="work"), tune_matcher=True)
-    # low above high: the matcher refuses it, the evaluator reports a failed test.
-    conforms(ev, Params(((2.0, 9.0, 5.0),), tuple(p.default for p in MATCHER_PARAMETERS)))
+class TestStereo(EvaluatorConformance):
+    @pytest.fixture
+    def evaluator(self, database):
+        return StereoEvaluator(database, Objective(time="work"))
+
+    @pytest.fixture
+    def bad(self):
+        return Params(((2.0, 9.0, 5.0),))
+
+
+class TestAnalytic(EvaluatorConformance):
+    @pytest.fixture
+    def evaluator(self):
+        return AnalyticEvaluator(stereo_space(), n_images=4)
+
+    @pytest.fixture
+    def bad(self):
+        return None
 
 
 def test_user_results_become_measurements(user_file):
