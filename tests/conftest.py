@@ -12,8 +12,8 @@ import pytest
 # no test measures this machine's calibration unless it asks to (tests/stereo/test_clock.py).
 os.environ.setdefault("TEACHER_WORK_SCALE", "1")
 
-from engine.algorithms import stereo_space
-from engine.analytic import AnalyticEvaluator
+from engine.algorithms.analytic import AnalyticEvaluator  # noqa: E402
+from engine.algorithms.registry import stereo_space  # noqa: E402
 from knowledge_base.store import Store
 
 REPO = Path(__file__).resolve().parent.parent
