@@ -18,10 +18,11 @@ from engine import executors
 class EvaluatorInstaller(WorkerPlugin):
     """Unpickles the evaluator ``blob`` under ``key`` in the worker's process."""
 
-    def __init__(self, key: str, blob: bytes):
+    def __init__(self, key: str, blob: bytes, tag: str = ""):
         self.key = key
         self.blob = blob
-        self.name = f"teacher-evaluator-{key[:12]}"
+        # One name per run: a run that ends unregisters its own plugin only.
+        self.name = f"teacher-evaluator-{key[:12]}-{tag}"
 
     def setup(self, worker) -> None:
         executors._install(self.key, self.blob)

@@ -350,9 +350,10 @@ class DaskBackend:
                 f"--dask {target}: the scheduler at {self.address} has had no worker for "
                 f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None
         self.width = max(1, sum(self.client.nthreads().values()))
-        self.client.register_plugin(EvaluatorInstaller(self.ref.key, blob))
-        self.executor = self.client.get_executor(pure=False)
         self.tag = uuid.uuid4().hex[:8]
+        self.plugin = EvaluatorInstaller(self.ref.key, blob, self.tag)
+        self.client.register_plugin(self.plugin)
+        self.executor = self.client.get_executor(pure=False)
         self.keys: dict[cf.Future, str] = {}
         self.generation = 0
         self._polled = 0.0
@@ -420,6 +421,12 @@ class DaskBackend:
         pass
 
     def close(self) -> None:
+        try:
+            if self.client.status == "running" and self.cluster is None:
+                # A long-lived cluster should not collect one plugin per run.
+                self.client.unregister_worker_plugin(self.plugin.name)
+        except Exception:  # noqa: BLE001, S110 - cleanup only
+            pass
         try:
             self.client.close(timeout=5)
         except Exception:  # noqa: BLE001, S110 - a client of a lost scheduler
