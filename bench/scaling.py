@@ -24,7 +24,8 @@ seeded tuning run of max(min-tests, per-worker x N) tests at width
 
 Columns: tests/s (tests over the run's wall time; starting the pool or cluster
 is not counted); ideal = workers / mean test time; eff = tests/s / ideal;
-CPU/test = the driver process's CPU seconds per test; gap = median (p90) time
+CPU/test = the driver process's CPU seconds per test; core = the share of one
+core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
 from a result's arrival in the driver to the next submission; same = the run
 recorded the same tests as the threads run of that width.  From CPU/test, the
 driver saturates at about (test time) / (CPU per test) workers: that is printed
@@ -159,7 +160,10 @@ def main(argv=None) -> int:
                         r = one_run(runner, ev, store, tests, width, args.seed)
                         rows.append((name, w, t, r))
                         print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
-                              f"eff {r['rate'] / r['ideal']:.2f}", flush=True)
+                              f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
+                              f"{r['cpu_per_test'] * 1e3:.2f} ms, driver got "
+                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core, load "
+                              f"{os.getloadavg()[0]:.1f}", flush=True)
                 finally:
                     if cluster is not None:
                         cluster.close()
@@ -168,13 +172,13 @@ def main(argv=None) -> int:
     threads = {(w, t): r for n, w, t, r in rows if n == "threads"}
     print()
     print(f"{'runner':9} {'workers':>7} {'test':>6} {'tests':>5} {'tests/s':>8} {'ideal':>7} "
-          f"{'eff':>5} {'CPU/test':>9} {'gap p50 (p90)':>15} {'same':>5}")
+          f"{'eff':>5} {'CPU/test':>9} {'core':>5} {'gap p50 (p90)':>15} {'same':>5}")
     for name, w, t, r in rows:
         ref = threads.get((w, t))
         same = "-" if ref is None or name == "threads" else str(r["record"] == ref["record"])
         print(f"{name:9} {w:7d} {t * 1e3:4g}ms {r['tests']:5d} {r['rate']:8.1f} "
               f"{r['ideal']:7.1f} {r['rate'] / r['ideal']:5.2f} "
-              f"{r['cpu_per_test'] * 1e3:7.2f}ms "
+              f"{r['cpu_per_test'] * 1e3:7.2f}ms {r['cpu_per_test'] * r['rate']:5.0%} "
               f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms {same:>5}")
     print()
     print("driver saturation: workers = test time / driver CPU per test "
