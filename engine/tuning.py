@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from engine import planning
-from engine.blocked import BlockedScores
+from engine.blocked import BlockedScores, fit_additive
 from engine.build import engine_class
 from engine.executors import (
     CANCELLED_AT_DEADLINE,
@@ -27,10 +27,10 @@ from engine.executors import (
     RunnerLost,
     expected_seconds,
 )
-from engine.guidance import get_guidance, posterior_goodness
+from engine.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
-from knowledge_base.facts import Deadline, Pending, Policy, Pool, Result, Selected, Stage
+from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -54,6 +54,10 @@ class TuneConfig:
     seed: int = 0
     strategy: str = DEFAULT_STRATEGY
     stages: int = 2
+    # A fixed share of the tests for stage 1 of 2 (thesis ch. 6: f = 0.5); None = planned.
+    split: float | None = None
+    # The rule that selects at the end (engine.guidance.SELECTIONS).
+    selection: str = DEFAULT_SELECTION
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -89,7 +93,12 @@ class TuneConfig:
             raise UsageError(f"--stages {self.stages}: give at least 1")
         if self.width is not None and self.width < 1:
             raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
+        if self.split is not None and not 0 < self.split < 1:
+            raise UsageError(f"--split {self.split}: give the share of stage 1, between 0 and 1")
+        if self.split is not None and self.stages != 2:
+            raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
+        get_selection(self.selection)
 
 
 @dataclass(frozen=True)
@@ -151,17 +160,7 @@ class Tuner:
             origin = f"seed:{name}" if name in self.space.named else "seed"
             out.append((self.space.parse(name), origin))
         if self.config.from_run is not None:
-            run = self.store.run(self.config.from_run)
-            stats = {}
-            for r in self.store.results(run.run):
-                stats.setdefault(r.cid, []).append(r.quality)
-            ranked = sorted(
-                ((float(np.mean(v)), cid) for cid, v in stats.items() if len(v) >= 2),
-                reverse=True,
-            )
-            for _, cid in ranked[:7]:
-                rec = self.store.candidate(run.run, cid)
-                out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+            out.extend(self._carried_over(self.config.from_run))
         unique: list[tuple[Params, str]] = []
         seen = set()
         for p, o in out:
@@ -171,6 +170,40 @@ class Tuner:
         if not unique:
             raise UsageError("no seed candidates; give --seeds NAMES or candidate strings")
         return unique
+
+    # How many of an earlier run's candidates `--from RUN` carries over.
+    CARRIED_OVER = 7
+
+    def _carried_over(self, from_run: int) -> list[tuple[Params, str]]:
+        """The earlier run's answer first, then its best by score.
+
+        The answer is the candidate that run selected.  The rest are ranked by
+        their score on the average image (the additive model over all that run's
+        results), not by raw sample means, which favour candidates lucky on
+        their few first images (the winner's curse).
+        """
+        run = self.store.run(from_run)
+        cids: list[int] = []
+        if run.selected is not None:
+            cids.append(int(run.selected))
+        results = [r for r in self.store.results(run.run) if r.failure is None]
+        if results:
+            cand_ids = sorted({r.cid for r in results})
+            image_ids = sorted({r.image for r in results})
+            ci = {c: k for k, c in enumerate(cand_ids)}
+            ii = {m: k for k, m in enumerate(image_ids)}
+            mu, _ = fit_additive(
+                np.array([ci[r.cid] for r in results]), np.array([ii[r.image] for r in results]),
+                np.array([r.quality for r in results], dtype=float),
+                n_cand=len(cand_ids), n_image=len(image_ids))
+            ranked = sorted(((float(mu[ci[c]]), c) for c in cand_ids if np.isfinite(mu[ci[c]])),
+                            key=lambda sc: (-sc[0], sc[1]))
+            cids.extend(c for _, c in ranked if c not in cids)
+        out = []
+        for cid in cids[: self.CARRIED_OVER]:
+            rec = self.store.candidate(run.run, cid)
+            out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
+        return out
 
     def _presample(self, seeds: int) -> PlannedStage:
         each = planning.PRESAMPLE_TESTS
@@ -213,7 +246,8 @@ class Tuner:
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
-                                             stages=self.config.stages)
+                                             stages=self.config.stages,
+                                             split=self.config.split)
             except UsageError:
                 specs = []
             eng.note(f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
@@ -264,7 +298,7 @@ class Tuner:
         eng.run_id = self.run_id
         eng.rng = self.rng
         eng.guidance_for = get_guidance
-        eng.goodness = posterior_goodness
+        eng.goodness = get_selection(cfg.selection)
         eng.next_stage = self.next_stage
         eng.tests = self.runner
         eng.images = self.images
@@ -376,7 +410,7 @@ class Tuner:
         ahead = expected_seconds(self.test_seconds)
         used = min(self.elapsed() + ahead, self.config.deadline_seconds)
         if d["used"] != used:
-            eng.change(d, used=used)
+            eng.sync_deadline(d, used=used)
 
     def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
         m = f.measurement
@@ -388,11 +422,10 @@ class Tuner:
             self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
                                      stage=stage_index, seconds=f.wall,
                                      reason=m.failure or CANCELLED_AT_DEADLINE)
-            for p in list(eng.all_facts(Pending)):
-                if p["seq"] == f.seq:
-                    eng.retract(p)
-                    d = eng.one_fact(Deadline)
-                    eng.change(d, free=d["free"] + 1)
+            for a in list(eng.all_facts(Action)):
+                if a["kind"] == "test" and a["seq"] == f.seq:
+                    eng.retract(a)
+                    eng.sync_deadline()
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
