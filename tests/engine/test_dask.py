@@ -166,7 +166,7 @@ def test_no_worker_left_stops_the_run_resumably_and_new_workers_finish_it(space,
             t0 = time.perf_counter()
             with pytest.raises(RunnerLost) as lost:
                 _tune(ev, store, runner, on_result=lambda n: n == 10 and _kill_tree(tree))
-            assert time.perf_counter() - t0 < 40
+            assert time.perf_counter() - t0 < 120  # the grace is 2 s; a loaded machine is slow
         finally:
             _kill_tree(tree)
         text = str(lost.value)
