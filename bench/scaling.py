@@ -12,7 +12,11 @@ is the driver alone: the engine's rules, the store, the runner and, for Dask,
 the scheduler (a LocalCluster's scheduler runs in the driver's process, so its
 CPU is counted as the driver's; a real cluster's scheduler is elsewhere).
 
-Runners: ``inline`` (the test runs in the driver, 1 worker), ``threads`` (a
+Runners: ``virtual`` (N simulated workers on a virtual clock, the driver
+costing nothing: what the width alone allows -- ordered hand-back and stage
+barriers; its gap column is the time a worker sat idle before its next test,
+its CPU/test the engine's real cost), ``inline`` (the test runs in the driver,
+1 worker), ``threads`` (a
 thread pool in the driver: the engine's own limit, no inter-process cost),
 ``processes`` (the local process pool of ``--workers N``), ``dask`` (a
 LocalCluster of N single-thread worker processes; its scheduler runs in the
@@ -86,6 +90,72 @@ class ThreadBackend:
         self.executor.shutdown(wait=True)
 
 
+class VirtualRunner:
+    """N simulated workers on a virtual clock: the driver costs nothing, a test its sleep.
+
+    A test submitted at virtual time t starts on the first free worker and ends its
+    sleep later; results are handed back in test order, as the real runners do, and
+    the engine's next decisions happen at the virtual time of that hand-back.  The
+    efficiency of such a run is what the width (ordered hand-back, stage barriers)
+    allows a driver of zero cost: the ceiling of every real runner.
+    """
+
+    name = "virtual"
+
+    def __init__(self, evaluator, workers: int):
+        self.evaluator = evaluator
+        self.width = workers
+        self.free = [0.0] * workers  # when each worker is next free
+        self.now = 0.0
+        self.flight: dict[int, tuple[float, object]] = {}  # seq -> (end, Finished)
+        self.busy = 0.0
+        self.gaps: list[float] = []
+
+    def submit(self, *, cid, params, image, seq):
+        import dataclasses
+
+        from engine.executors import Finished
+
+        d = self.evaluator.duration(params, image)
+        m = dataclasses.replace(self.evaluator.inner.evaluate(params, image), seconds=d)
+        k = min(range(self.width), key=self.free.__getitem__)
+        start = max(self.now, self.free[k])
+        self.gaps.append(max(0.0, self.now - self.free[k]))
+        self.free[k] = start + d
+        self.busy += d
+        self.flight[seq] = (start + d, Finished(cid, image, seq, m, d))
+
+    def pending(self) -> int:
+        return len(self.flight)
+
+    def completed(self, *, wait, timeout=None):
+        if not self.flight:
+            return []
+        first = min(self.flight)
+        end, f = self.flight[first]
+        if end > self.now and not wait:
+            return []
+        self.now = max(self.now, end)
+        out = []
+        for seq in sorted(self.flight):
+            e, g = self.flight[seq]
+            if e > self.now:
+                break
+            out.append(g)
+            del self.flight[seq]
+        return out
+
+    def cancel(self, reason=""):
+        return []
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def makespan(self) -> float:
+        return max([self.now, *self.free])
+
+
 def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict:
     tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
                   runner=runner)
@@ -95,8 +165,9 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
     gaps = sorted(runner.gaps) or [float("nan")]
+    wall = runner.makespan if isinstance(runner, VirtualRunner) else out.wall
     return {
-        "tests": out.tests, "wall": out.wall, "rate": out.tests / out.wall,
+        "tests": out.tests, "wall": wall, "rate": out.tests / wall,
         "ideal": runner.width / mean_t, "cpu_per_test": cpu / out.tests,
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
@@ -149,6 +220,8 @@ def main(argv=None) -> int:
                         ev = SleepingEvaluator(space, t, args.spread)
                         if name == "inline":
                             runner = InlineRunner(ev)
+                        elif name == "virtual":
+                            runner = VirtualRunner(ev, w)
                         elif name == "threads":
                             runner = ExecutorRunner(ThreadBackend(ev, w))
                         elif name == "processes":
