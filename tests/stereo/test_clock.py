@@ -7,7 +7,7 @@ import statistics
 
 import pytest
 
-from engine.evaluators import StereoEvaluator
+from engine.algorithms.stereo import StereoEvaluator
 from stereo import Database, Objective
 from stereo.clock import WORK_MODEL, calibrate, machine_calibration
 from stereo.errors import StereoInputError
@@ -70,7 +70,7 @@ def test_a_run_stores_its_scale_and_a_stored_scale_wins(tmp_path, monkeypatch):
     import argparse
 
     from engine.cli import main
-    from engine.options import objective_from_args
+    from engine.cli.options import objective_from_args
     from knowledge_base.store import Store
 
     monkeypatch.setenv("TEACHER_WORK_SCALE", "0.7")
