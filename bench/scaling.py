@@ -114,7 +114,7 @@ class VirtualRunner:
     def submit(self, *, cid, params, image, seq):
         import dataclasses
 
-        from engine.executors import Finished
+        from engine.runners.executors import Finished
 
         d = self.evaluator.duration(params, image)
         m = dataclasses.replace(self.evaluator.inner.evaluate(params, image), seconds=d)
