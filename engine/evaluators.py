@@ -63,6 +63,22 @@ class DatabaseSpec:
 _OPEN: dict[DatabaseSpec, Database] = {}
 
 
+def run_clock_times(clock: str, *, cpu: float, wall: float, work: float) -> dict[str, float]:
+    """The timings a test's diagnostics carry: the run's clock and the work count.
+
+    Anything a rule can read must be as deterministic as the clock the run chose:
+    under ``--time work`` a test's diagnostics hold no wall or CPU seconds, so
+    neither the rules' decisions nor the facts recorded with each firing vary
+    from one run of the same seed to the next.
+    """
+    out = {"work": float(work)}
+    if clock == "cpu":
+        out["cpu"] = float(cpu)
+    elif clock == "wall":
+        out["wall"] = float(wall)
+    return out
+
+
 def _quiet_threads() -> None:
     # One test, one thread: the executor parallelises across processes, and a
     # CPU time charged to a test must not include helper threads.
@@ -153,16 +169,24 @@ class StereoEvaluator(TiledEvaluator):
         charged = {"cpu": cpu, "wall": wall, "work": result.work}[self.objective.time]
         score = self.objective.score(result, views.gt_tile, charged, key=image)
         diagnostics: dict[str, float] = {
-            "cpu": cpu, "wall": wall, "work": result.work,
+            **run_clock_times(self.objective.time, cpu=cpu, wall=wall, work=result.work),
             "matched_pixels": float(score.matched), "scored": float(score.scored),
             "channels": float(len(result.channels)),
         }
         for name in _COUNTS:
             diagnostics[name] = float(sum(getattr(c, name) for c in result.channels))
+        walls = sum(ch.seconds for ch in result.channels)
         for k, ch in enumerate(result.channels, 1):
             for name in _COUNTS:
                 diagnostics[f"ch{k}.{name}"] = float(getattr(ch, name))
-            diagnostics[f"ch{k}.seconds"] = ch.seconds
+            # The channel's share of the charged time, in the run's clock: under
+            # --time work its share of the work, so a rule reading it (which
+            # channel is slowest) decides the same way in every run.
+            if self.objective.time == "work":
+                diagnostics[f"ch{k}.seconds"] = float(ch.work)
+            else:
+                diagnostics[f"ch{k}.seconds"] = charged * (ch.seconds / walls if walls > 0
+                                                           else 1.0 / len(result.channels))
         return Measurement(
             quality=score.quality,
             components={

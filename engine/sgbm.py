@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from engine.evaluators import DatabaseSpec, TiledEvaluator
+from engine.evaluators import DatabaseSpec, TiledEvaluator, run_clock_times
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import Parameter, ParameterSpace, Params
@@ -155,7 +155,8 @@ class SgbmEvaluator(TiledEvaluator):
             seconds=score.seconds,
             diagnostics={"valid": float(score.matched), "pixels": float((x1 - x0) * (y1 - y0)),
                          "time": float(score.seconds), "t0": float(self.objective.t0),
-                         "cpu": cpu, "wall": wall, "work": work, "disparities": float(ndisp)},
+                         **run_clock_times(self.objective.time, cpu=cpu, wall=wall, work=work),
+                         "disparities": float(ndisp)},
         ).checked()
 
     def __repr__(self) -> str:

@@ -69,6 +69,7 @@ class ChannelDiagnostics:
     pairs        candidate pairs compared
     seconds      wall time of the channel (seconds), with an equal share of the
                  detection all channels run together
+    work         the channel's share of MatchResult.work (deterministic)
     """
 
     sigma: float
@@ -83,6 +84,7 @@ class ChannelDiagnostics:
     predicted: int
     pairs: int
     seconds: float
+    work: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -276,12 +278,15 @@ def match_pair(
         ok = status == _MATCHED
         sparse[le.y[ok], le.col[ok]] = d[ok]
         parts.append((le.x[ok], le.y[ok], le.col[ok], d[ok], np.full(int(ok.sum()), k, np.int16)))
-        work += 2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL + pairs * WORK_PER_PAIR
+        channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
+                        + pairs * WORK_PER_PAIR)
+        work += channel_work
         diags.append(ChannelDiagnostics(
             sigma=sigma, low=low, high=high, edgels=n, right_edgels=len(re),
             matched=int(ok.sum()), ambiguous=int((status == _AMBIGUOUS).sum()),
             dissimilar=int((status == _DISSIMILAR).sum()), resolved=resolved,
             predicted=predicted, pairs=pairs, seconds=time.perf_counter() - t0,
+            work=channel_work,
         ))
     cols = [np.concatenate(c) for c in zip(*parts)]
     matches = Matches(*cols)
