@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sqlite3
 import sys
 
 from knowledge_base.errors import TeacherError
@@ -51,6 +52,13 @@ def main(argv: list[str] | None = None) -> int:
     except TeacherError as exc:
         print(f"teacher: {exc}", file=sys.stderr)
         return exc.exit_status
+    except sqlite3.Error as exc:
+        # The store failed where no check caught it first: still one line, no traceback.
+        where = getattr(args, "store", None) or "the store"
+        print(f"teacher: store {where} failed ({str(exc).splitlines()[0] if str(exc) else exc!r});"
+              " check it with `sqlite3 STORE 'PRAGMA integrity_check'` or give another --store",
+              file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("teacher: interrupted; everything recorded so far is in the store", file=sys.stderr)
         return 130

@@ -92,7 +92,7 @@ CREATE TABLE IF NOT EXISTS firings (
     bindings TEXT NOT NULL,           -- JSON
     note TEXT NOT NULL DEFAULT ''
 );
-CREATE INDEX IF NOT EXISTS firings_by_run ON firings(run, fire);
+CREATE UNIQUE INDEX IF NOT EXISTS firings_by_run_fire ON firings(run, fire);
 CREATE TABLE IF NOT EXISTS stages (
     run INTEGER NOT NULL REFERENCES runs(run),
     idx INTEGER NOT NULL,
@@ -108,6 +108,84 @@ CREATE TABLE IF NOT EXISTS stages (
 
 class StoreError(TeacherError):
     """The store file cannot be used as it is."""
+
+
+class StoreWriteError(StoreError):
+    """A write to the store failed mid-run (disk full, read-only, file gone).
+
+    Everything committed before it is kept; the run is left resumable.
+    """
+
+
+# Fault injection for the storage tests: the store may grow to this many pages
+# (SQLite's own limit, PRAGMA max_page_count), so a full disk can be simulated
+# where no small file system can be mounted.
+_MAX_PAGES = os.environ.get("TEACHER_STORE_MAX_PAGES")
+
+# Locks held by this process: (device, inode) -> descriptor.  A descriptor is
+# never closed while the process lives: closing any descriptor of a file drops
+# every POSIX lock the process holds on it, SQLite's own included.
+_LOCK_FDS: dict[tuple[int, int], int] = {}
+_HELD: set[tuple[int, int]] = set()
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _lock_holder(key: tuple[int, int]) -> str:
+    """Which process holds the flock on the file ``key`` (Linux: /proc/locks)."""
+    if key in _HELD:
+        return f"pid {os.getpid()}, this process"
+    try:
+        with open("/proc/locks") as fh:
+            lines = fh.read().splitlines()
+    except OSError:
+        return "another process"
+    for line in lines:
+        parts = line.split()
+        if len(parts) < 6 or parts[1] != "FLOCK" or parts[4] == "->":
+            continue
+        dev, _, ino = parts[5].rpartition(":")
+        if ino.isdigit() and int(ino) == key[1]:
+            major, _, minor = dev.partition(":")
+            try:
+                if os.makedev(int(major, 16), int(minor, 16)) != key[0]:
+                    continue
+            except ValueError:
+                continue
+            return f"pid {parts[4]}"
+    return "another process"
+
+
+def _write_failure(exc: BaseException) -> str:
+    text = str(exc).lower()
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror.lower()
+    if "full" in text:
+        return "the disk is full"
+    if "readonly" in text or "read-only" in text:
+        return "the store became read-only"
+    if "i/o" in text:
+        return "a disk I/O error"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _reads(method):
+    """A read of a damaged store is one StoreError naming it, never a traceback."""
+    import functools
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except (sqlite3.DatabaseError, ValueError, TypeError, UnicodeDecodeError) as exc:
+            raise self._damaged(exc) from None
+    return wrapper
 
 
 @dataclass(frozen=True)
@@ -198,6 +276,13 @@ class Store:
         self.path = path
         self.conn = conn
         self._pending_firings: list[tuple] = []
+        self._lock_key: tuple[int, int] | None = None
+        self._identity = _identity(path)
+        # The live run of this store (for the message of a failed write).
+        self.live_run: int | None = None
+        # Set once a write failed: later writes are not tried, nothing is lost twice.
+        self.broken: StoreWriteError | None = None
+        self._keep_connection = False
 
     # ------------------------------------------------------------- opening
 
@@ -215,6 +300,7 @@ class Store:
             cls._check_header(p)
         elif not os.access(p.parent, os.W_OK):
             raise UsageError(f"store {p}: directory {p.parent} is not writable; choose another --store")
+        wal_missing = exists and not Path(f"{p}-wal").exists()
         try:
             conn = sqlite3.connect(str(p), timeout=5.0, isolation_level=None)
             conn.execute("PRAGMA journal_mode=WAL")
@@ -225,8 +311,33 @@ class Store:
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"store {p} is not a TEACHER store or is damaged ({exc})") from None
         store = cls(p, conn)
+        store._wal_missing = wal_missing
+        if exists:
+            store._check_integrity()
         store._ensure_schema(exists)
+        store._identity = _identity(p)
+        if _MAX_PAGES:
+            conn.execute(f"PRAGMA max_page_count={int(_MAX_PAGES)}")
         return store
+
+    def _damaged(self, exc: BaseException) -> StoreError:
+        what = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return StoreError(
+            f"store {self.path} is damaged ({what}); restore it from a backup, salvage it "
+            f"with `sqlite3 {self.path} .recover`, or give another --store")
+
+    def _check_integrity(self) -> None:
+        """SQLite's own quick check, which reads the write-ahead log too."""
+        try:
+            rows = self.conn.execute("PRAGMA quick_check(3)").fetchall()
+        except sqlite3.DatabaseError as exc:
+            self.conn.close()
+            raise self._damaged(exc) from None
+        found = [line for r in rows for line in str(r[0]).splitlines()
+                 if line.strip() and not line.startswith("*** in database")]
+        if found != ["ok"]:
+            self.conn.close()
+            raise self._damaged(ValueError(found[0] if found else "quick_check failed"))
 
     @staticmethod
     def _check_header(p: Path) -> None:
@@ -242,12 +353,6 @@ class Store:
         app_id = int.from_bytes(head[68:72], "big")
         if app_id not in (0, APPLICATION_ID):
             raise StoreError(f"store {p} is an SQLite file of another application; give another --store")
-        page_size = int.from_bytes(head[16:18], "big") or 65536
-        if page_size == 1:
-            page_size = 65536
-        pages = int.from_bytes(head[28:32], "big")
-        if pages and p.stat().st_size < pages * page_size:
-            raise StoreError(f"store {p} is truncated; restore it from a backup or use a new --store")
 
     def _ensure_schema(self, existed: bool) -> None:
         c = self.conn
@@ -255,6 +360,12 @@ class Store:
             if existed:
                 app_id = c.execute("PRAGMA application_id").fetchone()[0]
                 tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                if app_id == 0 and not tables and getattr(self, "_wal_missing", False):
+                    raise StoreError(
+                        f"store {self.path} holds no tables: its write-ahead log "
+                        f"{self.path.name}-wal, where SQLite keeps the latest writes, is "
+                        "missing; restore both files from a backup or give another --store"
+                    )
                 if app_id != APPLICATION_ID or "meta" not in tables:
                     raise StoreError(
                         f"store {self.path} is not a TEACHER store; give another --store"
@@ -272,6 +383,13 @@ class Store:
                     c.execute(_CANCELLED_TABLE)
                 except sqlite3.OperationalError:
                     pass  # a read-only store: readers find no cancelled tests
+                try:
+                    c.execute("CREATE UNIQUE INDEX IF NOT EXISTS firings_by_run_fire "
+                              "ON firings(run, fire)")
+                except sqlite3.OperationalError:
+                    pass  # read-only; or an old store with fire numbers recorded twice
+                except sqlite3.IntegrityError:
+                    pass
             else:
                 c.execute("BEGIN")
                 for stmt in _SCHEMA.split(";"):
@@ -282,19 +400,38 @@ class Store:
                 c.execute("INSERT OR REPLACE INTO meta VALUES ('created', ?)", (str(time.time()),))
                 c.execute("COMMIT")
         except sqlite3.DatabaseError as exc:
-            raise StoreError(f"store {self.path} is damaged ({exc}); use a new --store") from None
+            if not existed:
+                # A store that could not even be created leaves nothing behind.
+                try:
+                    c.close()
+                finally:
+                    for extra in ("", "-wal", "-shm"):
+                        Path(f"{self.path}{extra}").unlink(missing_ok=True)
+                raise UsageError(f"store {self.path} cannot be created ({_write_failure(exc)});"
+                                 " free some space or choose another --store") from None
+            raise self._damaged(exc) from None
 
     def _migrate(self, version: int) -> None:
         """Bring an older schema up to date (none exist yet before version 1)."""
         raise StoreError(f"store {self.path} has unknown schema {version}; use a new --store")
 
     def close(self) -> None:
-        self.flush()
-        self.conn.close()
-        lock = getattr(self, "_lock_file", None)
-        if lock is not None:
-            lock.close()
-            self._lock_file = None
+        import fcntl
+
+        try:
+            self.flush()
+        finally:
+            if not self._keep_connection:
+                try:
+                    self.conn.close()
+                except sqlite3.Error:
+                    pass
+            if self._lock_key is not None:
+                fd = _LOCK_FDS.get(self._lock_key)
+                if fd is not None:
+                    fcntl.flock(fd, fcntl.LOCK_UN)
+                _HELD.discard(self._lock_key)
+                self._lock_key = None
 
     def __enter__(self) -> Store:
         return self
@@ -304,34 +441,111 @@ class Store:
 
     # -------------------------------------------------------------- writes
 
-    def _tx(self, statements: Iterable[tuple[str, Sequence]]) -> None:
+    def _tx(self, statements: Iterable[tuple[str, Sequence]]):
+        if self.broken is not None:
+            raise self.broken
+        self._check_identity()
         c = self.conn
-        c.execute("BEGIN IMMEDIATE")
+        cur = None
         try:
-            for sql, args in statements:
-                c.execute(sql, args)
-            for row in self._pending_firings:
-                c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, facts, "
-                          "bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
-            c.execute("COMMIT")
-        except BaseException:
-            c.execute("ROLLBACK")
+            c.execute("BEGIN IMMEDIATE")
+            try:
+                for sql, args in statements:
+                    cur = c.execute(sql, args)
+                for row in self._pending_firings:
+                    c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, "
+                              "facts, bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
+                c.execute("COMMIT")
+            except BaseException:
+                if c.in_transaction:
+                    try:
+                        c.execute("ROLLBACK")
+                    except sqlite3.Error:
+                        pass
+                raise
+        except sqlite3.IntegrityError:
             raise
+        except (sqlite3.OperationalError, sqlite3.DatabaseError) as exc:
+            raise self._stop(_write_failure(exc)) from None
         self._pending_firings.clear()
+        return cur
+
+    def _kept(self) -> str:
+        run = self.live_run
+        try:
+            if run is None:
+                return "everything committed"
+            n = self.count_results(run)
+            return f"its {n} committed result{'' if n == 1 else 's'}"
+        except StoreError:
+            return "everything committed"
+
+    def _stop(self, what: str, *, saved: str | None = None,
+              kept: str | None = None) -> StoreWriteError:
+        """The one line a failed write ends the run with; later writes are not tried."""
+        run = self.live_run
+        where = saved or str(self.path)
+        kept = kept or self._kept()
+        resume = (f"`teacher tune --resume {run} --store {where}`" if run is not None
+                  else f"`teacher tune --resume --store {where}`")
+        self.broken = StoreWriteError(
+            f"store {self.path}: {what}; run {run} stopped, {kept} kept in {where}; "
+            f"resume with {resume} once it is fixed"
+            if saved is None else
+            f"store {self.path}: {what}; run {run} stopped, {kept} saved in {where}; "
+            f"resume with {resume}"
+        )
+        self._pending_firings.clear()
+        return self.broken
+
+    def _check_identity(self) -> None:
+        """Refuse to write into a store that was deleted or replaced under the run.
+
+        The open connection still holds the old file, so what it held is saved:
+        back at its path if the file is gone, beside it if another file took its place.
+        """
+        now = _identity(self.path)
+        if now == self._identity or self._identity is None:
+            return
+        if now is None:
+            target, what = self.path, "the file was deleted during the run"
+        else:
+            target = self.path.with_name(self.path.name + f".saved-{os.getpid()}")
+            what = "the file was replaced by another during the run"
+            # Closing the connection would delete the WAL of the file now at the path.
+            self._keep_connection = True
+        kept = self._kept()
+        tmp = target.with_name(target.name + ".part")
+        try:
+            dest = sqlite3.connect(str(tmp))
+            try:
+                self.conn.backup(dest)
+            finally:
+                dest.close()
+            if now is None:
+                # The old file's log and index go with it: SQLite would replay a log
+                # left at path-wal into the file saved at the path.
+                self.conn.close()
+                self._keep_connection = True
+                for extra in ("-wal", "-shm"):
+                    Path(f"{self.path}{extra}").unlink(missing_ok=True)
+            os.replace(tmp, target)
+        except (OSError, sqlite3.Error) as exc:
+            raise self._stop(f"{what}, and saving what it held failed ({exc})",
+                             kept=kept) from None
+        raise self._stop(what, saved=str(target), kept=kept)
 
     def flush(self) -> None:
-        if self._pending_firings:
+        if self._pending_firings and self.broken is None:
             self._tx(())
 
     def new_run(self, *, seed: int, algorithm: str, config: dict) -> int:
-        c = self.conn
-        c.execute("BEGIN IMMEDIATE")
-        cur = c.execute(
+        cur = self._tx([(
             "INSERT INTO runs (started, status, seed, algorithm, config) VALUES (?,?,?,?,?)",
             (time.time(), "running", seed, algorithm, _json(config)),
-        )
-        c.execute("COMMIT")
-        return int(cur.lastrowid)
+        )])
+        self.live_run = int(cur.lastrowid)
+        return self.live_run
 
     def add_candidate(self, run: int, cid: int, text: str, channels: int, origin: str,
                       parent: int = 0, episode: int = 0, created_seq: int = 0) -> None:
@@ -380,6 +594,7 @@ class Store:
         is replayed from its results (engine/resume.py).
         """
         self._pending_firings.clear()
+        self.live_run = run
         self._tx([
             ("DELETE FROM firings WHERE run=?", (run,)),
             ("DELETE FROM candidates WHERE run=?", (run,)),
@@ -388,34 +603,44 @@ class Store:
              "WHERE run=?", (run,)),
         ])
 
+    @_reads
     def unfinished_runs(self) -> list[RunRecord]:
         return [r for r in self.runs() if r.status != "finished"]
 
     def lock(self) -> None:
-        """Hold the store for one live run; refuse if another live run holds it."""
+        """Hold the store for one live run; refuse if another live run holds it.
+
+        The lock is on the file itself (its device and inode), not on its name, so a
+        second writer is refused through a symbolic or hard link too; it leaves no
+        file behind and dies with the process that holds it.
+        """
         import fcntl
 
-        lock_path = self.path.with_name(self.path.name + ".lock")
+        key = _identity(self.path)
+        if key is None:
+            raise StoreError(f"store {self.path} disappeared; give another --store")
+        fd = _LOCK_FDS.get(key)
+        if fd is None:
+            try:
+                fd = os.open(self.path, os.O_RDONLY)
+            except OSError as exc:
+                raise UsageError(f"store {self.path} cannot be opened ({exc.strerror}); "
+                                 "check its permissions") from None
+            _LOCK_FDS[key] = fd
         try:
-            self._lock_file = open(lock_path, "a+")  # noqa: SIM115 - held for the run
-        except OSError as exc:
-            raise UsageError(f"store {self.path}: cannot create {lock_path} ({exc.strerror}); "
-                             "choose a writable --store") from None
-        try:
-            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            if key in _HELD:
+                raise BlockingIOError
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            self._lock_file.seek(0)
-            holder = self._lock_file.read().strip() or "another process"
-            self._lock_file.close()
-            self._lock_file = None
+            holder = _lock_holder(key)
             raise StoreError(f"store {self.path} is locked by a live run ({holder}); wait for "
                              "it to finish or give another --store") from None
-        self._lock_file.seek(0)
-        self._lock_file.truncate()
-        self._lock_file.write(f"pid {os.getpid()}")
-        self._lock_file.flush()
+        _HELD.add(key)
+        self._lock_key = key
 
     def finish_run(self, run: int, *, status: str, selected: int | None, summary: dict) -> None:
+        if self.broken is not None:
+            return  # the run stays resumable as it is; the failure is already said
         self._tx([(
             "UPDATE runs SET finished=?, status=?, selected=?, summary=? WHERE run=?",
             (time.time(), status, selected, _json(summary), run),
@@ -423,10 +648,12 @@ class Store:
 
     # --------------------------------------------------------------- reads
 
+    @_reads
     def runs(self) -> list[RunRecord]:
         rows = self.conn.execute("SELECT * FROM runs ORDER BY run").fetchall()
         return [self._run(r) for r in rows]
 
+    @_reads
     def run(self, run: int) -> RunRecord:
         row = self.conn.execute("SELECT * FROM runs WHERE run=?", (run,)).fetchone()
         if row is None:
@@ -434,6 +661,7 @@ class Store:
             raise UsageError(f"run {run} is not in store {self.path} (runs: {known}); see `teacher runs`")
         return self._run(row)
 
+    @_reads
     def latest_run(self) -> RunRecord:
         runs = self.runs()
         if not runs:
@@ -445,12 +673,14 @@ class Store:
         return RunRecord(r[0], r[1], r[2], r[3], r[4], r[5], json.loads(r[6]), r[7],
                          json.loads(r[8]) if r[8] else None)
 
+    @_reads
     def candidates(self, run: int) -> list[CandidateRecord]:
         rows = self.conn.execute(
             "SELECT * FROM candidates WHERE run=? ORDER BY cid", (run,)
         ).fetchall()
         return [CandidateRecord(*r) for r in rows]
 
+    @_reads
     def candidate(self, run: int, cid: int) -> CandidateRecord:
         row = self.conn.execute(
             "SELECT * FROM candidates WHERE run=? AND cid=?", (run, cid)
@@ -459,6 +689,7 @@ class Store:
             raise UsageError(f"candidate C{cid} is not in run {run}; see `teacher show {run}`")
         return CandidateRecord(*row)
 
+    @_reads
     def results(self, run: int, cid: int | None = None) -> list[ResultRecord]:
         if cid is None:
             rows = self.conn.execute(
@@ -473,6 +704,7 @@ class Store:
         return [ResultRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]),
                              json.loads(r[8]), r[9]) for r in rows]
 
+    @_reads
     def cancelled(self, run: int) -> list[CancelledRecord]:
         try:
             rows = self.conn.execute(
@@ -482,6 +714,7 @@ class Store:
             return []
         return [CancelledRecord(*r) for r in rows]
 
+    @_reads
     def qualities(self, run: int) -> dict[int, list[float]]:
         """Each candidate's recorded qualities, in test order (for replay)."""
         out: dict[int, list[float]] = {}
@@ -491,6 +724,7 @@ class Store:
             out.setdefault(cid, []).append(q)
         return out
 
+    @_reads
     def firings(self, run: int, *, cid: int | None = None, episode: int | None = None,
                 rule_prefix: str | None = None) -> list[FiringRecord]:
         sql = ("SELECT run, fire, tests, rule, cids, episode, facts, bindings, note FROM firings "
@@ -512,11 +746,13 @@ class Store:
                              tuple(int(x) for x in r[4].strip(",").split(",") if x),
                              r[5], json.loads(r[6]), json.loads(r[7]), r[8]) for r in rows]
 
+    @_reads
     def stages(self, run: int) -> list[tuple]:
         return self.conn.execute(
             "SELECT idx, name, guidance, tests, n, started_at FROM stages WHERE run=? ORDER BY idx",
             (run,),
         ).fetchall()
 
+    @_reads
     def count_results(self, run: int) -> int:
         return self.conn.execute("SELECT COUNT(*) FROM results WHERE run=?", (run,)).fetchone()[0]
