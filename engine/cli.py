@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sqlite3
 import sys
+import threading
 
 from knowledge_base.errors import TeacherError
 
@@ -51,6 +53,29 @@ def _starting(argv: list[str] | None) -> None:
         sys.stderr.flush()
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP: the run ends as if interrupted from the keyboard (resumable)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _terminate(signum, frame) -> None:
+    # A second signal of the same kind ends the process at once.
+    signal.signal(signum, signal.SIG_DFL)
+    raise Terminated(signum)
+
+
+def _on_signals() -> dict:
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and threading.current_thread() is threading.main_thread():
+            previous[sig] = signal.signal(sig, _terminate)
+    return previous
+
+
 def main(argv: list[str] | None = None) -> int:
     _starting(argv)
     parser = build_parser()
@@ -58,6 +83,15 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    previous = _on_signals()
+    try:
+        return _run(args)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except TeacherError as exc:
@@ -70,9 +104,14 @@ def main(argv: list[str] | None = None) -> int:
               " check it with `sqlite3 STORE 'PRAGMA integrity_check'` or give another --store",
               file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("teacher: interrupted; everything recorded so far is in the store", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        store = getattr(args, "store", None)
+        hint = (f"; resume with `teacher tune --resume --store {store}`"
+                if args.command == "tune" and store else "")
+        print(f"teacher: interrupted by {signal.Signals(signum).name}; everything recorded so "
+              f"far is in the store{hint}", file=sys.stderr)
+        return 128 + int(signum)
 
 
 if __name__ == "__main__":

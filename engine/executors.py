@@ -85,8 +85,90 @@ class _Installed:
     key: str
 
 
-def _install(key: str, blob: bytes) -> None:
+def _install(key: str, blob: bytes, driver: int | None = None) -> None:
+    if driver is not None:
+        _watch_driver(driver)
     _INSTALLED[key] = pickle.loads(blob)
+
+
+def _watch_driver(pid: int, interval: float = 0.5) -> None:
+    """End this worker as soon as the driver process ``pid`` is gone.
+
+    A pool worker's parent is the forkserver, not the driver, and it holds the
+    driver's inherited stdout and stderr: left alive after the driver is killed,
+    it would keep a pipe reader waiting for ever.  A pidfd (Linux) wakes the
+    watchdog the moment the driver dies; elsewhere it polls.
+    """
+    import select
+
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        fd = None
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:
+            pass
+
+    def watch() -> None:
+        while True:
+            if fd is not None:
+                poller = select.poll()
+                poller.register(fd, select.POLLIN)
+                if poller.poll(None):
+                    os._exit(1)
+            else:
+                time.sleep(interval)
+                try:
+                    os.kill(pid, 0)
+                except ProcessLookupError:
+                    os._exit(1)
+                except PermissionError:
+                    pass
+
+    threading.Thread(target=watch, name="teacher-driver-watchdog", daemon=True).start()
+
+
+# A worker process of the stereo matcher holds about this much memory (numpy,
+# OpenCV, the image database); more workers than memory allows are not started.
+WORKER_MEMORY_MB = 150
+# Tests are CPU-bound: more than this many workers per core only queue for it.
+WORKERS_PER_CORE = 8
+
+
+def available_memory_mb() -> float | None:
+    """Memory the system can still give (MemAvailable), in MB; None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def worker_cap(*, cores: bool = True) -> tuple[int, str]:
+    """The most worker processes this machine can run, and why: half the available
+    memory at WORKER_MEMORY_MB a worker, and (``cores``) WORKERS_PER_CORE per core."""
+    caps = []
+    mem = available_memory_mb()
+    if mem is not None:
+        caps.append((max(1, int(mem / 2 / WORKER_MEMORY_MB)),
+                     f"{mem / 1024:.1f} GB of memory free at about {WORKER_MEMORY_MB} MB "
+                     "a worker, half of it for workers"))
+    if cores:
+        n = os.cpu_count() or 1
+        caps.append((WORKERS_PER_CORE * n,
+                     f"{n} core{'s' if n != 1 else ''} at most {WORKERS_PER_CORE} workers each"))
+    if not caps:
+        return 1 << 30, "no limit known"
+    return min(caps)
 
 
 class _TestTimeout(BaseException):
@@ -199,6 +281,10 @@ class ProcessBackend:
     def __init__(self, evaluator: Evaluator, workers: int):
         if workers < 1:
             raise UsageError(f"--workers {workers}: give at least 1 (or 0 to test in-process)")
+        cap, why = worker_cap(cores=False)
+        if workers > cap:
+            raise UsageError(f"--workers {workers}: this machine can run at most {cap} "
+                             f"({why}); give fewer")
         self.width = workers
         self.blob = pickle.dumps(evaluator)
         self.ref = _Installed(hashlib.sha1(self.blob).hexdigest())
@@ -210,7 +296,7 @@ class ProcessBackend:
         if self.pool is None:
             pool = cf.ProcessPoolExecutor(
                 max_workers=self.width, mp_context=_pool_context(),
-                initializer=_install, initargs=(self.ref.key, self.blob),
+                initializer=_install, initargs=(self.ref.key, self.blob, os.getpid()),
             )
             # Start every worker now, so that a test's clock (which starts when it is
             # submitted) does not include starting a process and importing numpy.
@@ -533,4 +619,22 @@ def runner_for(args, evaluator: Evaluator) -> ExecutorRunner:
         raise UsageError(f"--workers {workers}: give 0 (in-process) or more")
     if workers == 0:
         return InlineRunner(evaluator, timeout=timeout)
-    return process_runner(evaluator, workers, timeout=timeout)
+    return process_runner(evaluator, capped_workers(workers, json_events=bool(
+        getattr(args, "json", False))), timeout=timeout)
+
+
+def capped_workers(workers: int, *, json_events: bool = False) -> int:
+    """``workers``, or the machine's cap with one line on stderr saying so."""
+    import json
+    import sys
+
+    cap, why = worker_cap()
+    if workers <= cap:
+        return workers
+    if json_events:
+        print(json.dumps({"event": "workers_capped", "requested": workers, "workers": cap,
+                          "reason": why}, sort_keys=True), file=sys.stderr)
+    else:
+        print(f"teacher: --workers {workers} is more than this machine runs well ({why}); "
+              f"using {cap}", file=sys.stderr)
+    return cap

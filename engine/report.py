@@ -176,7 +176,9 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "stages": stages,
         "wall_seconds": wall,
         "evaluation_seconds": evaluation,
-        "engine_share": (1 - evaluation / wall) if math.isfinite(wall) and wall > 0 else math.nan,
+        "engine_seconds": _engine_seconds(summary, wall, evaluation),
+        "engine_share": (_engine_seconds(summary, wall, evaluation) / wall
+                         if math.isfinite(wall) and wall > 0 else math.nan),
         "firings": summary.get("firings"),
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
@@ -184,6 +186,15 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def _engine_seconds(summary: dict, wall: float, evaluation: float) -> float:
+    """The driver's own seconds (rules and store); never negative, never above wall."""
+    engine = summary.get("engine_seconds")
+    if engine is None:
+        engine = wall - evaluation if math.isfinite(wall) and math.isfinite(evaluation) \
+            else math.nan
+    return min(max(0.0, engine), wall) if math.isfinite(engine) else math.nan
 
 
 def _add_names(space, row: dict) -> None:
@@ -355,12 +366,15 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
         say("Generated per rule: none")
     wall, busy = rep["wall_seconds"], rep["evaluation_seconds"]
     if math.isfinite(wall) and wall:
+        engine = rep["engine_seconds"]
         if busy > wall:  # parallel workers: their busy time overlaps the driver's
             say(f"Wall time {wall:.2f}s; the workers were busy {busy:.2f}s in all "
-                          f"({busy / wall:.1f} at once on average), {rep['firings']} rule firings")
+                          f"({busy / wall:.1f} at once on average); engine and store "
+                          f"{engine:.2f}s ({100 * rep['engine_share']:.1f}%), "
+                          f"{rep['firings']} rule firings")
         else:
             say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
-                          f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
+                          f"{engine:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
 
 

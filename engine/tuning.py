@@ -268,6 +268,7 @@ class Tuner:
         eng.scores = BlockedScores(self.images)
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
+        self.waiting = 0.0  # wall seconds the driver spent waiting for test results
         eng.reset()
         unit = "tests" if cfg.budget is not None else "seconds"
         budget = cfg.budget if cfg.budget is not None else cfg.deadline_seconds
@@ -346,7 +347,9 @@ class Tuner:
                     for f in stopped:
                         self._commit(eng, f, cancelled=True)
                     continue
+            t_wait = time.perf_counter()
             finished = self.runner.completed(wait=True, timeout=wait)
+            self.waiting += time.perf_counter() - t_wait
             if not finished and not self.runner.pending():
                 raise TeacherError(
                     "the rules reached no decision with budget left (no test pending, no rule "
@@ -410,6 +413,13 @@ class Tuner:
     def _summary(self, eng) -> dict:
         wall = self.elapsed()
         busy = float(getattr(self.runner, "busy", 0.0))
+        # The engine's share is the driver's own time: its wall time less the time it
+        # waited for workers, less the tests it ran itself (in-process). Workers' busy
+        # seconds overlap the driver's and each other, and are not subtracted.
+        live = getattr(self.runner, "live", self.runner)
+        inline = getattr(getattr(live, "backend", None), "name", "") == "inline"
+        engine = wall - getattr(self, "waiting", 0.0) - (float(getattr(live, "busy", 0.0))
+                                                          if inline else 0.0)
         cands = eng.candidates()
         by_origin: dict[str, int] = {}
         for c in cands:
@@ -419,7 +429,7 @@ class Tuner:
             "tests": eng.tests_issued,
             "wall_seconds": wall,
             "evaluation_seconds": busy,
-            "engine_seconds": max(0.0, wall - busy),
+            "engine_seconds": min(wall, max(0.0, engine)),
             "firings": eng.fire_count,
             "candidates": len(cands),
             "by_origin": by_origin,

@@ -1,0 +1,165 @@
+"""Processes end with their driver; signals end a run as interrupted, resumable.
+
+- SIGKILL of the driver: no worker process (pool worker, forkserver, resource
+  tracker) is left alive 10 s later, and a pipe reader sees its end.
+- SIGTERM of `teacher tune | cat`: the run is marked interrupted with one line
+  saying how to resume, the pipeline ends, and the run resumes.
+- SIGHUP marks the run interrupted too.
+- Worker counts beyond what the machine can run are capped with one line.
+- With workers, the summary's engine time is the driver's own, never negative.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from engine.executors import capped_workers, process_runner, worker_cap
+from engine.report import run_report
+from engine.tuning import TuneConfig, Tuner
+
+REPO = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONWARNINGS": "ignore"}
+TUNE = [sys.executable, "-m", "engine.cli", "tune", "--budget", "150", "--tiles", "3",
+        "--time", "work", "--seed", "3", "--workers", "2", "--plain"]
+
+
+def _results(store: Path) -> int:
+    try:
+        conn = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=1)
+        try:
+            return conn.execute("SELECT COUNT(*) FROM results").fetchone()[0]
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return 0
+
+
+def _status(store: Path) -> str:
+    conn = sqlite3.connect(store)
+    try:
+        return conn.execute("SELECT status FROM runs ORDER BY run DESC").fetchone()[0]
+    finally:
+        conn.close()
+
+
+def _alive_in_group(pgid: int) -> list[str]:
+    """Processes of group ``pgid`` that are not zombies: (pid, command)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmd = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        state, group = fields[0], int(fields[2])
+        if group == pgid and state not in ("Z", "X"):
+            out.append(f"{entry} {cmd[:100]}")
+    return out
+
+
+def _driver_pid(shell: int) -> int:
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                cmd = Path(f"/proc/{entry}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == shell and b"engine.cli" in cmd:
+                return int(entry)
+    raise AssertionError("no driver process under the shell")
+
+
+def _pipeline(store: Path) -> subprocess.Popen:
+    """`teacher tune ... | cat` in its own process group, started when 20 results are in."""
+    cmd = " ".join(TUNE) + f" --store {store} | cat"
+    proc = subprocess.Popen(["sh", "-c", cmd], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True, text=True)
+    end = time.monotonic() + 120
+    while _results(store) < 20:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end
+        time.sleep(0.02)
+    return proc
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_sigkill_of_the_driver_leaves_no_worker_alive(tmp_path):
+    store = tmp_path / "killed.db"
+    proc = _pipeline(store)
+    assert len(_alive_in_group(proc.pid)) >= 5  # sh, driver, cat, forkserver, workers
+    os.kill(_driver_pid(proc.pid), signal.SIGKILL)
+    proc.communicate(timeout=10)  # the pipe reader sees its end
+    end = time.monotonic() + 10
+    while _alive_in_group(proc.pid) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert _alive_in_group(proc.pid) == []
+    assert _status(store) == "running"  # resumable
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_sigterm_of_a_piped_run_marks_it_interrupted_and_ends(tmp_path):
+    store = tmp_path / "term.db"
+    proc = _pipeline(store)
+    driver = _driver_pid(proc.pid)
+    os.kill(driver, signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    lines = [ln for ln in err.splitlines() if ln.startswith("teacher:")]
+    assert lines and "interrupted by SIGTERM" in lines[-1] and "--resume" in lines[-1], err
+    assert "Traceback" not in err
+    assert _status(store) == "interrupted"
+    end = time.monotonic() + 10
+    while _alive_in_group(proc.pid) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert _alive_in_group(proc.pid) == []
+    kept = _results(store)
+    res = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "--quiet",
+                          "--workers", "0", "--store", str(store)], cwd=REPO, env=ENV,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert _status(store) == "finished" and _results(store) == 150 > kept
+
+
+def test_sighup_marks_the_run_interrupted(tmp_path):
+    store = tmp_path / "hup.db"
+    args = [*TUNE[:-3], "--workers", "0", "--quiet", "--store", str(store)]
+    proc = subprocess.Popen(args, cwd=REPO, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    while _results(store) < 10:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGHUP, err
+    assert err.strip().count("\n") == 0 and "interrupted by SIGHUP" in err
+    assert _status(store) == "interrupted"
+
+
+def test_a_thousand_workers_are_capped_with_one_line(capsys):
+    cap, why = worker_cap()
+    assert 1 <= cap <= 8 * (os.cpu_count() or 1)
+    assert capped_workers(1000) == cap
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--workers 1000" in err and f"using {cap}" in err
+    assert why.split()[0] in err
+    assert capped_workers(1) == 1 and capsys.readouterr().err == ""
+
+
+def test_engine_share_with_workers_is_the_drivers_own(analytic, store):
+    runner = process_runner(analytic, 2)
+    out = Tuner(TuneConfig(budget=80, seed=1), analytic, store, runner=runner).run()
+    rep = run_report(store, out.run)
+    s = out.summary
+    assert 0 < s["engine_seconds"] <= s["wall_seconds"]
+    assert 0 < rep["engine_share"] <= 1
