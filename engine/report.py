@@ -20,6 +20,7 @@ from engine.guidance import probability_best
 from engine.layout import Col, candidate_table, wrap_params
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
+from stereo.objective import Objective
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
@@ -152,6 +153,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "algorithm": rec.algorithm,
         "seed": rec.seed,
         "config": cfg,
+        "clock": _clock(cfg),
         "tests": len(store.results(run)),
         "selected": selected["text"] if selected else None,
         "selected_cid": rec.selected,
@@ -183,8 +185,10 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
         "final_pool": [r["cid"] for r in final_pool],
+        "yield": list(summary.get("yield") or []),
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
+        "width_note": width_note(cfg, stages),
     }
 
 
@@ -197,6 +201,32 @@ def _engine_seconds(summary: dict, wall: float, evaluation: float) -> float:
     return min(max(0.0, engine), wall) if math.isfinite(engine) else math.nan
 
 
+def _clock(cfg: dict) -> str | None:
+    """What the run's charged time was (stereo objective's --time), or None if not known."""
+    ev = cfg.get("evaluator") or {}
+    mode = ev.get("time")
+    if mode not in ("work", "cpu", "wall"):
+        return None
+    scale = ev.get("work_scale") or 1.0
+    return Objective(time=mode, scale=float(scale)).clock()
+
+
+def yield_table(rows: list[dict]) -> Table:
+    """Each generating rule's yield (rules/turns.py gives turns by it): children made,
+    children whose outcome is known, those better than their parent (paired on common
+    tiles) and their mean paired gain."""
+    table = Table(title="Yield of the generating rules (paired child - parent)")
+    for col, just in (("group", "left"), ("rule", "left"), ("made", "right"),
+                      ("known", "right"), ("better", "right"), ("gain", "right")):
+        # Names fold rather than being cut; numbers never wrap.
+        table.add_column(col, justify=just, no_wrap=just == "right", overflow="fold")
+    for r in rows:
+        gain = f"{r['gain'] / r['tested']:+.4f}" if r["tested"] else "–"
+        table.add_row(r["group"], r["rule"], str(r["made"]), str(r["tested"]),
+                      str(r["better"]), gain)
+    return table
+
+
 def _add_names(space, row: dict) -> None:
     """``params`` (name -> value) and ``named`` (name=value text) of a row, if the space reads it."""
     if space is None:
@@ -207,6 +237,27 @@ def _add_names(space, row: dict) -> None:
         return
     row["params"] = space.by_name(point)
     row["named"] = space.named_text(point)
+
+
+def width_note(cfg: dict, stages: list[dict]) -> str | None:
+    """A line when the decision width is a sizeable share of a stage's tests, else None.
+
+    With width K the rules decide K tests before any of their results are back; a stage
+    whose guidance reads results (not round-robin) and that spent fewer than 2K tests
+    was allocated mostly without its own results (bench/width.py measures what that
+    costs on the analytic problem).
+    """
+    width = int(cfg.get("width") or 1)
+    if width < 2:
+        return None
+    blind = [s for s in stages if s.get("guidance") != "round-robin"
+             and 0 < s.get("spent", 0) < 2 * width]
+    if not blind:
+        return None
+    names = ", ".join(f"{s['name']} ({s['spent']} tests)" for s in blind)
+    return (f"Width {width}: {names} spent fewer than twice the width, so most of its tests "
+            f"were decided before its own results came back; the answer may be worse than "
+            f"at a smaller --width or a larger budget")
 
 
 def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
@@ -376,6 +427,10 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
             say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
                           f"{engine:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
+    if rep.get("clock"):
+        say(f"Clock: {rep['clock']}")
+    if rep.get("width_note"):
+        say(rep["width_note"])
 
 
 def _top_table(console, rep, o, names, width) -> None:
@@ -463,6 +518,11 @@ def why_tree(store: Store, run: int, cid: int, *, names: bool = False) -> Tree:
         tests.add("never chosen for a test")
     fate = fates(store, run).get(cid)
     line = fate_line(fate, selected=rec.selected == cid) if n else "never tested"
+    if rec.selected == cid:
+        rep = run_report(store, run)
+        line += (f" by the goodness function (Eq 4.10) among the {len(rep['final_pool'])} "
+                 f"candidates of the last stage: {o.score} {_fmt(o.v(rep['estimate']))} ± "
+                 f"{_fmt(rep['estimate_ci95'], '.2g')} over {n} tests")
     if rec.selected and rec.selected != cid and n:
         line += f"; C{rec.selected} was selected"
     root.add(f"[bold]fate[/]: {line}")
