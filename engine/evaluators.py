@@ -183,7 +183,8 @@ class StereoEvaluator(TiledEvaluator):
             # --time work its share of the work, so a rule reading it (which
             # channel is slowest) decides the same way in every run.
             if self.objective.time == "work":
-                diagnostics[f"ch{k}.seconds"] = float(ch.work)
+                diagnostics[f"ch{k}.seconds"] = charged * (ch.work / result.work
+                                                           if result.work > 0 else 0.0)
             else:
                 diagnostics[f"ch{k}.seconds"] = charged * (ch.seconds / walls if walls > 0
                                                            else 1.0 / len(result.channels))
