@@ -106,8 +106,8 @@ def _problem() -> Problem:
 
 def run_arm(arm: str, budget: int, seed: int) -> Outcome:
     """One TEACHER run of ``arm`` on the shared problem, scored on the held-back tiles."""
-    from engine import planning
-    from engine.tuning import TuneConfig, Tuner
+    from engine.run.tuning import TuneConfig, Tuner
+    from engine.statistics import planning
     from knowledge_base.store import Store
 
     problem = _problem()
@@ -157,7 +157,7 @@ def run_arm(arm: str, budget: int, seed: int) -> Outcome:
 
 def selections(tuner) -> dict[str, str]:
     """Each selection rule's pick from the last stage's pool, as carry_out_terminate sees it."""
-    from engine.guidance import SELECTIONS
+    from engine.statistics.guidance import SELECTIONS
 
     eng = tuner.engine
     pool = [c for c in eng.candidates() if c["n"] > 0]
@@ -315,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             for j, o in zip(jobs, pool.map(_job, jobs)):
                 done(j, o)
-    from engine.guidance import SELECTIONS
+    from engine.statistics.guidance import SELECTIONS
 
     seeds = problem.seeds
     base = max(problem.test_score(t) for t in seeds.values())

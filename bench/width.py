@@ -3,7 +3,7 @@
     nice /work/venv/bin/python bench/width.py [--widths 1,8,32,64] [--budgets 200]
         [--seeds 10] [--noise 0.15]
 
-The analytic problem (engine/analytic.py: a known quality landscape over
+The analytic problem (engine/algorithms/analytic.py: a known quality landscape over
 table 5.1's space, per-tile difficulty and per-test noise), tuned in process
 with the same seed and budget at each width.  Width K means the rules decide K
 tests before any of their results are back, as they do with K workers; the
@@ -30,10 +30,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.algorithms import stereo_space  # noqa: E402
-from engine.analytic import AnalyticEvaluator  # noqa: E402
-from engine.executors import InlineRunner  # noqa: E402
-from engine.tuning import TuneConfig, Tuner  # noqa: E402
+from engine.algorithms.analytic import AnalyticEvaluator  # noqa: E402
+from engine.algorithms.registry import stereo_space  # noqa: E402
+from engine.run.tuning import TuneConfig, Tuner  # noqa: E402
+from engine.runners.executors import InlineRunner  # noqa: E402
 from knowledge_base.store import Store  # noqa: E402
 
 # two-sided 95% Student t quantiles by degrees of freedom

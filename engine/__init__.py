@@ -1,18 +1,27 @@
-"""TEACHER's inference host: builds the engine from rule files, drives it to the deadline,
-guidance statistics, planning, simulation, executors, command line and reports.
+"""TEACHER from Python: ``tune``, ``Tuner``, ``TuneConfig`` (docs/architecture.md).
 
-From Python: ``from engine import tune`` (engine/api.py)."""
+    from engine import tune                    # tune a callable (engine/api.py)
+    from engine import Tuner, TuneConfig       # drive one run yourself (engine/run/tuning.py)
+
+Inside, the rooms are packages: cli (the command line), inference (the experta
+host), run (one run from seeds to Selected), runners (where tests run),
+algorithms (what is tuned, one evaluator builder), statistics (pure maths) and
+report (readers of a stored run).
+"""
 
 from __future__ import annotations
+
+_API = {"tune": "engine.api", "TuneResult": "engine.api", "make_evaluator": "engine.api",
+        "Tuner": "engine.run.tuning", "TuneConfig": "engine.run.tuning"}
 
 
 def __getattr__(name: str):
     # Lazy, so that `import engine.cli` does not import the whole run machinery.
-    if name in ("tune", "TuneResult", "make_evaluator"):
-        from engine import api
+    if name in _API:
+        import importlib
 
-        return getattr(api, name)
+        return getattr(importlib.import_module(_API[name]), name)
     raise AttributeError(f"module 'engine' has no attribute {name!r}")
 
 
-__all__ = ["tune", "TuneResult", "make_evaluator"]
+__all__ = sorted(_API)

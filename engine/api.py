@@ -19,7 +19,6 @@ store and report; only the way in differs.
 
 from __future__ import annotations
 
-import argparse
 import inspect
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -48,7 +47,7 @@ class TuneResult:
 
 
 def _parameters(space) -> list:
-    """A user's space as the parameter descriptions engine/algorithms.py reads."""
+    """A user's space as the parameter descriptions engine/algorithms/registry.py reads."""
     if isinstance(space, Mapping):
         out = []
         for name, spec in space.items():
@@ -89,7 +88,7 @@ def make_evaluator(evaluator, space=None, *, images: Sequence[str] | None = None
     a callable ``f(params, image)`` (or ``f(params)``, tested on one image) with
     ``space`` given here.
     """
-    from engine.algorithms import CallableEvaluator
+    from engine.algorithms.registry import CallableEvaluator
 
     if isinstance(getattr(evaluator, "space", None), ParameterSpace) and space is None:
         return evaluator
@@ -149,11 +148,11 @@ def tune(evaluator, space=None, *, budget: int | None = None, deadline: float | 
     config
         Further TuneConfig fields: strategy, stages, delta, gamma, radius, width.
     """
-    from engine import algorithms
-    from engine.executors import runner_for
-    from engine.options import parse_duration
-    from engine.report import run_report
-    from engine.tuning import TuneConfig, Tuner
+    from engine.algorithms.builder import describe
+    from engine.report.summary import run_report
+    from engine.run.tuning import TuneConfig, Tuner
+    from engine.runners.executors import runner_for
+    from knowledge_base.units import parse_duration
 
     ev = make_evaluator(evaluator, space, images=images, direction=direction, seeds=seeds,
                         name=name)
@@ -166,9 +165,8 @@ def tune(evaluator, space=None, *, budget: int | None = None, deadline: float | 
     db = Store.open(store) if own else store
     try:
         db.lock()
-        tuner = Tuner(cfg, ev, db, algorithm=algorithms.describe(ev))
-        tuner.runner = runner_for(argparse.Namespace(workers=workers, dask=None,
-                                                     test_timeout=None), ev)
+        tuner = Tuner(cfg, ev, db, algorithm=describe(ev))
+        tuner.runner = runner_for(ev, workers=workers)
         outcome = tuner.run()
         rep = run_report(db, outcome.run)
     finally:
