@@ -41,6 +41,24 @@ CREATE TABLE IF NOT EXISTS cancelled (
 );
 """
 
+# What reports read of a run's decisions, as data (kind, candidate, stage, reason);
+# the firings' notes are sentences for people.  Kinds: dropped (a candidate
+# leaves the pool; at a stage cut in rank order).
+_EVENTS_TABLE = """
+CREATE TABLE IF NOT EXISTS events (
+    run INTEGER NOT NULL REFERENCES runs(run),
+    seq INTEGER NOT NULL,             -- event number in the run, from 1
+    fire INTEGER NOT NULL,            -- the firing that made it (0: none)
+    tests INTEGER NOT NULL,           -- tests issued when it happened
+    rule TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    cid INTEGER NOT NULL,             -- 0: no candidate
+    stage INTEGER NOT NULL,
+    reason TEXT NOT NULL,
+    PRIMARY KEY (run, seq)
+);
+"""
+
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS runs (
@@ -103,7 +121,7 @@ CREATE TABLE IF NOT EXISTS stages (
     started_at INTEGER NOT NULL,      -- tests issued when it began
     PRIMARY KEY (run, idx)
 );
-""" + _CANCELLED_TABLE
+""" + _CANCELLED_TABLE + _EVENTS_TABLE
 
 
 class StoreError(TeacherError):
@@ -251,6 +269,19 @@ class FiringRecord:
     note: str
 
 
+@dataclass(frozen=True)
+class EventRecord:
+    run: int
+    seq: int
+    fire: int
+    tests: int
+    rule: str
+    kind: str
+    cid: int
+    stage: int
+    reason: str
+
+
 def _json(value) -> str:
     return json.dumps(value, sort_keys=True, default=_jsonable)
 
@@ -283,6 +314,7 @@ class Store:
         # Set once a write failed: later writes are not tried, nothing is lost twice.
         self.broken: StoreWriteError | None = None
         self._keep_connection = False
+        self._pending_events: list[tuple] = []
 
     # ------------------------------------------------------------- opening
 
@@ -381,6 +413,7 @@ class Store:
                     self._migrate(version)
                 try:
                     c.execute(_CANCELLED_TABLE)
+                    c.execute(_EVENTS_TABLE)
                 except sqlite3.OperationalError:
                     pass  # a read-only store: readers find no cancelled tests
                 try:
@@ -455,6 +488,8 @@ class Store:
                 for row in self._pending_firings:
                     c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, "
                               "facts, bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
+                for row in self._pending_events:
+                    c.execute("INSERT OR REPLACE INTO events VALUES (?,?,?,?,?,?,?,?,?)", row)
                 c.execute("COMMIT")
             except BaseException:
                 if c.in_transaction:
@@ -468,6 +503,7 @@ class Store:
         except (sqlite3.OperationalError, sqlite3.DatabaseError) as exc:
             raise self._stop(_write_failure(exc)) from None
         self._pending_firings.clear()
+        self._pending_events.clear()
         return cur
 
     def _kept(self) -> str:
@@ -496,6 +532,7 @@ class Store:
             f"resume with {resume}"
         )
         self._pending_firings.clear()
+        self._pending_events.clear()
         return self.broken
 
     def _check_identity(self) -> None:
@@ -536,7 +573,7 @@ class Store:
         raise self._stop(what, saved=str(target), kept=kept)
 
     def flush(self) -> None:
-        if self._pending_firings and self.broken is None:
+        if (self._pending_firings or self._pending_events) and self.broken is None:
             self._tx(())
 
     def new_run(self, *, seed: int, algorithm: str, config: dict) -> int:
@@ -580,6 +617,27 @@ class Store:
             episode, _json(facts), _json(bindings), note,
         ))
 
+    def add_event(self, run: int, *, seq: int, fire: int, tests: int, rule: str, kind: str,
+                  cid: int = 0, stage: int = 0, reason: str = "") -> None:
+        """Record one decision as data (written with the next firings)."""
+        self._pending_events.append((run, seq, fire, tests, rule, kind, int(cid or 0),
+                                     int(stage), reason))
+
+    def events(self, run: int, kind: str | None = None) -> list[EventRecord]:
+        """The run's events in order (of one ``kind`` if given)."""
+        self.flush()
+        sql = ("SELECT run, seq, fire, tests, rule, kind, cid, stage, reason FROM events "
+               "WHERE run=?")
+        args: list = [run]
+        if kind is not None:
+            sql += " AND kind=?"
+            args.append(kind)
+        try:
+            rows = self.conn.execute(sql + " ORDER BY seq", args).fetchall()
+        except sqlite3.OperationalError:
+            return []  # a read-only store of before events: none recorded
+        return [EventRecord(*r) for r in rows]
+
     def add_stage(self, run: int, idx: int, name: str, guidance: str, tests: int, n: int,
                   started_at: int) -> None:
         self._tx([(
@@ -595,8 +653,10 @@ class Store:
         """
         self._pending_firings.clear()
         self.live_run = run
+        self._pending_events.clear()
         self._tx([
             ("DELETE FROM firings WHERE run=?", (run,)),
+            ("DELETE FROM events WHERE run=?", (run,)),
             ("DELETE FROM candidates WHERE run=?", (run,)),
             ("DELETE FROM stages WHERE run=?", (run,)),
             ("UPDATE runs SET status='running', finished=NULL, selected=NULL, summary=NULL "
