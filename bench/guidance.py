@@ -18,6 +18,9 @@ ledger are bench/_problem.py's: the work timer, every subtest charged):
     min-risk    the default: minimum-risk in the last stage
     screening   --strategy screening
     f=0.5       the planner off: stage 1 gets half the tests (thesis ch. 6), n1, n2 for it
+    rr/resid, min-risk/resid   rr and the default with --plan-noise residual: the stages
+                planned with the noise the blocked scores see, not each candidate's raw
+                sample variance (the image effects make the raw one ~3x larger here)
 
 The selection rule acts only once, at the end, on the last stage's pool, so
 every run is also scored under each rule of ``engine.guidance.SELECTIONS``
@@ -68,6 +71,8 @@ ARMS: dict[str, dict] = {
     "min-risk": {},
     "screening": {"strategy": "screening"},
     "f=0.5": {"split": 0.5},
+    "rr/resid": {"strategy": "round-robin", "plan_noise": "residual"},
+    "min-risk/resid": {"plan_noise": "residual"},
 }
 STRATEGY_ARMS = tuple(ARMS)
 

@@ -92,6 +92,10 @@ def register(sub) -> None:
     p.add_argument("--split", type=float, default=None, metavar="F",
                    help="give stage 1 of 2 a fixed share F of the tests, as the thesis's "
                         "chapter 6 did with 0.5 (default: planned from the presample)")
+    p.add_argument("--plan-noise", choices=("raw", "residual"), default="raw",
+                   help="the test noise the stage plan assumes: each candidate's raw sample "
+                        "variance (default, the thesis's) or the residual left after the "
+                        "blocked design's image effects")
     p.add_argument("--selection", default=DEFAULT_SELECTION, metavar="RULE",
                    help=f"how the last stage selects: {', '.join(SELECTIONS)} "
                         f"(default {DEFAULT_SELECTION}: Eq 4.10's shrunk means)")
@@ -253,6 +257,7 @@ def cmd_tune(args) -> int:
     config = TuneConfig(budget=budget, deadline_seconds=deadline, seeds=_seeds(args.seeds),
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
                         split=args.split, selection=args.selection,
+                        plan_noise=args.plan_noise,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
                         width=args.width)

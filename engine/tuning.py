@@ -40,6 +40,7 @@ DEFAULT_DELTA = 0.25
 DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
+PLAN_NOISES = ("raw", "residual")
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
 
@@ -58,6 +59,9 @@ class TuneConfig:
     split: float | None = None
     # The rule that selects at the end (engine.guidance.SELECTIONS).
     selection: str = DEFAULT_SELECTION
+    # The noise the stage plan assumes: "raw" (each candidate's sample variance, the
+    # thesis's) or "residual" (what is left after the blocked design's image effects).
+    plan_noise: str = "raw"
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -99,6 +103,8 @@ class TuneConfig:
             raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
         get_selection(self.selection)
+        if self.plan_noise not in PLAN_NOISES:
+            raise UsageError(f"--plan-noise {self.plan_noise!r}: choose {' or '.join(PLAN_NOISES)}")
 
 
 @dataclass(frozen=True)
@@ -240,9 +246,13 @@ class Tuner:
                               / max(per, 1e-6)))
         specs: list = []
         if tested and left >= 2:
-            mu0, s0, mv = planning.presample_estimates(
-                np.array([c["mean"] for c in tested]), np.array([c["var"] for c in tested]),
-            )
+            means = np.array([c["mean"] for c in tested])
+            variances = np.array([c["var"] for c in tested])
+            if self.config.plan_noise == "residual":
+                # What the scores compare: quality on the average image, and the noise
+                # left once the image effects of the blocked design are taken out.
+                means, variances = eng.pool_statistics(tested)
+            mu0, s0, mv = planning.presample_estimates(np.asarray(means), np.asarray(variances))
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
