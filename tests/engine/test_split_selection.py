@@ -55,3 +55,15 @@ def test_a_run_selects_by_its_rule(analytic, store, name):
     n = np.array([c["n"] for c in alive])
     assert out.selected == alive[SELECTIONS[name](n, mean, var)]["cid"]
     assert store.run(out.run).config["selection"] == name
+
+
+def test_plan_noise_residual_plans_with_the_blocked_scores_noise(analytic, store):
+    raw = Tuner(TuneConfig(budget=200, seed=4), analytic, store)
+    raw.run()
+    res = Tuner(TuneConfig(budget=200, seed=4, plan_noise="residual"), analytic, store)
+    out = res.run()
+    assert store.run(out.run).config["plan_noise"] == "residual"
+    # the same presample, planned with a smaller noise: at least as many stage-1 candidates
+    assert res.plan[0].n >= raw.plan[0].n
+    with pytest.raises(UsageError, match="--plan-noise 'loud'"):
+        TuneConfig(plan_noise="loud").check()
