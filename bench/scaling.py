@@ -4,7 +4,7 @@
         [--times 50ms,500ms] [--runners inline,threads,processes,dask]
         [--per-worker 6] [--min-tests 60] [--spread 0] [--width-factor 1] [--seed 0]
 
-Every test is the sleeping evaluator (engine/sleeping.py): it sleeps the
+Every test is the sleeping evaluator (engine/algorithms/sleeping.py): it sleeps the
 chosen time (``--spread``: relative spread, deterministic per candidate and
 tile) and returns the analytic evaluator's deterministic quality.  Workers
 use no CPU, so this 2-core machine can host 64 of them and what is measured
@@ -46,17 +46,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.algorithms import stereo_space  # noqa: E402
-from engine.executors import (  # noqa: E402
+from engine.algorithms.registry import stereo_space  # noqa: E402
+from engine.algorithms.sleeping import SleepingEvaluator  # noqa: E402
+from engine.cli.options import parse_duration  # noqa: E402
+from engine.run.tuning import TuneConfig, Tuner  # noqa: E402
+from engine.runners.executors import (  # noqa: E402
     ExecutorRunner,
     InlineRunner,
     dask_runner,
     process_runner,
     subtest,
 )
-from engine.options import parse_duration  # noqa: E402
-from engine.sleeping import SleepingEvaluator  # noqa: E402
-from engine.tuning import TuneConfig, Tuner  # noqa: E402
 from knowledge_base.store import Store  # noqa: E402
 
 
