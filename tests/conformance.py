@@ -44,3 +44,31 @@ class EvaluatorConformance:
             pytest.skip("every point of this space can be evaluated")
         failed = evaluator.evaluate(bad, list(evaluator.images())[0])
         assert isinstance(failed, Measurement) and failed.failure and failed.quality == 0
+
+
+class RunnerConformance:
+    """The runner contract (engine/runners/executors.py): a subclass named ``Test...``
+    gives ``runner`` (built on ``analytic``, an AnalyticEvaluator fixture, closed by the
+    fixture) and ``analytic``."""
+
+    def _points(self, analytic, k: int):
+        seeds = [analytic.space.parse(t) for t in analytic.space.named.values()]
+        images = list(analytic.images())
+        return [(i + 1, seeds[i % len(seeds)], images[i % len(images)]) for i in range(k)]
+
+    def test_results_come_back_in_test_order_as_measured_here(self, runner, analytic):
+        points = self._points(analytic, 2 * runner.width + 1)
+        for seq, params, image in points:
+            runner.submit(cid=seq, params=params, image=image, seq=seq)
+        assert runner.pending() == len(points)
+        back = []
+        while len(back) < len(points):
+            back += runner.completed(wait=True, timeout=120)
+        assert [f.seq for f in back] == [seq for seq, _, _ in points]
+        assert runner.pending() == 0
+        for f, (seq, params, image) in zip(back, points):
+            assert f.cid == seq and f.image == image and f.wall >= 0
+            assert f.measurement.quality == analytic.evaluate(params, image).quality
+
+    def test_nothing_in_flight_completes_empty(self, runner):
+        assert runner.completed(wait=True, timeout=0.1) == [] and runner.cancel() == []

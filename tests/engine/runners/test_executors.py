@@ -26,6 +26,7 @@ from engine.runners.executors import (
 )
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
+from tests.conformance import RunnerConformance
 
 BUDGET = 60
 
@@ -210,3 +211,27 @@ def test_runner_for_honours_its_settings(evaluator):
     pool.close()
     with pytest.raises(UsageError, match="not both"):
         runner_for(evaluator, workers=2, dask="local:2")
+
+
+class TestInlineRunner(RunnerConformance):
+    @pytest.fixture
+    def analytic(self):
+        return AnalyticEvaluator(stereo_space(), n_images=6)
+
+    @pytest.fixture
+    def runner(self, analytic):
+        r = InlineRunner(analytic)
+        yield r
+        r.close()
+
+
+class TestProcessRunner(RunnerConformance):
+    @pytest.fixture(scope="class")
+    def analytic(self):
+        return AnalyticEvaluator(stereo_space(), n_images=6)
+
+    @pytest.fixture(scope="class")
+    def runner(self, analytic):
+        r = process_runner(analytic, 2)
+        yield r
+        r.close()
