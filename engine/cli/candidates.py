@@ -66,7 +66,13 @@ def selected_cid(run) -> int:
 def evaluator_for_candidates(args, texts, *, open_now: bool = True):
     """The evaluator that tests the candidates ``texts`` (see the module's docstring)."""
     if getattr(args, "store", None) or any(_stored(t) for t in texts if t):
-        return builder.build_evaluator(stored_settings(args), db=getattr(args, "db", None),
+        settings = stored_settings(args)
+        if getattr(args, "db", None) is not None:
+            # Held out: the run's tile subset named tiles of its own database; take every
+            # tile of the other one unless --tiles says otherwise.
+            settings["tiles"] = getattr(args, "tiles", None)
+            settings["tile_seed"] = getattr(args, "tile_seed", None)
+        return builder.build_evaluator(settings, db=getattr(args, "db", None),
                                        open_now=open_now)
     return options.evaluator_from_args(args, open_now=open_now)
 
