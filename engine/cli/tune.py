@@ -279,7 +279,7 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
         # Worker processes start only once the run's setup is known to be sound.
         timeout = options.parse_duration(args.test_timeout) if args.test_timeout else None
         tuner.runner = runner_for(evaluator, workers=args.workers, dask=args.dask,
-                                  timeout=timeout)
+                                  timeout=timeout, json_events=bool(args.json))
         outcome = tuner.run()
     finally:
         observer.close()
