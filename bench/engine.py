@@ -39,8 +39,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from engine.algorithms.registry import stereo_space  # noqa: E402
 from engine.algorithms.analytic import AnalyticEvaluator  # noqa: E402
+from engine.algorithms.registry import stereo_space  # noqa: E402
 from engine.algorithms.stereo import StereoEvaluator  # noqa: E402
 from engine.run.tuning import TuneConfig, Tuner  # noqa: E402
 from knowledge_base.store import Store  # noqa: E402
