@@ -9,6 +9,11 @@ last chunk is printed as a ratio to the first one, measured in the same
 process.
 
     python bench/soak.py --tests 20000
+    python bench/soak.py --tests 20000 --workers 2   # tests in 2 worker processes
+
+With ``--workers`` the tests run in a process pool and the engine's measure
+is the driver's CPU time per test (its wall time includes waiting for the
+workers); resident memory is the driver's.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ def main() -> int:
     ap.add_argument("--tests", type=int, default=20_000)
     ap.add_argument("--chunk", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=0,
+                    help="test in N worker processes (default 0: in process)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="teacher-soak-"))
     store = Store.open(tmp / "soak.db")
@@ -55,26 +62,36 @@ def main() -> int:
         eng = tuner.engine
         chunks.append({
             "tests": data["seq"], "ms_per_test": 1e3 * (now - state["t"]) / args.chunk,
+            "cpu_ms_per_test": 1e3 * (cpu - state["cpu"]) / args.chunk,
             "wm": len(eng.facts), "candidates": len(eng.candidates()),
             "alive": len(eng.candidates(alive=True)), "rss": rss_mb(),
         })
         state["t"], state["cpu"] = now, cpu
-        print(f"  {data['seq']:>6} tests  {chunks[-1]['ms_per_test']:6.2f} ms/test  "
+        print(f"  {data['seq']:>6} tests  {chunks[-1]['ms_per_test']:6.2f} ms/test "
+              f"({chunks[-1]['cpu_ms_per_test']:5.2f} CPU)  "
               f"WM {chunks[-1]['wm']:>5} facts  {chunks[-1]['candidates']:>5} candidates "
               f"({chunks[-1]['alive']} alive)  RSS {chunks[-1]['rss']:.0f} MB", flush=True)
 
-    tuner = Tuner(TuneConfig(budget=args.tests, seed=args.seed), ev, store, on_event=on_event)
+    runner = None
+    if args.workers:
+        from engine.executors import process_runner
+
+        runner = process_runner(ev, args.workers)
+    tuner = Tuner(TuneConfig(budget=args.tests, seed=args.seed), ev, store, on_event=on_event,
+                  runner=runner)
     t0 = time.perf_counter()
     out = tuner.run()
     wall = time.perf_counter() - t0
     store.close()
     size = sum(p.stat().st_size for p in tmp.iterdir()) / 2**20
     first, last = chunks[0], chunks[-1]
-    print(f"\nsoak: one seeded run of {out.tests} tests, analytic evaluator, in process; "
+    where = f"{args.workers} worker processes" if args.workers else "in process"
+    print(f"\nsoak: one seeded run of {out.tests} tests, analytic evaluator, {where}; "
           f"chunks of {args.chunk} tests, first vs last measured in the same process")
     print(f"  wall {wall:.1f}s, {out.summary['firings']} firings, "
           f"{out.summary['candidates']} candidates")
-    for name, key, unit in (("engine time per test", "ms_per_test", "ms"),
+    for name, key, unit in (("wall time per test", "ms_per_test", "ms"),
+                            ("driver CPU per test", "cpu_ms_per_test", "ms"),
                             ("working memory", "wm", "facts"),
                             ("candidates in memory", "candidates", ""),
                             ("resident memory", "rss", "MB")):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import inspect
+import os
 import sys
 import traceback
 from dataclasses import dataclass
@@ -33,7 +34,43 @@ class RuleInfo:
     doc: str
 
 
-def _import_file(path: Path, index: int):
+# Seconds a user's rule file may take to import (in a probe process) before it is
+# refused as one that never returns.
+IMPORT_TIMEOUT = float(os.environ.get("TEACHER_IMPORT_TIMEOUT", "30"))
+_PROBE = """
+import importlib.util, sys
+spec = importlib.util.spec_from_file_location("teacher_probe", sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+try:
+    spec.loader.exec_module(module)
+except Exception:
+    pass  # the import in the driver says what is wrong, with its line
+sys.stdout.write("teacher-import-ok")
+"""
+
+
+def _probe_import(path: Path) -> None:
+    """Import a user's rule file in a child process first: a file that ends the process
+    (exit, os._exit) or never returns is refused with one line, not obeyed."""
+    import subprocess
+
+    try:
+        res = subprocess.run([sys.executable, "-c", _PROBE, str(path)], capture_output=True,
+                             text=True, timeout=IMPORT_TIMEOUT, cwd=os.getcwd(),
+                             env={**os.environ, "PYTHONPATH": os.pathsep.join(
+                                 p for p in sys.path if p)})
+    except subprocess.TimeoutExpired:
+        raise UsageError(f"rule file {path} did not finish importing within "
+                         f"{IMPORT_TIMEOUT:g} s (a loop or a wait at import?); a rule file "
+                         "should only define rules (or raise TEACHER_IMPORT_TIMEOUT)") from None
+    if not res.stdout.endswith("teacher-import-ok"):
+        raise UsageError(f"rule file {path} ends the process when imported (exit status "
+                         f"{res.returncode}); a rule file should only define rules")
+
+
+def _import_file(path: Path, index: int, *, probe: bool = False):
+    if probe:
+        _probe_import(path)
     name = f"teacher_rules_{index}_{path.stem}"
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
@@ -46,6 +83,9 @@ def _import_file(path: Path, index: int):
         raise UsageError(
             f"rule file {path}, line {exc.lineno}: syntax error ({exc.msg}); fix the file"
         ) from None
+    except SystemExit as exc:
+        raise UsageError(f"rule file {path} calls exit({exc.code!r}) when imported; a rule "
+                         "file should only define rules") from None
     except Exception as exc:  # anything the file does at import time
         line = "?"
         for frame in reversed(traceback.extract_tb(exc.__traceback__)):
@@ -82,7 +122,7 @@ def load_rules(extra_dirs=(), exclude=()) -> tuple[list[type], list[RuleInfo]]:
     names: dict[str, str] = {}
     ranks: dict[int, str] = {}
     for i, path in enumerate(rule_files(extra_dirs, exclude)):
-        module = _import_file(path, i)
+        module = _import_file(path, i, probe=BUILTIN_RULES not in path.resolve().parents)
         for _, cls in inspect.getmembers(module, inspect.isclass):
             if cls.__module__ != module.__name__:
                 continue

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import math
 import os
@@ -26,7 +28,7 @@ from engine.tuning import (
     TuneConfig,
     Tuner,
 )
-from knowledge_base.errors import UsageError
+from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.store import Store
 
 DEFAULT_STORE = "teacher.db"
@@ -226,9 +228,44 @@ def _resume(args) -> int:
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
+@contextlib.contextmanager
+def _results_only_on_stdout(active: bool):
+    """With --json or --quiet, stdout carries the result alone: whatever a rule file or
+    a user's evaluator prints (here or in a worker, which inherits the descriptor)
+    goes to stderr, and the result to the original stdout."""
+    try:
+        real_fd = active and sys.stdout.fileno() == 1
+    except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        real_fd = False
+    if not real_fd:
+        yield sys.stdout
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
+    try:
+        yield out
+    finally:
+        try:
+            out.flush()
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            out.close()
+
+
 def cmd_tune(args) -> int:
-    if args.resume is not None:
-        return _resume(args)
+    with _results_only_on_stdout(bool(args.json or args.quiet)) as out:
+        args.result_stream = out
+        if args.resume is not None:
+            return _resume(args)
+        return _tune(args)
+
+
+def config_from_args(args) -> TuneConfig:
+    """The run's configuration from `teacher tune`'s options, checked (UsageError)."""
     budget = args.budget
     deadline = options.parse_duration(args.deadline) if args.deadline else None
     if budget is None and deadline is None:
@@ -239,7 +276,19 @@ def cmd_tune(args) -> int:
                         rules_dirs=list(args.rules), from_run=args.from_run,
                         width=args.width)
     config.check()
+    if args.test_timeout:
+        timeout = options.parse_duration(args.test_timeout)
+        if timeout <= 0:
+            raise UsageError(f"--test-timeout {args.test_timeout}: give a positive duration "
+                             "such as 30s")
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: give 0 (in-process) or more")
     config.evaluator = _evaluator_options(args)
+    return config
+
+
+def _tune(args) -> int:
+    config = config_from_args(args)
     evaluator = algorithms.evaluator_for(args)
     store = Store.open(args.store)
     store.lock()
@@ -263,9 +312,14 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
                       algorithm=algorithms.describe(evaluator), resume=resume)
         # Worker processes start only once the run's setup is known to be sound.
         tuner.runner = runner_for(args, evaluator)
-        outcome = tuner.run()
+        try:
+            outcome = tuner.run()
+        except TeacherError:
+            _refuse_if_every_test_failed(store, getattr(tuner, "run_id", None))
+            raise
     finally:
         observer.close()
+    _refuse_if_every_test_failed(store, outcome.run)
     rep = run_report(store, outcome.run)
     page = None
     if args.report:
@@ -273,10 +327,11 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
 
         page = write_html_report(args.report, store, outcome.run, evaluator=evaluator)
     store.close()
+    out = getattr(args, "result_stream", None) or sys.stdout
     if args.json:
-        print(json.dumps(_clean(rep), sort_keys=True))
+        print(json.dumps(_clean(rep), sort_keys=True), file=out)
     elif args.quiet:
-        print(f"{rep['selected']}\t{rep['estimate']:.6g}")
+        print(f"{rep['selected']}\t{rep['estimate']:.6g}", file=out)
     else:
         print_report(console, rep, names=getattr(args, "names", False))
         console.print(f"Trace a candidate: teacher why C{rep['selected_cid']} --store {args.store}")
@@ -285,13 +340,29 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     return 0
 
 
+def _refuse_if_every_test_failed(store: Store, run: int | None) -> None:
+    """A run none of whose tests succeeded has no answer: say so, exit 1, keep it stored."""
+    if run is None:
+        return
+    results = store.results(run)
+    if not results or any(r.failure is None for r in results):
+        return
+    rec = store.run(run)
+    if rec.status != "failed":
+        store.finish_run(run, status="failed", selected=None, summary=rec.summary or {})
+    first = results[0].failure or "?"
+    first = first if len(first) <= 80 else first[:77] + "..."
+    raise TeacherError(f"run {run}: all {len(results)} tests failed, so there is no answer "
+                       f"(the first: {first}); fix the algorithm or its database and run again")
+
+
 def _latest(store: Store, run: int | None) -> int:
     return store.run(run).run if run is not None else store.latest_run().run
 
 
 def _cid(text: str) -> int:
     t = text.strip().upper().lstrip("C")
-    if not t.isdigit():
+    if not t.isdigit() or int(t) >= 2**63:
         raise UsageError(f"candidate id {text!r} is not like C41; see `teacher show`")
     return int(t)
 

@@ -36,7 +36,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from knowledge_base.errors import UsageError
+from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator, Measurement
 from knowledge_base.space import Params
 
@@ -48,6 +48,8 @@ CANCELLED_AT_DEADLINE = "cancelled at the deadline"
 # interrupted the test itself.
 HARD_LIMIT_FACTOR = 2.0
 HARD_LIMIT_GRACE = 5.0
+# Worker deaths in consecutive tests after which a run stops.
+MAX_DEATHS_IN_A_ROW = 5
 
 
 @dataclass(frozen=True)
@@ -209,6 +211,9 @@ def subtest(evaluator, params: Params, image: str,
         m = timeout_failure(timeout, time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - the algorithm's fault, recorded, never fatal
         m = Measurement.failed(f"{type(exc).__name__}: {exc}".splitlines()[0])
+    except SystemExit as exc:
+        # An evaluator that calls exit() fails its test; it does not end the run.
+        m = Measurement.failed(f"the evaluator called exit({exc.code!r})")
     finally:
         if armed:
             signal.setitimer(signal.ITIMER_REAL, 0)
@@ -450,6 +455,9 @@ class ExecutorRunner:
             HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE if backend.interrupts else timeout)
         self.ordered = ordered
         self.busy = 0.0
+        # Tests in a row whose worker process died: an evaluator that ends its
+        # process would otherwise restart the pool once per test for the whole budget.
+        self.deaths_in_a_row = 0
         self._flight: dict[int, _InFlight] = {}
         self._ready: dict[int, Finished] = {}
         # When each result arrived back from its worker (stamped by the future's
@@ -535,11 +543,14 @@ class ExecutorRunner:
                     broken = broken or f.generation == self.backend.generation
                     m, wall = (Measurement.failed("the worker process died during the test"),
                                now - f.started)
+                    self.deaths_in_a_row += 1
                 except cf.CancelledError:
                     m, wall = Measurement.failed("the test was cancelled"), now - f.started
                 except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
                     text = f"{type(exc).__name__}: {exc}".splitlines()[0]
                     m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
+                else:
+                    self.deaths_in_a_row = 0
                 self._finish(f, m, wall)
             elif self.limit is not None and now - f.started > self.limit:
                 expired.append(f)
@@ -550,6 +561,10 @@ class ExecutorRunner:
             if self.backend.stop([f.future for f in expired]):
                 self._resubmit()
         elif broken:
+            if self.deaths_in_a_row >= MAX_DEATHS_IN_A_ROW:
+                raise TeacherError(
+                    f"the worker processes died in {self.deaths_in_a_row} tests in a row (does "
+                    "the evaluator end its process?); the run stopped with its results kept")
             self.backend.reset()
             # Tests in flight when a worker died are failures (BrokenProcessPool says
             # nothing about which test killed it); their futures report it on the next look.

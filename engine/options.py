@@ -132,8 +132,15 @@ def add_objective_arguments(parser: argparse.ArgumentParser) -> None:
                         "did (default 0: every matched pixel with ground truth)")
 
 
+# A test image smaller than this holds too few edgels to score; larger is no tile.
+MIN_TILE, MAX_TILE = 16, 4096
+
+
 def database_from_args(args: argparse.Namespace) -> DatabaseSpec:
     """The database the options name (not yet opened)."""
+    size = getattr(args, "tile_size", TILE)
+    if not MIN_TILE <= size <= MAX_TILE:
+        raise UsageError(f"--tile-size {size}: give a side from {MIN_TILE} to {MAX_TILE} px")
     return DatabaseSpec(
         path=getattr(args, "db", None),
         tile_size=getattr(args, "tile_size", TILE),

@@ -10,6 +10,7 @@ ends when a rule selects a candidate and halts.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -34,6 +35,13 @@ DEFAULT_DELTA = 0.25
 DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
+# Bounds of the options, far beyond any sensible run, so that absurd values are refused
+# with one line instead of failing deep inside (SQLite integers, plans, memory).
+MAX_BUDGET = 10**8
+MAX_RADIUS = 1e3
+MAX_DELTA = 1e3
+MAX_STAGES = 100
+MAX_WIDTH = 10**4
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
 
@@ -67,6 +75,30 @@ class TuneConfig:
     direction: str = "quality"
 
     def check(self) -> None:
+        for name, flag in (("delta", "--delta"), ("gamma", "--gamma"), ("radius", "--radius")):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise UsageError(f"{flag} {value}: give a finite number")
+        if self.deadline_seconds is not None and not math.isfinite(self.deadline_seconds):
+            raise UsageError("--deadline must be a finite duration such as 90s or 5min")
+        if not 0 <= self.seed < 2**63:
+            raise UsageError(f"--seed {self.seed}: give a whole number from 0 to 2^63 - 1")
+        if self.budget is not None and self.budget > MAX_BUDGET:
+            raise UsageError(f"--budget {self.budget}: at most {MAX_BUDGET:,} tests; for a "
+                             "longer run give --deadline")
+        if self.radius > MAX_RADIUS:
+            raise UsageError(f"--radius {self.radius}: at most {MAX_RADIUS:g} parameter "
+                             "scales (the space is smaller than that)")
+        if self.delta > MAX_DELTA:
+            raise UsageError(f"--delta {self.delta}: at most {MAX_DELTA:g} (a tolerance "
+                             "relative to the mean)")
+        if self.stages > MAX_STAGES:
+            raise UsageError(f"--stages {self.stages}: at most {MAX_STAGES}")
+        if self.width is not None and self.width > MAX_WIDTH:
+            raise UsageError(f"--width {self.width}: at most {MAX_WIDTH} tests decided at a "
+                             "time")
+        if self.from_run is not None and not 1 <= self.from_run < 2**63:
+            raise UsageError(f"--from {self.from_run}: give a run number from `teacher runs`")
         if self.budget is None and self.deadline_seconds is None:
             raise UsageError("give --budget N (tests) or --deadline D (a duration such as 90s)")
         if self.budget is not None and self.budget <= 0:

@@ -655,7 +655,8 @@ class Store:
 
     @_reads
     def run(self, run: int) -> RunRecord:
-        row = self.conn.execute("SELECT * FROM runs WHERE run=?", (run,)).fetchone()
+        row = (self.conn.execute("SELECT * FROM runs WHERE run=?", (run,)).fetchone()
+               if -2**63 <= run < 2**63 else None)
         if row is None:
             known = ", ".join(str(r.run) for r in self.runs()) or "none"
             raise UsageError(f"run {run} is not in store {self.path} (runs: {known}); see `teacher runs`")
@@ -684,7 +685,7 @@ class Store:
     def candidate(self, run: int, cid: int) -> CandidateRecord:
         row = self.conn.execute(
             "SELECT * FROM candidates WHERE run=? AND cid=?", (run, cid)
-        ).fetchone()
+        ).fetchone() if -2**63 <= cid < 2**63 else None
         if row is None:
             raise UsageError(f"candidate C{cid} is not in run {run}; see `teacher show {run}`")
         return CandidateRecord(*row)

@@ -288,26 +288,13 @@ def load_scene(folder: str | os.PathLike) -> Scene:
     """Read one scene folder (see the module docstring for its format)."""
     folder = Path(folder)
     meta_path = folder / "meta.json"
-    meta: dict = {}
-    if meta_path.is_file():
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, ValueError) as exc:
-            raise StereoInputError(f"{meta_path}: not valid JSON ({exc}); fix or remove it") from None
-        if not isinstance(meta, dict):
-            raise StereoInputError(f"{meta_path}: must hold a JSON object")
+    meta = read_meta(meta_path) if meta_path.is_file() else {}
     files = meta.get("files") or {}
     left = _resolve(folder, files.get("left"), ("left",), IMAGE_SUFFIXES, "left view")
     right = _resolve(folder, files.get("right"), ("right",), IMAGE_SUFFIXES, "right view")
     gt_path = _resolve(folder, files.get("gt_left"), ("gt", "gt_left", "disp", "disparity"),
                        GT_SUFFIXES, "ground truth")
-    try:
-        scale = float(meta.get("gt_scale", 1))
-    except (TypeError, ValueError):
-        scale = float("nan")
-    if not (math.isfinite(scale) and scale > 0):
-        raise StereoInputError(f"{meta_path}: gt_scale {meta.get('gt_scale')!r} must be a "
-                               "positive number (disparity = raw / gt_scale)")
+    scale = meta.get("gt_scale", 1)
     lv, rv = read_image(left), read_image(right)
     if lv.shape != rv.shape:
         raise StereoInputError(f"{right}: right view is {_wh(rv)} but {left.name} is {_wh(lv)}; "
@@ -320,8 +307,90 @@ def load_scene(folder: str | os.PathLike) -> Scene:
         raise StereoInputError(f"{gt_path}: no ground-truth pixel is known; check the file "
                                "and invalid_value in meta.json")
     search = meta.get("search")
+    if search is not None and search >= lv.shape[1]:
+        raise StereoInputError(f"{meta_path}: search {search} px is not below the image width "
+                               f"{lv.shape[1]} px; give the scene's disparity range")
     return make_scene(folder.name, lv, rv, gt, source=str(gt_path),
                       search=int(search) if search is not None else None)
+
+
+# A meta.json is a few lines; anything far larger is not one.
+META_MAX_BYTES = 1 << 20
+META_KEYS = {"files": "an object naming left, right and gt_left",
+             "gt_scale": "a positive number", "invalid_value": "a number or \"auto\"",
+             "search": "a whole number of pixels >= 1"}
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def read_meta(meta_path: Path) -> dict:
+    """A scene's meta.json, checked: each known key of the right type and in its domain.
+
+    Raises StereoInputError with one line naming the file, the key and what it must be.
+    """
+    try:
+        size = meta_path.stat().st_size
+        if size > META_MAX_BYTES:
+            raise StereoInputError(f"{meta_path}: {size:,} bytes is not a meta.json (at most "
+                                   f"{META_MAX_BYTES:,}); fix or remove it")
+        text = meta_path.read_bytes().decode("utf-8-sig")
+        meta = json.loads(text)
+    except StereoInputError:
+        raise
+    except RecursionError:
+        raise StereoInputError(f"{meta_path}: nested too deeply to be a meta.json; fix or "
+                               "remove it") from None
+    except UnicodeDecodeError:
+        raise StereoInputError(f"{meta_path}: not UTF-8 text; fix or remove it") from None
+    except OSError as exc:
+        raise StereoInputError(f"{meta_path}: cannot read it ({exc.strerror}); check its "
+                               "permissions") from None
+    except ValueError as exc:
+        raise StereoInputError(f"{meta_path}: not valid JSON ({str(exc).splitlines()[0]}); "
+                               "fix or remove it") from None
+    if not isinstance(meta, dict):
+        raise StereoInputError(f"{meta_path}: must hold a JSON object such as "
+                               '{"files": {"left": "left.png", ...}}, not a '
+                               f"{type(meta).__name__}")
+
+    def bad(key: str) -> StereoInputError:
+        shown = repr(meta[key])
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        return StereoInputError(f"{meta_path}: {key} {shown} must be {META_KEYS[key]}; "
+                                "fix meta.json")
+
+    files = meta.get("files")
+    if files is not None:
+        if not isinstance(files, dict):
+            raise bad("files")
+        for role in ("left", "right", "gt_left"):
+            name = files.get(role)
+            if name is None:
+                continue
+            if not isinstance(name, str) or not name.strip() or "\0" in name:
+                shown = repr(name) if len(repr(name)) <= 40 else repr(name)[:37] + "..."
+                raise StereoInputError(f"{meta_path}: files.{role} {shown} must be a file "
+                                       "name in the scene folder; fix meta.json")
+    if "gt_scale" in meta:
+        scale = meta["gt_scale"]
+        if not (_number(scale) and math.isfinite(scale) and scale > 0):
+            raise StereoInputError(f"{meta_path}: gt_scale {scale!r:.40} must be a positive "
+                                   "number (disparity = raw / gt_scale); fix meta.json")
+        if scale > 1e6 or scale < 1e-6:
+            raise StereoInputError(f"{meta_path}: gt_scale {scale!r:.40} is absurd (give "
+                                   "disparity = raw / gt_scale, e.g. 1, 4 or 256); fix meta.json")
+    if "invalid_value" in meta:
+        code = meta["invalid_value"]
+        if not (code == "auto" or code is None or (_number(code) and math.isfinite(code))):
+            raise bad("invalid_value")
+    if meta.get("search") is not None:
+        search = meta["search"]
+        if not (_number(search) and math.isfinite(search) and search == int(search)
+                and search >= 1):
+            raise bad("search")
+    return meta
 
 
 # ----------------------------------------------------------------- readers
@@ -376,10 +445,44 @@ def check_size(path: Path, max_pixels: int | None = None) -> None:
         )
 
 
+def imread_quiet(path: Path) -> np.ndarray | None:
+    """``cv2.imread`` with the decoder's own messages caught.
+
+    libpng and libjpeg print to the process's stderr when a file is damaged, and
+    may still hand back half an image.  Their words become the one line of a
+    StereoInputError naming the file; nothing else reaches the terminal.
+    """
+    import sys
+    import tempfile
+
+    try:
+        sys.stderr.flush()
+    except (AttributeError, ValueError, OSError):
+        pass
+    with tempfile.TemporaryFile() as tmp:
+        try:
+            saved = os.dup(2)
+        except OSError:
+            return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        try:
+            os.dup2(tmp.fileno(), 2)
+            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        said = tmp.read(4096).decode("utf-8", "replace").strip()
+    if said:
+        first = " ".join(said.splitlines()[0].split())[:120]
+        raise StereoInputError(f"{path}: the image is damaged (the decoder says: {first}); "
+                               "give an intact file")
+    return img
+
+
 def read_image(path: Path) -> np.ndarray:
     """A view as float32 gray, 0-255 (16-bit images are scaled down)."""
     check_size(path)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    img = imread_quiet(path)
     if img is None or img.size == 0:
         raise StereoInputError(f"{path}: cannot read the image; give a PNG/PGM/PPM file")
     if img.ndim == 3:
@@ -405,7 +508,7 @@ def read_disparity(path: Path, *, scale: float = 1.0, invalid: object = "auto") 
             raw = _read_numpy(path)
         else:
             check_size(path)
-            raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+            raw = imread_quiet(path)
             if raw is None:
                 raise StereoInputError(f"{path}: cannot read the ground truth; "
                                        "give a PNG/PGM/PFM/NPZ file")

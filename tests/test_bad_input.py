@@ -98,7 +98,42 @@ def world(tmp_path_factory):
         "    def my_rule(self):\n"
         "        '''same rank as fold_result'''\n"
     )
+    (rules / "exits").mkdir()
+    (rules / "exits" / "bye.py").write_text("import sys\nsys.exit(3)\n")
+    (rules / "osexit").mkdir()
+    (rules / "osexit" / "gone.py").write_text("import os\nos._exit(0)\n")
+    (rules / "spins").mkdir()
+    (rules / "spins" / "spin.py").write_text("while True:\n    pass\n")
     w["rules"] = rules
+    # meta.json of the wrong types, shapes and nesting, and numbers out of their domain
+    files = {"left": "left.png", "right": "right.png", "gt_left": "gt.npy"}
+    for name, text in META_CASES.items():
+        folder = _write_scene(root / name)
+        (folder / "meta.json").write_text(text.replace("FILES", json.dumps(files)))
+        w[name] = folder
+    # images the decoder reads half of, printing its own lines
+    half = _write_scene(root / "png_half")
+    data = (half / "left.png").read_bytes()
+    (half / "left.png").write_bytes(data[: len(data) // 2])
+    w["png_half"] = half
+    jpg = _write_scene(root / "jpg_half")
+    ok, enc = cv2.imencode(".jpg", cv2.imread(str(jpg / "left.png"), cv2.IMREAD_GRAYSCALE))
+    (jpg / "left.jpg").write_bytes(enc.tobytes()[: len(enc) // 2])
+    (jpg / "meta.json").write_text(json.dumps({"files": {**files, "left": "left.jpg"}}))
+    w["jpg_half"] = jpg
+    crc = _write_scene(root / "png_crc")
+    data = bytearray((crc / "left.png").read_bytes())
+    data[40] ^= 0xFF
+    (crc / "left.png").write_bytes(bytes(data))
+    w["png_crc"] = crc
+    # user evaluators that exit, print, return extremes or fail on every test
+    ev = root / "ev"
+    ev.mkdir()
+    head = ('name = "toy"\nparameters = [{"name": "x", "low": 0, "high": 10, "default": 5}]\n'
+            'images = ["a", "b", "c"]\n')
+    for name, body in EVALUATORS.items():
+        (ev / f"{name}.py").write_text(head + body)
+    w["ev"] = ev
     store = root / "store.db"
     subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--budget", "60", "--db",
                     str(good), "--time", "work", "--quiet", "--store", str(store)],
@@ -124,6 +159,39 @@ def _dump(path: Path) -> list[str]:
 
 
 T = "tune --budget 60 --time work"
+# A user's evaluator, on a store of its own: {ev}/NAME.py, {root}/NAME-W.db
+U = "tune --budget 60 --evaluator {ev}/%s.py --workers %d --store {root}/%s-%d.db"
+
+META_CASES = {
+    "meta_list": "[1, 2]",
+    "meta_null": "null",
+    "meta_deep": "[" * 100000 + "]" * 100000,
+    "meta_deep_files": '{"files": ' + '{"a":' * 50000 + "1" + "}" * 50000 + "}",
+    "meta_huge_file": '{"files": FILES, "pad": "' + "x" * (2 << 20) + '"}',
+    "files_list": '{"files": ["left.png"]}',
+    "files_left_number": '{"files": {"left": 5}}',
+    "files_left_empty": '{"files": {"left": ""}}',
+    "scale_text": '{"files": FILES, "gt_scale": "eight"}',
+    "scale_bool": '{"files": FILES, "gt_scale": true}',
+    "scale_nan": '{"files": FILES, "gt_scale": NaN}',
+    "scale_inf": '{"files": FILES, "gt_scale": Infinity}',
+    "scale_huge": '{"files": FILES, "gt_scale": 1e300}',
+    "invalid_list": '{"files": FILES, "invalid_value": [0]}',
+    "invalid_nan": '{"files": FILES, "invalid_value": NaN}',
+    "search_negative": '{"files": FILES, "search": -5}',
+    "search_zero": '{"files": FILES, "search": 0}',
+    "search_huge": '{"files": FILES, "search": 1000000000000}',
+    "search_fraction": '{"files": FILES, "search": 3.7}',
+    "search_text": '{"files": FILES, "search": "32"}',
+    "search_inf": '{"files": FILES, "search": Infinity}',
+}
+EVALUATORS = {
+    "exits": "import sys\ndef evaluate(params, image):\n    sys.exit(4)\n",
+    "fails": "def evaluate(params, image):\n    raise RuntimeError('broken')\n",
+    "infinite": "def evaluate(params, image):\n    return float('inf')\n",
+    "negative": "def evaluate(params, image):\n    return -1e308\n",
+    "dies": "import os\ndef evaluate(params, image):\n    os._exit(5)\n",
+}
 
 CASES = [
     # (id, command with {placeholders}, exit status, words the message must contain)
@@ -173,6 +241,41 @@ CASES = [
     ("resume-unknown-run", "tune --resume 99 --store {store}", 2, ["run 99"]),
     ("resume-finished-run", "tune --resume 1 --store {store}", 2, ["finished"]),
     ("resume-without-store", "tune --resume --store {missing}.db", 2, ["does not exist"]),
+    # issue 18: meta.json of the wrong shape, type or nesting
+    *[(f"meta-{name}", f"evaluate seed5 --db {{{name}}}", 2, ["meta.json"])
+      for name in META_CASES],
+    # issue 18: images the decoder half reads, printing its own lines
+    ("image-png-half", "evaluate seed5 --db {png_half}", 2, ["left.png", "damaged"]),
+    ("image-jpg-half", "evaluate seed5 --db {jpg_half}", 2, ["left.jpg", "damaged"]),
+    ("image-png-bad-crc", "evaluate seed5 --db {png_crc}", 2, ["left.png"]),
+    # issue 18: rule files that exit or never return at import
+    ("rules-exit-at-import", T + " --store {store} --rules {rules}/exits", 2,
+     ["bye.py", "exit"]),
+    ("rules-os-exit-at-import", T + " --store {store} --rules {rules}/osexit", 2,
+     ["gone.py", "ends the process"]),
+    ("rules-loop-at-import", T + " --store {store} --rules {rules}/spins", 2,
+     ["spin.py", "importing within"]),
+    # issue 18: numeric options outside their domain
+    ("seed-negative", T + " --seed=-1 --store {store}", 2, ["--seed -1"]),
+    ("seed-huge", T + " --seed 99999999999999999999 --store {store}", 2, ["--seed"]),
+    ("radius-nan", T + " --radius nan --store {store}", 2, ["--radius nan"]),
+    ("radius-huge", T + " --radius 1e308 --store {store}", 2, ["--radius"]),
+    ("delta-infinite", T + " --delta inf --store {store}", 2, ["--delta inf"]),
+    ("deadline-infinite", "tune --deadline 1e400s --store {store}", 2, ["1e400s"]),
+    ("budget-huge", "tune --budget 99999999999999999999 --store {store}", 2, ["--budget"]),
+    ("stages-huge", T + " --stages 1000000000 --store {store}", 2, ["--stages"]),
+    ("width-huge", T + " --width 1000000000 --store {store}", 2, ["--width"]),
+    ("from-negative", T + " --from=-1 --store {store}", 2, ["--from -1"]),
+    ("tile-size-one", T + " --tile-size 1 --store {store}", 2, ["--tile-size 1"]),
+    ("test-timeout-zero", T + " --test-timeout 0 --store {store}", 2, ["--test-timeout"]),
+    ("candidate-id-negative", "why C-1 --store {store}", 2, ["C-1"]),
+    ("candidate-id-huge", "why C99999999999999999999 --store {store}", 2, ["C99999"]),
+    ("show-run-huge", "show 99999999999999999999 --store {store}", 2, ["99999999999999999999"]),
+    ("resume-run-negative", "tune --resume=-5 --store {store}", 2, ["-5"]),
+    # issue 18: user evaluators that exit, return extremes or fail on every test
+    *[(f"evaluator-{name}-width-{w}", U % (name, w, name, w), 1, ["all", "tests failed"])
+      for name in ("exits", "fails", "infinite", "negative") for w in (0, 2)],
+    ("evaluator-dies-width-2", U % ("dies", 2, "dies", 2), 1, ["tests failed", "died"]),
 ]
 
 
@@ -183,7 +286,8 @@ def test_bad_input_is_one_clear_line(world, case):
     before = _dump(world["store"])
     res = subprocess.run([sys.executable, "-m", "engine.cli", *args], capture_output=True,
                          text=True, cwd=world["root"], timeout=600,
-                         env={**os.environ, "PYTHONWARNINGS": "ignore"})
+                         env={**os.environ, "PYTHONWARNINGS": "ignore",
+                              "PYTHONPATH": str(REPO), "TEACHER_IMPORT_TIMEOUT": "5"})
     err = res.stderr.strip()
     assert res.returncode == status, (res.returncode, err, res.stdout[-500:])
     assert "Traceback" not in err and "Traceback" not in res.stdout
@@ -192,3 +296,22 @@ def test_bad_input_is_one_clear_line(world, case):
     for w in words:
         assert w in lines[0], (w, lines[0])
     assert _dump(world["store"]) == before
+
+
+def test_an_evaluator_printing_to_stdout_leaves_json_intact(world):
+    """What a user's evaluator prints (here or in a worker) goes to stderr, never into
+    the one JSON object on stdout."""
+    (world["ev"] / "chatty.py").write_text(
+        'name = "toy"\nparameters = [{"name": "x", "low": 0, "high": 10}]\n'
+        'images = ["a", "b", "c"]\n'
+        "def evaluate(params, image):\n    print('noise on stdout')\n"
+        "    return params['x'] / 10\n")
+    for workers in ("0", "2"):
+        res = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--budget", "60",
+                              "--evaluator", f"{world['ev']}/chatty.py", "--workers", workers,
+                              "--json", "--store", str(world["root"] / f"chatty{workers}.db")],
+                             capture_output=True, text=True, cwd=world["root"], timeout=600,
+                             env={**os.environ, "PYTHONPATH": str(REPO)})
+        assert res.returncode == 0, res.stderr[-500:]
+        assert json.loads(res.stdout)["selected"]
+        assert "noise on stdout" in res.stderr and "noise" not in res.stdout
