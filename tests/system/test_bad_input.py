@@ -160,7 +160,7 @@ def _dump(path: Path) -> list[str]:
 
 T = "tune --budget 60 --time work"
 # A user's evaluator, on a store of its own: {ev}/NAME.py, {root}/NAME-W.db
-U = "tune --budget 60 --evaluator {ev}/%s.py --workers %d --store {root}/%s-%d.db"
+U = "tune --budget 60 --quiet --evaluator {ev}/%s.py --workers %d --store {root}/%s-%d.db"
 
 META_CASES = {
     "meta_list": "[1, 2]",
