@@ -3,6 +3,13 @@
     /work/venv/bin/python bench/knowledge.py [--scenes tsukuba venus Art bull]
         [--seeds 8] [--budget 150] [--tiles 12] [--time work] [--workers 2]
         [--tune-matcher] [--exclude-rule NAME ...]
+    /work/venv/bin/python bench/knowledge.py --acceptance STORE...
+
+``--acceptance`` reads finished runs (the latest of each store, e.g. of
+``teacher tune --budget 400 --time work --seed S --store runS.db``) and prints
+issue 12's table: in how many runs each of Table 5.2's rules fired, the share
+of generated candidates that follow a remembered transform, and the yield of
+every generating rule.
 
 Both arms tune the edgel matcher from table 6.1's seeds with the same budget
 (tests), the same run seeds (0..K-1) and the same tuning tiles (``--tiles``
@@ -113,7 +120,66 @@ def ci95(values: list[float]) -> tuple[float, float]:
     return m, half
 
 
+TABLE_RULES = ("rule1_select_reference", "rule2_prefer_better_neighbour",
+               "rule3_fall_back_to_incumbent", "rule4_widest_neighbour",
+               "rule5_basis_transform", "rule6_follow_basis", "rule7_random_transform")
+
+
+def acceptance(paths: list[str]) -> int:
+    """Issue 12's acceptance table from finished runs' stores: in how many runs each of
+    Table 5.2's rules fired, how many generated candidates follow a remembered
+    transform (rule 6, or a structural change: a channel count other than the
+    parent's), and every generating rule's yield (summed over the runs)."""
+    fired: dict[str, int] = {r: 0 for r in TABLE_RULES}
+    counts: dict[str, list[int]] = {r: [] for r in TABLE_RULES}
+    generated = following = structural = rule6 = 0
+    yields: dict[tuple[str, str], list[float]] = {}
+    print(f"{'store':<28}{'run':>4}{'gen':>5}{'r6':>4}{'struct':>7}  firings of rules 1-7")
+    for path in paths:
+        store = Store.open(path, create=False)
+        run = store.latest_run()
+        per: dict[str, int] = {}
+        for f in store.firings(run.run, rule_prefix="rule"):
+            per[f.rule] = per.get(f.rule, 0) + 1
+        cands = {c.cid: c for c in store.candidates(run.run)}
+        gen = [c for c in cands.values() if not c.origin.startswith(("seed", "from:"))]
+        r6 = sum(c.origin == "rule6_follow_basis" for c in gen)
+        st = sum(c.origin != "rule6_follow_basis" and c.parent in cands
+                 and cands[c.parent].channels != c.channels for c in gen)
+        generated += len(gen)
+        rule6 += r6
+        structural += st
+        following += r6 + st
+        for r in TABLE_RULES:
+            counts[r].append(per.get(r, 0))
+            fired[r] += per.get(r, 0) > 0
+        for y in (run.summary or {}).get("yield", []):
+            acc = yields.setdefault((y["group"], y["rule"]), [0, 0, 0, 0.0])
+            for i, k in enumerate(("made", "tested", "better", "gain")):
+                acc[i] += y[k]
+        print(f"{Path(path).name:<28}{run.run:>4}{len(gen):>5}{r6:>4}{st:>7}  "
+              + " ".join(f"{per.get(r, 0):>3}" for r in TABLE_RULES))
+        store.close()
+    n = len(paths)
+    print(f"\nTable 5.2 rules: runs (of {n}) in which each fired, and firings per run")
+    for r in TABLE_RULES:
+        ok = "ok" if fired[r] >= max(1, n - 1) else "MISSED"
+        print(f"  {r:<32}{fired[r]:>2}/{n}  {' '.join(f'{c:>3}' for c in counts[r])}  {ok}")
+    share = following / generated if generated else 0.0
+    print(f"\ngenerated candidates {generated}: following a remembered transform {following} "
+          f"({share:.0%}; rule 6 {rule6}, structural {structural}); target ≥ 25%: "
+          f"{'ok' if share >= 0.25 else 'MISSED'}")
+    print(f"\nyield over the {n} runs (better = child above parent, paired on common tiles)")
+    print(f"  {'group':<16}{'rule':<34}{'made':>5}{'known':>6}{'better':>7}{'mean gain':>10}")
+    for (g, r), (made, tested, better, gain) in sorted(yields.items()):
+        mean = f"{gain / tested:+.4f}" if tested else "-"
+        print(f"  {g:<16}{r:<34}{made:>5}{tested:>6}{better:>7}{mean:>10}")
+    return 0
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--acceptance":
+        return acceptance(sys.argv[2:])
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenes", nargs="+", default=["tsukuba", "venus", "Art", "bull"])
     ap.add_argument("--seeds", type=int, default=8, help="run seeds 0..K-1 (default 8)")

@@ -110,6 +110,18 @@ class BlockedScores:
             var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
         self._mu, self._beta, self._resid_var = mu, beta, var
         self._dirty = False
+    def paired(self, a: int, b: int) -> np.ndarray:
+        """q(b, i) - q(a, i) over the images both candidates were tested on."""
+        ia, ib = self._cids.get(a), self._cids.get(b)
+        if ia is None or ib is None:
+            return np.zeros(0)
+        k = self._n
+        cand, image, q = self._cand[:k], self._image[:k], self._q[:k]
+        qa = dict(zip(image[cand == ia].tolist(), q[cand == ia].tolist()))
+        qb = dict(zip(image[cand == ib].tolist(), q[cand == ib].tolist()))
+        common = sorted(set(qa) & set(qb))
+        return np.array([qb[i] - qa[i] for i in common], dtype=float)
+
     def score(self, cid: int, fallback: float) -> float:
         """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
         self._refit()

@@ -75,6 +75,9 @@ def register(sub) -> None:
                    help=f"neighbourhood radius in parameter scales (default {DEFAULT_RADIUS})")
     p.add_argument("--rules", metavar="DIR", action="append", default=[],
                    help="also load the rule files in DIR (repeatable)")
+    p.add_argument("--rules-off", metavar="NAME", action="append", default=[],
+                   help="leave a built-in rule file out (repeatable): domain runs Table 5.2 "
+                        "alone, turns drops the yield meta-rule")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
     p.add_argument("--workers", type=int, metavar="N", default=None,
@@ -190,7 +193,8 @@ def cmd_tune(args) -> int:
                         seed=args.seed, strategy=args.strategy, stages=args.stages,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
-                        width=args.width)
+                        width=args.width,
+                        rules_off=[n for a in args.rules_off for n in a.split(",") if n])
     config.check()
     config.evaluator = _evaluator_options(args)
     evaluator = algorithms.evaluator_for(args)

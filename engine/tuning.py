@@ -51,6 +51,9 @@ class TuneConfig:
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
     rules_dirs: list[str] = field(default_factory=list)
+    # Built-in rule files left out, by name (``domain``: Table 5.2 alone; ``turns``: no
+    # yield meta-rule).
+    rules_off: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
     # Tests decided ahead of their results (None: as many as the runner runs at once).
@@ -78,6 +81,13 @@ class TuneConfig:
         if self.width is not None and self.width < 1:
             raise UsageError(f"--width {self.width}: give at least 1 test decided at a time")
         get_guidance(self.strategy)
+        from engine.build import BUILTIN_RULES
+
+        builtin = sorted(p.stem for p in BUILTIN_RULES.glob("*.py") if not p.name.startswith("_"))
+        for name in self.rules_off:
+            if name.removesuffix(".py") not in builtin:
+                raise UsageError(f"--rules-off {name}: no built-in rule file of that name; "
+                                 f"choose from {', '.join(builtin)}")
 
 
 @dataclass(frozen=True)
@@ -121,7 +131,7 @@ class Tuner:
         if not images:
             raise UsageError("the image database holds no test images; check --db")
         self.presample = self._presample(len(self.seed_params))
-        self.cls, self.rules = engine_class(config.rules_dirs)
+        self.cls, self.rules = engine_class(config.rules_dirs, config.rules_off)
         rng = np.random.default_rng(config.seed)
         order = rng.permutation(len(images))
         self.images = [images[i] for i in order]
@@ -404,11 +414,21 @@ class Tuner:
             "firings": eng.fire_count,
             "candidates": len(cands),
             "by_origin": by_origin,
+            "yield": _yield_table(eng),
             "selected": sel["cid"] if sel else None,
             "selected_reason": sel["reason"] if sel else None,
             "plan": [asdict(p) for p in self.plan],
             "presample": asdict(self.presample),
         }
+
+
+def _yield_table(eng) -> list[dict]:
+    """Every generating rule's yield (Yield facts), by group and rule."""
+    from knowledge_base.facts import Yield
+
+    rows = [{"rule": f["rule"], "group": f["group"], "made": f["made"], "tested": f["tested"],
+             "better": f["better"], "gain": float(f["gain"])} for f in eng.all_facts(Yield)]
+    return sorted(rows, key=lambda r: (r["group"], r["rule"]))
 
 
 def tune(config: TuneConfig, evaluator: Evaluator, store: Store, **kw) -> RunOutcome:

@@ -7,8 +7,9 @@ just finished (consumed as soon as it is folded into its candidate), the
 neighbourhood relation among well-tested candidates, and the working facts of
 a generation episode (Table 5.2).
 
-Every fact class declares its fields; a value of the wrong type is refused
-when the fact is built (FactError names the fact, the field and the value).
+Every fact class declares each field once, as an experta ``Field`` whose type
+is also the type checked here: a value of the wrong type is refused when the
+fact is built (FactError names the fact, the field and the value).
 Patterns in rules build the same classes with constraints instead of values,
 and those are not checked.  Missing mandatory fields are refused when the
 fact is declared.
@@ -22,7 +23,8 @@ from numbers import Real
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import ConditionalElement as _CE
 from knowledge_base.expert import Fact, Field
-from knowledge_base.space import Params, Transform
+from knowledge_base.space import Params
+from knowledge_base.transforms import Change
 
 
 class FactError(TeacherError):
@@ -39,12 +41,18 @@ def _is_constraint(value: object) -> bool:
 class Checked(Fact):
     """A fact whose field types are checked when it is built.
 
-    Subclasses list ``_types``: field name -> accepted type(s), and optional
-    ``_checks``: field name -> (predicate, what it must be).
+    The accepted type of each field is the one its ``Field`` declares
+    (``_types`` is derived from the declarations, never written by hand);
+    subclasses may add ``_checks``: field name -> (predicate, what it must be).
     """
 
     _types: dict[str, type | tuple[type, ...]] = {}
     _checks: dict[str, tuple] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        cls._types = {name: f.validator._schema for name, f in cls.__fields__.items()
+                      if isinstance(name, str)}
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -102,8 +110,6 @@ class Deadline(Checked):
     issued = Field(int, default=0)
     free = Field(int, default=1)
     width = Field(int, default=1)
-    _types = {"budget": _NUMBER, "used": _NUMBER, "unit": str, "issued": int, "free": int,
-              "width": int}
     _checks = {
         "budget": (lambda v: v > 0, "positive"),
         "used": (_nonneg, ">= 0"),
@@ -129,10 +135,6 @@ class Stage(Checked):
     opened = Field(int, default=0)
     start_pool = Field(int, default=0)
     last = Field(bool, default=False)
-    _types = {
-        "index": int, "name": str, "guidance": str, "tests": int, "n": int,
-        "opened": int, "start_pool": int, "last": bool,
-    }
     _checks = {"tests": (_nonneg, ">= 0"), "n": (lambda v: v >= 1, ">= 1")}
 
 
@@ -164,11 +166,6 @@ class Candidate(Checked):
     alive = Field(bool, default=True)
     diagnostics = Field(object, default=None)
     score = Field(_NUMBER, default=0.0)
-    _types = {
-        "cid": int, "params": Params, "text": str, "origin": str, "parent": int, "n": int,
-        "mean": _NUMBER, "m2": _NUMBER, "var": _NUMBER, "failures": int,
-        "well_tested": bool, "alive": bool, "diagnostics": object, "score": _NUMBER,
-    }
     _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
                "mean": (_finite, "finite")}
 
@@ -186,7 +183,6 @@ class Action(Checked):
     image = Field(str, default="")
     seq = Field(int, default=0)
     reason = Field(str, default="")
-    _types = {"kind": str, "cid": int, "image": str, "seq": int, "reason": str}
     _checks = {"kind": (lambda v: v in ("test", "generate", "advance", "terminate"),
                         "one of test, generate, advance, terminate")}
 
@@ -197,7 +193,6 @@ class Pending(Checked):
     cid = Field(int, mandatory=True)
     image = Field(str, mandatory=True)
     seq = Field(int, mandatory=True)
-    _types = {"cid": int, "image": str, "seq": int}
 
 
 class Result(Checked):
@@ -212,35 +207,31 @@ class Result(Checked):
     quality = Field(_NUMBER, mandatory=True)
     seconds = Field(_NUMBER, default=0.0)
     failure = Field(str, default="")
-    _types = {"cid": int, "image": str, "seq": int, "quality": _NUMBER, "seconds": _NUMBER,
-              "failure": str}
     _checks = {"quality": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")}
 
 
 class Neighbor(Checked):
     """``a`` and ``b`` are well-tested candidates of one neighbourhood.
 
-    ``distance`` is their normalised distance; ``delta`` the quality change
-    from a to b (mean(b) - mean(a)) when the fact was made.
+    ``distance`` is their normalised distance (knowledge_base.space).
     """
 
     a = Field(int, mandatory=True)
     b = Field(int, mandatory=True)
     distance = Field(_NUMBER, mandatory=True)
-    _types = {"a": int, "b": int, "distance": _NUMBER}
-
-
-EPISODE_STEPS = ("select", "prefer", "fallback", "widest", "basis", "apply", "random", "barren")
 
 
 class Episode(Checked):
     """One generation episode of Table 5.2, stepping through its rules.
 
-    ``step`` names whose turn it is: select, prefer (rule 2), fallback
-    (rule 3), widest (rule 4), basis (rule 5), apply (rule 6 or 7), random
-    (rule 7 straight away), barren (no candidate could be made).  ``ref`` is
-    C_ref once chosen; ``cmax`` and ``delta`` are rule 4's C_max and quality
-    change; ``basis`` is rule 5's transform and ``basis_clear`` whether no
+    ``step`` names whose turn it is, one of the steps of the table
+    ``TABLE_5_2`` in rules/generation.py (select, prefer, fallback, widest,
+    basis, apply, random, barren).  ``turn`` is the rule file whose
+    generating rules may propose in this episode (rules/turns.py; empty:
+    every file).  ``ref`` is C_ref once chosen; ``cmax`` and ``delta`` are
+    rule 4's C_max and quality change; ``basis`` is rule 5's transform (a
+    knowledge_base.transforms.Change), ``basis_from`` the Transform fact's
+    child it was read from (0: none), and ``basis_clear`` whether no
     candidate lies in its direction.
     """
 
@@ -250,10 +241,10 @@ class Episode(Checked):
     cmax = Field(int, default=0)
     delta = Field(_NUMBER, default=0.0)
     basis = Field(object, default=None)
+    basis_from = Field(int, default=0)
     basis_clear = Field(bool, default=False)
-    _types = {"eid": int, "step": str, "ref": int, "cmax": int, "delta": _NUMBER,
-              "basis": (Transform, type(None)), "basis_clear": bool}
-    _checks = {"step": (lambda v: v in EPISODE_STEPS, "one of " + ", ".join(EPISODE_STEPS))}
+    turn = Field(str, default="")
+    _checks = {"basis": (lambda v: v is None or isinstance(v, Change), "a Change or None")}
 
 
 class Survey(Checked):
@@ -261,8 +252,11 @@ class Survey(Checked):
 
     ``members`` holds (cid, score) of the well-tested neighbours of ``ref``;
     ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
-    well-tested candidate is in the top two thirds; ``incumbent`` the
-    best well-tested candidate C_inc.
+    well-tested candidate of the pool is in the top two thirds;
+    ``incumbent`` the best well-tested candidate C_inc of the pool;
+    ``transforms`` the children of the Transform facts with an end in the
+    neighbourhood (C_ref or a member); ``remembered`` how many Transform
+    facts the run holds.
     """
 
     eid = Field(int, mandatory=True)
@@ -271,8 +265,8 @@ class Survey(Checked):
     members = Field(tuple, mandatory=True)
     two_thirds = Field(_NUMBER, mandatory=True)
     incumbent = Field(int, mandatory=True)
-    _types = {"eid": int, "ref": int, "ref_mean": _NUMBER, "members": tuple,
-              "two_thirds": _NUMBER, "incumbent": int}
+    transforms = Field(tuple, default=())
+    remembered = Field(int, default=0)
 
     def __init__(self, *args, **kwargs):
         # experta freezes lists into its own frozenlist; hand it tuples.
@@ -289,7 +283,6 @@ class Proposal(Checked):
     parent = Field(int, mandatory=True)
     rule = Field(str, mandatory=True)
     because = Field(str, mandatory=True)
-    _types = {"eid": int, "params": Params, "parent": int, "rule": str, "because": str}
 
 
 class Selected(Checked):
@@ -297,7 +290,6 @@ class Selected(Checked):
 
     cid = Field(int, mandatory=True)
     reason = Field(str, mandatory=True)
-    _types = {"cid": int, "reason": str}
 
 
 class Policy(Checked):
@@ -312,29 +304,73 @@ class Policy(Checked):
     delta = Field(_NUMBER, mandatory=True)
     gamma = Field(_NUMBER, mandatory=True)
     radius = Field(_NUMBER, mandatory=True)
-    _types = {"delta": _NUMBER, "gamma": _NUMBER, "radius": _NUMBER}
     _checks = {"delta": (lambda v: v > 0, "positive"),
                "gamma": (lambda v: 0 < v < 1, "between 0 and 1"),
                "radius": (lambda v: v > 0, "positive")}
 
 
 class Pool(Checked):
-    """How many candidates the current stage holds (alive), and how many
-    generation episodes in a row ended without a new candidate (barren)."""
+    """How many candidates the current stage holds (alive), how many
+    generation episodes in a row ended without a new candidate (barren), and
+    how many things became known since the last episode (news: a candidate
+    became well-tested, a transform's outcome became known)."""
 
     size = Field(int, mandatory=True)
     barren = Field(int, default=0)
-    _types = {"size": int, "barren": int}
+    news = Field(int, default=0)
 
 
 class NewlyWellTested(Checked):
     """``cid`` has just become well-tested; its neighbourhood is to be linked."""
 
     cid = Field(int, mandatory=True)
-    _types = {"cid": int}
+
+
+class Transform(Checked):
+    """A transform whose outcome is known: ``child`` was made from ``parent`` by
+    rule ``rule``, and both are well-tested.
+
+    ``change`` is the step from parent to child (knowledge_base.transforms.
+    Change: a move per channel and of the shared parameters, or a structural
+    change such as a channel added); ``kind`` its kind (move, add, remove,
+    split, merge); ``size`` its length in parameter scales; ``gain`` the
+    paired quality change child - parent on the tiles both were tested on
+    (``common`` of them), ``half`` the half-width of its 95% interval
+    (nan with fewer than two common tiles).
+    """
+
+    parent = Field(int, mandatory=True)
+    child = Field(int, mandatory=True)
+    rule = Field(str, mandatory=True)
+    change = Field(object, mandatory=True)
+    kind = Field(str, mandatory=True)
+    size = Field(_NUMBER, mandatory=True)
+    gain = Field(_NUMBER, mandatory=True)
+    half = Field(_NUMBER, default=math.nan)
+    common = Field(int, default=0)
+    _checks = {"change": (lambda v: isinstance(v, Change), "a Change"),
+               "gain": (_finite, "finite")}
+
+
+class Yield(Checked):
+    """What one generating rule has earned so far (rules/turns.py reads it).
+
+    ``rule`` is the rule (a Candidate's origin), ``group`` the rule file it
+    belongs to (the unit that gets generation turns); ``made`` its children,
+    ``tested`` those whose outcome became known (a Transform fact),
+    ``better`` those better than their parent paired on common tiles, and
+    ``gain`` the sum of their paired gains (mean = gain / tested).
+    """
+
+    rule = Field(str, mandatory=True)
+    group = Field(str, mandatory=True)
+    made = Field(int, default=0)
+    tested = Field(int, default=0)
+    better = Field(int, default=0)
+    gain = Field(_NUMBER, default=0.0)
 
 
 FACT_CLASSES = (
     Deadline, Stage, Candidate, Action, Pending, Result, Neighbor, Episode,
-    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey,
+    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey, Transform, Yield,
 )

@@ -5,11 +5,16 @@ which differs between processes; a distinct rank per rule makes a seeded run
 fire in the same order every time (../shared/EXPERTA.md, defect 2).  The
 loader refuses two rules with one rank.
 
-Bands, from the top: bookkeeping (fold results, well-tested flags,
-neighbourhoods) 100-80; domain knowledge 79-71 (free for user rule files:
-use ``rank("mine", 75)`` or any unused number in 71-79 and 1-29); generation
-episode (Table 5.2) 70-55; carrying out decided actions 54-50; deciding the
-next action 40-30.
+Bands, from the top: bookkeeping (fold results, well-tested flags, known
+transforms, neighbourhoods) 100-85; rules acting at a generation episode's
+first step ``select`` (the turn, the model rule, the start, rule 1) 84-80;
+domain knowledge 79-71 (free for user rule files: use ``rank("mine", 75)``
+or any unused number in 71-79 and 1-29); generation episode (Table 5.2)
+70-55; carrying out decided actions 54-50; deciding the next action 40-30.
+
+Table 5.2's own rules (rules 1-7) take their ranks from the one table of
+their order, ``TABLE_5_2`` in rules/generation.py (rule 1 at 80, rules
+2-7 at 66-61); the numbers are reserved here and listed by ``teacher rules``.
 """
 
 from __future__ import annotations
@@ -20,10 +25,13 @@ RANK: dict[str, int] = {
     "drop_failing_candidate": 96,
     "lower_well_tested": 92,
     "raise_well_tested": 91,
+    "record_transform": 86,
     "link_neighbourhood": 85,
-    # opt-in (docs/examples/rules/model_proposals.py): a generation episode's first step,
-    # ahead of Table 5.2's rule 1
-    "model_propose_from_good_density": 80,
+    # step "select": whose turn (rules/turns.py), the opt-in model rule
+    # (docs/examples/rules/model_proposals.py), the start; rule 1 is 80 (rules/generation.py)
+    "allot_generation_turn": 84,
+    "model_propose_from_good_density": 82,
+    "start_without_well_tested": 81,
     # domain knowledge (rules/domain.py); 71 is left for a user's first rule
     "domain_drop_finest_over_limit": 79,
     "domain_drop_idle_finest": 78,
@@ -33,17 +41,9 @@ RANK: dict[str, int] = {
     "domain_tighter_similarity": 74,
     "domain_looser_similarity": 73,
     "domain_less_blur_dissimilar": 72,
-    # generation episode, Table 5.2, in firing order
+    # generation episode; rules 2-7 hold 66-61 (TABLE_5_2 in rules/generation.py)
     "admit_proposal": 70,
     "survey_neighbourhood": 69,
-    "start_without_well_tested": 68,
-    "rule1_select_reference": 67,
-    "rule2_prefer_better_neighbour": 66,
-    "rule3_fall_back_to_incumbent": 65,
-    "rule4_widest_neighbour": 64,
-    "rule5_basis_transform": 63,
-    "rule6_follow_basis": 62,
-    "rule7_random_transform": 61,
     "episode_step_passes": 56,
     # carrying out decided actions
     "carry_out_terminate": 54,
@@ -54,7 +54,8 @@ RANK: dict[str, int] = {
     "decide_terminate": 40,
     "decide_advance": 39,
     "decide_generate": 38,
-    "decide_test": 37,
+    "decide_generate_on_news": 37,
+    "decide_test": 36,
 }
 
 _USER: dict[str, int] = {}

@@ -27,7 +27,7 @@ silent for an algorithm whose space has no ``sigma``/``low``/``high``.
 
 from __future__ import annotations
 
-from knowledge_base.expert import AS, MATCH, TEST, Rule
+from knowledge_base.expert import AS, MATCH, TEST, P, Rule
 from knowledge_base.facts import Candidate, Episode, Policy, Proposal
 from knowledge_base.ranks import rank
 from knowledge_base.space import Params
@@ -133,8 +133,10 @@ def _has_similarity(space) -> bool:
 # ---------------------------------------------------------------- rules
 
 def _episode():
-    """Rule 4's turn in an episode whose C_ref is settled."""
-    return AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref)
+    """Rule 4's turn in an episode whose C_ref is settled, when the domain rules have
+    the turn (rules/turns.py; an empty turn is everyone's)."""
+    return AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref,
+                            turn=P(lambda t: t in ("", "domain")))
 
 
 def _ref():

@@ -2,48 +2,135 @@
 
 Knowledge held here: the thesis's seven generation rules, each its own rule,
 firing in order within one generation episode (the Episode fact's ``step``
-says whose turn it is), each leaving its trace for `teacher why`:
+says whose turn it is; the order, the ranks and what a rule says when its
+condition does not hold are the one table ``TABLE_5_2`` below), each
+leaving its trace for `teacher why`:
 
-1. pick C_ref at random from the top third of the well-tested candidates;
+1. pick C_ref at random from the top third of the well-tested candidates
+   still in the pool;
 2. if a neighbour of C_ref is better and has the greatest quality disparity
    in the neighbourhood, use it instead;
-3. if no neighbour of C_ref is in the top two thirds of the well-tested,
-   use the incumbent C_inc instead;
-4. find C_max, the neighbour with the greatest disparity from C_ref, and
-   record T_max and the quality change Delta;
+3. if C_ref has neighbours and none of them is in the top two thirds of the
+   well-tested, use the incumbent C_inc instead (a C_ref without neighbours
+   is kept, and the note says which case held);
+4. find C_max and T_max, the known transform of the neighbourhood with the
+   greatest quality change Delta (Transform facts, paired on common tiles;
+   the neighbours' scores when none is known yet);
 5. take the transform with the highest increase in the neighbourhood as the
-   basis transform;
-6. if no candidate lies in its direction, apply it to make the new candidate;
-7. otherwise make progressively greater random transforms (one channel
-   replaced at a time, rejected while similar to an existing transform of
-   that channel) until one reaches unexplored space.
+   basis transform (or, with none in the neighbourhood, the best transform
+   remembered anywhere in the run);
+6. if no candidate lies in its direction and it has not been taken from
+   C_ref already, apply it to make the new candidate;
+7. otherwise make progressively greater random transforms (one channel, or
+   the shared parameters, replaced at a time; now and then a structural one:
+   a channel added, removed, split or merged), rejected while similar to an
+   existing transform, until one reaches unexplored space.
 
-At the start nothing is well-tested; then the start rule takes the candidate
-with the best sample mean as C_ref and goes straight to rule 7.  A rule whose
-condition does not hold lets the episode pass to the next rule, and says so.
+An episode is opened when the stage wants more candidates (rules/scheduling.py)
+or when something new is known (``decide_generate_on_news``: a candidate
+became well-tested, a transform's outcome became known).  At the start
+nothing is well-tested; then the start rule takes the candidate with the best
+sample mean as C_ref and goes straight to rule 7.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from knowledge_base import transforms as tf
 from knowledge_base.expert import AS, EXISTS, MATCH, NOT, TEST, Rule
-from knowledge_base.facts import Candidate, Episode, Neighbor, Policy, Pool, Proposal, Survey
+from knowledge_base.facts import (
+    Action,
+    Candidate,
+    Deadline,
+    Episode,
+    Neighbor,
+    Policy,
+    Pool,
+    Proposal,
+    Stage,
+    Survey,
+    Transform,
+    Yield,
+)
 from knowledge_base.ranks import rank
-from knowledge_base.space import ParameterSpace, Params, Transform
+from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.space import Transform as Move
+from knowledge_base.transforms import Change
 
-# Rule 7: the first random channel transform has this magnitude (in scales),
-# grows by GROWTH after every rejection, and gives up after MAX_TRIES.
+# Rule 7: the first random transform has this magnitude (in scales), grows by
+# GROWTH after every rejection, and gives up after MAX_TRIES.  A try is a
+# structural change with probability STRUCTURAL_SHARE when the space has channels.
 RANDOM_START = 1.0
 GROWTH = 1.3
 MAX_TRIES = 60
-# Two channel transforms are similar when their directions agree this well
-# and their magnitudes are within a factor of two.
-SIMILAR_COSINE = 0.9
+STRUCTURAL_SHARE = 0.2
+# A split blurs one half this much more (in sigma scales) and the other as much less.
+SPLIT_BLUR = 1.0
 # A point is unexplored when no candidate lies within this share of the radius.
 UNEXPLORED_SHARE = 0.25
+# Consecutive episodes without a new candidate before news stops opening episodes
+# (as rules/scheduling.py's BARREN_LIMIT).
+BARREN_LIMIT = 3
+
+
+# ------------------------------------------------------------ the table
+
+@dataclass(frozen=True)
+class Step:
+    """One row of Table 5.2: at ``step``, ``rule`` (rank ``rank``) may act; when its
+    condition does not hold, the episode passes to ``then`` with the note ``passes``
+    (a function of the episode's Survey, or None)."""
+
+    step: str
+    rule: str
+    rank: int
+    then: str = ""
+    passes: object = None
+
+
+def _pass_rule2(s) -> str:
+    return "rule 2: no better neighbour with the greatest disparity; C_ref kept"
+
+
+def _pass_rule3(s) -> str:
+    if s is None or not s["members"]:
+        return ("rule 3: C_ref has no well-tested neighbour, so no neighbourhood to judge; "
+                "C_ref kept")
+    if s["incumbent"] == s["ref"]:
+        return "rule 3: C_ref is the incumbent; C_ref kept"
+    return (f"rule 3: a neighbour of C{s['ref']} is in the top two thirds "
+            f"(score ≥ {s['two_thirds']:.4g}); C_ref kept")
+
+
+def _pass_rule4(s) -> str:
+    return "rule 4: C_ref has no well-tested neighbour and no known transform near it"
+
+
+def _pass_rule5(s) -> str:
+    return "rule 5: no transform is known near C_ref or anywhere in the run; over to rule 7"
+
+
+TABLE_5_2 = (
+    Step("select", "rule1_select_reference", 80),
+    Step("prefer", "rule2_prefer_better_neighbour", 66, "fallback", _pass_rule2),
+    Step("fallback", "rule3_fall_back_to_incumbent", 65, "widest", _pass_rule3),
+    Step("widest", "rule4_widest_neighbour", 64, "basis", _pass_rule4),
+    Step("basis", "rule5_basis_transform", 63, "apply", _pass_rule5),
+    Step("apply", "rule6_follow_basis", 62),
+    Step("random", "rule7_random_transform", 61),
+)
+STEPS = {s.step: s for s in TABLE_5_2}
+_RANK = {s.rule: s.rank for s in TABLE_5_2}
+# Steps whose rule may not hold; the episode then passes on (or ends, when barren).
+PASSING = tuple(s.step for s in TABLE_5_2 if s.then) + ("barren",)
+
+
+def _rank(name: str) -> int:
+    return _RANK[name]
 
 
 # ----------------------------------------------------------- conditions
@@ -63,85 +150,183 @@ def better_widest(members, ref_mean: float) -> bool:
 
 
 def none_in_top_two_thirds(members, two_thirds: float) -> bool:
-    """Rule 3's condition: no neighbour reaches the top two thirds of the well-tested."""
-    return all(mean < two_thirds for _, mean in members)
+    """Rule 3's condition: C_ref has neighbours and none reaches the top two thirds."""
+    return bool(members) and all(mean < two_thirds for _, mean in members)
 
 
-def _ranked_well_tested(engine) -> list:
-    wt = [c for c in engine.candidates() if c["well_tested"]]
+def _ranked_well_tested(engine, *, alive_only: bool = True) -> list:
+    wt = [c for c in engine.candidates() if c["well_tested"] and (c["alive"] or not alive_only)]
     wt.sort(key=lambda c: (-c["score"], c["cid"]))
     return wt
 
 
 def _survey(engine, eid: int, ref: int) -> Survey:
-    wt = _ranked_well_tested(engine)
-    means = {c["cid"]: c["score"] for c in wt}
+    alive = _ranked_well_tested(engine)
+    means = {c["cid"]: c["score"] for c in _ranked_well_tested(engine, alive_only=False)}
     members = sorted(
         (f["b"], means[f["b"]]) for f in engine.all_facts(Neighbor)
         if f["a"] == ref and f["b"] in means
     )
     me = engine.candidate(ref)
-    k = max(1, math.ceil(2 * len(wt) / 3))
-    two_thirds = wt[k - 1]["score"] if wt else -math.inf
-    incumbent = wt[0]["cid"] if wt else ref
+    k = max(1, math.ceil(2 * len(alive) / 3))
+    two_thirds = alive[k - 1]["score"] if alive else -math.inf
+    incumbent = alive[0]["cid"] if alive else ref
+    near = {ref} | {m[0] for m in members}
+    local = sorted(f["child"] for f in engine.all_facts(Transform)
+                   if f["parent"] in near or f["child"] in near)
     return Survey(eid=eid, ref=ref, ref_mean=float(me["score"]), members=tuple(members),
-                  two_thirds=float(two_thirds), incumbent=int(incumbent))
+                  two_thirds=float(two_thirds), incumbent=int(incumbent),
+                  transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)))
 
 
-def _channel_similar(space: ParameterSpace, a, b) -> bool:
-    na, nb = space.channel_magnitude(a), space.channel_magnitude(b)
-    if na == 0 or nb == 0:
-        return False
-    va = [d / p.scale for p, d in zip(space.channel, a)]
-    vb = [d / p.scale for p, d in zip(space.channel, b)]
-    cos = sum(x * y for x, y in zip(va, vb)) / (na * nb)
-    return cos >= SIMILAR_COSINE and 0.5 <= na / nb <= 2.0
+def _transform_of(engine, child: int):
+    for f in engine.all_facts(Transform):
+        if f["child"] == child:
+            return f
+    return None
 
 
-def random_transform_search(space: ParameterSpace, ref: Params, basis: Transform | None,
-                            existing: list[Transform], known: list[Params], radius: float,
-                            rng: np.random.Generator) -> tuple[Params, Transform, int] | None:
+def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | None,
+                            existing: list[Change], known: list[Params], radius: float,
+                            rng: np.random.Generator) -> tuple[Params, Change, int] | None:
     """Rule 7: progressively greater random transforms until one reaches unexplored space.
 
-    Starts from the basis (or no change), replaces one channel's part with a
-    random one, rejects it while it is similar to an existing transform of that
-    channel, and grows the magnitude after each rejection.  Returns the new
-    point, the transform and the number of tries, or None.
+    Starts from the basis move (or no change) and replaces one part with a
+    random one: a channel's values, or the shared values (the only part of a
+    space without channels); with probability STRUCTURAL_SHARE it makes a
+    structural change instead (a channel added, removed, split or merged).
+    A change similar to an existing transform is rejected, and the magnitude
+    grows after each rejection.  Returns the new point, the change and the
+    number of tries, or None.
     """
     k_ch = ref.n_channels
-    base = basis if basis is not None else Transform(
-        tuple(tuple(0.0 for _ in space.channel) for _ in range(k_ch)),
-        tuple(0.0 for _ in space.shared),
-    )
+    m = len(space.channel)
+    if basis is not None and basis.kind == "move" and len(basis.move) == k_ch:
+        base_move, base_shared = list(basis.move), tuple(basis.shared)
+    else:
+        base_move = [tuple(0.0 for _ in space.channel) for _ in range(k_ch)]
+        base_shared = tuple(0.0 for _ in space.shared)
+    if len(base_shared) != len(space.shared):
+        base_shared = tuple(0.0 for _ in space.shared)
+    slots = list(range(k_ch)) + (["shared"] if space.shared else [])
+    if not slots:
+        return None
     magnitude = RANDOM_START
     for tries in range(1, MAX_TRIES + 1):
-        k = int(rng.integers(k_ch))
-        direction = rng.normal(size=len(space.channel))
-        direction /= max(1e-12, float(np.linalg.norm(direction)))
-        deltas = tuple(float(d * magnitude * p.scale) for d, p in zip(direction, space.channel))
-        if any(_channel_similar(space, deltas, t.channels[k]) for t in existing):
+        change = None
+        if k_ch and rng.random() < STRUCTURAL_SHARE:
+            change = _random_structure(space, ref, magnitude, rng)
+        if change is None:
+            slot = slots[int(rng.integers(len(slots)))]
+            if slot == "shared":
+                d = rng.normal(size=len(space.shared))
+                d /= max(1e-12, float(np.linalg.norm(d)))
+                shared = tuple(float(x * magnitude * p.scale) for x, p in zip(d, space.shared))
+                change = Change("move", tuple(base_move), shared)
+            else:
+                d = rng.normal(size=m)
+                d /= max(1e-12, float(np.linalg.norm(d)))
+                deltas = tuple(float(x * magnitude * p.scale) for x, p in zip(d, space.channel))
+                if any(t.kind == "move" and len(t.move) == k_ch
+                       and tf.channel_similar(space, deltas, t.move[slot]) for t in existing):
+                    magnitude *= GROWTH
+                    continue
+                mv = list(base_move)
+                mv[slot] = deltas
+                change = Change("move", tuple(mv), base_shared)
+        if any(tf.similar(space, change, t) for t in existing):
             magnitude *= GROWTH
             continue
-        t = base.with_channel(k, deltas)
-        point = space.apply(ref, t)
+        point = tf.apply(space, ref, change)
         if point is not None and space.unexplored(point, known, UNEXPLORED_SHARE * radius):
-            return point, t, tries
+            return point, change, tries
         magnitude *= GROWTH
     return None
+
+
+def _random_structure(space: ParameterSpace, ref: Params, magnitude: float,
+                      rng: np.random.Generator) -> Change | None:
+    """A random structural change of ``ref`` that its channel count allows, or None."""
+    n = ref.n_channels
+    kinds = []
+    if n < space.max_channels:
+        kinds += ["add", "split"]
+    if n > max(1, space.min_channels):
+        kinds += ["remove", "merge"]
+    if not kinds:
+        return None
+    kind = kinds[int(rng.integers(len(kinds)))]
+    m = len(space.channel)
+
+    def offset(scale_factor: float) -> tuple:
+        d = rng.normal(size=m)
+        d /= max(1e-12, float(np.linalg.norm(d)))
+        return tuple(float(x * scale_factor * p.scale) for x, p in zip(d, space.channel))
+
+    sigma = next((i for i, p in enumerate(space.channel) if p.name == "sigma"), None)
+    if kind == "add":
+        at = int(rng.integers(n + 1))
+        off = list(offset(magnitude))
+        if sigma is not None:
+            # a channel in front is coarser, one behind finer (thesis 5.1: coarse to fine)
+            s = space.channel[sigma].scale * max(1.0, magnitude)
+            off[sigma] = s if at == 0 else (-s if at >= n else off[sigma])
+        return Change("add", at=at, offset=tuple(off))
+    if kind == "remove":
+        return Change("remove", at=int(rng.integers(n)))
+    if kind == "split":
+        a, b = [0.0] * m, [0.0] * m
+        if sigma is not None:
+            s = space.channel[sigma].scale * SPLIT_BLUR * max(1.0, magnitude / 2)
+            a[sigma], b[sigma] = s, -s
+        else:
+            a, b = list(offset(magnitude / 2)), list(offset(magnitude / 2))
+        return Change("split", at=int(rng.integers(n)), offset=tuple(a), offset2=tuple(b))
+    return Change("merge", at=int(rng.integers(n - 1)), offset=offset(magnitude / 2)
+                  if magnitude > RANDOM_START else tuple(0.0 for _ in space.channel))
+
+
+def _blocked(space: ParameterSpace, ref: Params, change: Change, point: Params | None,
+             known: list[Params], radius: float) -> list[Params]:
+    """Candidates in the basis direction: along the move (for a move of C_ref's
+    channel count), or at the point it leads to."""
+    if point is None:
+        return []
+    others = [p for p in known if p != ref]
+    if change.kind == "move" and len(change.move) == ref.n_channels:
+        return space.in_direction(ref, Move(change.move, change.shared if change.shared
+                                            else tuple(0.0 for _ in space.shared)), others)
+    return [p for p in others if space.distance(p, point) <= UNEXPLORED_SHARE * radius]
 
 
 # ---------------------------------------------------------------- rules
 
 class Generation:
     @Rule(
+        AS.pool << Pool(news=MATCH.news, size=MATCH.size, barren=MATCH.barren),
+        TEST(lambda news, barren: news > 0 and barren < BARREN_LIMIT),
+        Stage(n=MATCH.n),
+        Deadline(used=MATCH.used, budget=MATCH.budget),
+        TEST(lambda size, n, used, budget: size < n and used < budget),
+        salience=rank("decide_generate_on_news"),
+    )
+    def decide_generate_on_news(self, pool, news, size, n):
+        """Something new is known (a candidate became well-tested, a transform's outcome
+        became known) and the stage has room: generate from it now, not at a set pace."""
+        self.change(pool, news=0)
+        self.assert_fact(Action(kind="generate",
+                                reason=f"{news} new thing(s) known; pool holds {size} of n={n}"))
+
+    @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="select"),
-        NOT(Candidate(well_tested=True)),
+        NOT(Candidate(well_tested=True, alive=True)),
         salience=rank("start_without_well_tested"),
     )
     def start_without_well_tested(self, ep, eid):
-        """Start of a run: nothing is well-tested yet, so take the candidate with the best
-        sample mean (a seed if none is tested) as C_ref and go to rule 7's random transforms."""
-        pool = self.candidates()
+        """Start of a run: no candidate in the pool is well-tested yet, so take the one
+        with the best sample mean (a seed if none is tested) as C_ref and go to rule 7's
+        random transforms."""
+        pool = self.candidates(alive=True) or self.candidates()
         tested = [c for c in pool if c["n"] > 0]
         if tested:
             ref = max(tested, key=lambda c: (c["score"], -c["cid"]))
@@ -155,17 +340,19 @@ class Generation:
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="select"),
-        EXISTS(Candidate(well_tested=True)),
-        salience=rank("rule1_select_reference"),
+        EXISTS(Candidate(well_tested=True, alive=True)),
+        salience=_rank("rule1_select_reference"),
     )
     def rule1_select_reference(self, ep, eid):
-        """Table 5.2 rule 1: randomly select C_ref from the top third of the well-tested."""
+        """Table 5.2 rule 1: randomly select C_ref from the top third of the well-tested
+        candidates still in the pool."""
         wt = _ranked_well_tested(self)
         top = wt[: max(1, math.ceil(len(wt) / 3))]
         ref = top[int(self.rng.integers(len(top)))]
         self.change(ep, ref=ref["cid"], step="prefer")
         self.note(f"rule 1: C_ref = C{ref['cid']}, drawn from the top third "
-                  f"({len(top)} of {len(wt)} well-tested)", cids=[ref["cid"]], episode=eid)
+                  f"({len(top)} of {len(wt)} well-tested in the pool)", cids=[ref["cid"]],
+                  episode=eid)
 
     @Rule(
         Episode(eid=MATCH.eid, ref=MATCH.ref),
@@ -174,7 +361,8 @@ class Generation:
         salience=rank("survey_neighbourhood"),
     )
     def survey_neighbourhood(self, eid, ref):
-        """Whenever C_ref changes, survey its well-tested neighbourhood for rules 2-5."""
+        """Whenever C_ref changes, survey its well-tested neighbourhood and the known
+        transforms near it for rules 2-5."""
         for old in list(self.all_facts(Survey)):
             if old["eid"] == eid:
                 self.retract(old)
@@ -185,7 +373,7 @@ class Generation:
         AS.ep << Episode(eid=MATCH.eid, step="prefer", ref=MATCH.ref),
         Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members, ref_mean=MATCH.ref_mean),
         TEST(lambda members, ref_mean: better_widest(members, ref_mean)),
-        salience=rank("rule2_prefer_better_neighbour"),
+        salience=_rank("rule2_prefer_better_neighbour"),
     )
     def rule2_prefer_better_neighbour(self, ep, eid, ref, members, ref_mean):
         """Table 5.2 rule 2: a better neighbour with the greatest disparity replaces C_ref."""
@@ -200,95 +388,177 @@ class Generation:
         Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members,
                two_thirds=MATCH.cut, incumbent=MATCH.inc),
         TEST(lambda members, cut, inc, ref: inc != ref and none_in_top_two_thirds(members, cut)),
-        salience=rank("rule3_fall_back_to_incumbent"),
+        salience=_rank("rule3_fall_back_to_incumbent"),
     )
     def rule3_fall_back_to_incumbent(self, ep, eid, ref, members, cut, inc):
-        """Table 5.2 rule 3: no neighbour of C_ref in the top two thirds: use C_inc instead."""
+        """Table 5.2 rule 3: C_ref has neighbours, none in the top two thirds: use C_inc."""
         self.change(ep, ref=inc, step="widest")
         self.note(f"rule 3: none of C{ref}'s {len(members)} neighbours reaches the top two "
-                  f"thirds (mean ≥ {cut:.4g}); C_ref = incumbent C{inc}",
+                  f"thirds (score ≥ {cut:.4g}); C_ref = incumbent C{inc}",
                   cids=[ref, inc], episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref),
-        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members, ref_mean=MATCH.ref_mean),
-        TEST(lambda members: len(members) > 0),
-        salience=rank("rule4_widest_neighbour"),
+        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members, ref_mean=MATCH.ref_mean,
+               transforms=MATCH.local),
+        TEST(lambda members, local: len(members) > 0 or len(local) > 0),
+        salience=_rank("rule4_widest_neighbour"),
     )
-    def rule4_widest_neighbour(self, ep, eid, ref, members, ref_mean):
-        """Table 5.2 rule 4: find C_max, the neighbour with the greatest disparity from C_ref;
-        record T_max and the quality change Delta."""
+    def rule4_widest_neighbour(self, ep, eid, ref, members, ref_mean, local):
+        """Table 5.2 rule 4: find C_max and T_max, the known transform of C_ref's
+        neighbourhood with the greatest quality change Delta (paired on common tiles);
+        with no transform known there yet, the neighbour of greatest score disparity."""
+        facts = [_transform_of(self, c) for c in local]
+        facts = [f for f in facts if f is not None]
+        if facts:
+            f = max(facts, key=lambda f: (abs(f["gain"]), -f["child"]))
+            cid = f["child"]
+            self.change(ep, cmax=cid, delta=float(f["gain"]), step="basis")
+            self.note(f"rule 4: C_max = C{cid}, T_max = {f['change'].text()} from "
+                      f"C{f['parent']}, Δ = {f['gain']:+.4g} ± {f['half']:.2g} paired on "
+                      f"{f['common']} tiles (greatest of {len(facts)} known transforms near "
+                      f"C{ref})", cids=[ref, cid, f["parent"]], episode=eid)
+            return
         cid, delta = widest(members, ref_mean)
-        t = self.space.transform(self.candidate(ref)["params"], self.candidate(cid)["params"])
+        t = tf.describe(self.space, self.candidate(ref)["params"], self.candidate(cid)["params"])
         self.change(ep, cmax=cid, delta=float(delta), step="basis")
-        self.note(f"rule 4: C_max = C{cid}, T_max = {t.text()}, Δ = {delta:+.4g}",
-                  cids=[ref, cid], episode=eid)
+        self.note(f"rule 4: C_max = C{cid}, T_max = {t.text() if t else '?'}, Δ = {delta:+.4g} "
+                  "by score (no transform near C_ref is known yet)", cids=[ref, cid],
+                  episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="basis", ref=MATCH.ref),
-        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members, ref_mean=MATCH.ref_mean),
-        TEST(lambda members: len(members) > 0),
-        salience=rank("rule5_basis_transform"),
+        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members, ref_mean=MATCH.ref_mean,
+               transforms=MATCH.local, remembered=MATCH.remembered),
+        TEST(lambda members, local, remembered: members or local or remembered),
+        Policy(radius=MATCH.radius),
+        salience=_rank("rule5_basis_transform"),
     )
-    def rule5_basis_transform(self, ep, eid, ref, members, ref_mean):
+    def rule5_basis_transform(self, ep, eid, ref, members, ref_mean, local, remembered,
+                              radius):
         """Table 5.2 rule 5: the transform with the highest increase in C_ref's neighbourhood
-        is the basis: the step from the worst neighbour into C_ref, continued through it
-        (or, when every neighbour is better, the step towards the best one)."""
+        is the basis: a Transform fact near C_ref, taken forwards when its child was better
+        and backwards when it was worse (paired gains); else, from the neighbours' scores, the
+        step from the worst neighbour into C_ref continued; else the best transform
+        remembered anywhere in the run.  Of transforms that lead where a candidate already
+        lies, the next best is taken; says whether the basis is clear."""
         me = self.candidate(ref)["params"]
-        worst_cid, worst = min(members, key=lambda m: (m[1], m[0]))
-        if worst < ref_mean:
-            cid = worst_cid
-            t = self.space.transform(self.candidate(cid)["params"], me)
-            how = f"from C{cid} into C{ref} (+{ref_mean - worst:.4g})"
-        else:
-            cid, best = max(members, key=lambda m: (m[1], -m[0]))
-            t = self.space.transform(me, self.candidate(cid)["params"])
-            how = f"from C{ref} towards C{cid} (+{best - ref_mean:.4g})"
-        known = [p for p in self.known_points() if p != me]
-        blocked = self.space.in_direction(me, t, known)
-        self.change(ep, basis=t, basis_clear=not blocked, step="apply")
-        where = ("no candidate lies in its direction" if not blocked else
-                 f"{len(blocked)} candidate(s) lie in its direction")
-        self.note(f"rule 5: basis transform {t.text()} {how}; {where}",
-                  cids=[ref, cid], episode=eid)
+        options, where_from = self._basis_options(ref, me, members, ref_mean, local)
+        if not options:
+            self.change(ep, step="apply", basis=None, basis_clear=False)
+            self.note("rule 5: no transform near C_ref or remembered applies to it with a "
+                      "gain; over to rule 7", episode=eid)
+            return
+        known = self.known_points()
+        skipped = 0
+        for option in options:
+            point = tf.apply(self.space, me, option[0])
+            if point is not None and not _blocked(self.space, me, option[0], point, known,
+                                                  radius):
+                break
+            skipped += 1
+        clear = skipped < len(options)
+        basis, source, how = options[skipped] if clear else options[0]
+        self.change(ep, basis=basis, basis_from=source, basis_clear=clear, step="apply")
+        where = (f"no candidate lies in its direction ({skipped} better one(s) of "
+                 f"{len(options)} {where_from} blocked)" if clear and skipped else
+                 "no candidate lies in its direction" if clear else
+                 f"candidates lie in the direction of all {len(options)} {where_from}")
+        self.note(f"rule 5: basis transform {basis.text()} {how}; {where}",
+                  cids=[ref, source], episode=eid)
+
+    def _transform_options(self, me, facts) -> list:
+        """(increase, change, child, how) for each Transform fact, forwards when it raised the
+        quality and backwards when it lowered it, that applies to ``me``."""
+        out = []
+        for f in facts:
+            p, c = self.candidate(f["parent"]), self.candidate(f["child"])
+            if f["gain"] > 0:
+                change, how = f["change"], f"C{f['parent']} → C{f['child']}"
+            elif f["gain"] < 0 and p is not None and c is not None:
+                change = tf.describe(self.space, c["params"], p["params"])
+                how = f"C{f['child']} → C{f['parent']} (the reverse of {f['rule']})"
+            else:
+                continue
+            if change is None or tf.apply(self.space, me, change) is None:
+                continue
+            half = f["half"] if math.isfinite(f["half"]) else 0.0
+            out.append((abs(f["gain"]), change, f["child"],
+                        f"{how}, +{abs(f['gain']):.4g} ± {half:.2g} paired on "
+                        f"{f['common']} tiles"))
+        out.sort(key=lambda o: (-o[0], o[2]))
+        return out
+
+    def _basis_options(self, ref, me, members, ref_mean, local):
+        """Rule 5's transforms, best first, as (change, Transform child or 0, how), and
+        where they came from."""
+        facts = [f for f in (_transform_of(self, c) for c in local) if f is not None]
+        near = self._transform_options(me, facts)
+        if near:
+            return [(c, src, f"{how}, of {len(facts)} known near C{ref}")
+                    for _, c, src, how in near], "known near C_ref"
+        same = [m for m in members if self.candidate(m[0])["params"].n_channels == me.n_channels]
+        if same:
+            worst_cid, worst = min(same, key=lambda m: (m[1], m[0]))
+            if worst < ref_mean:
+                t = tf.move(self.space, self.candidate(worst_cid)["params"], me)
+                return [(t, 0, f"from C{worst_cid} into C{ref} (+{ref_mean - worst:.4g} by "
+                               "score)")], "by score"
+            cid, best = max(same, key=lambda m: (m[1], -m[0]))
+            t = tf.move(self.space, me, self.candidate(cid)["params"])
+            return [(t, 0, f"from C{ref} towards C{cid} (+{best - ref_mean:.4g} by score)")], \
+                "by score"
+        anywhere = self._transform_options(
+            me, [f for f in self.all_facts(Transform) if ref not in (f["parent"], f["child"])])
+        return [(c, src, f"remembered {how} (none known near C{ref})")
+                for _, c, src, how in anywhere], "remembered"
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="apply", ref=MATCH.ref, basis=MATCH.basis,
-                         basis_clear=True),
+                         basis_from=MATCH.source, basis_clear=True),
         Policy(radius=MATCH.radius),
-        salience=rank("rule6_follow_basis"),
+        salience=_rank("rule6_follow_basis"),
     )
-    def rule6_follow_basis(self, ep, eid, ref, basis, radius):
-        """Table 5.2 rule 6: no candidate in the basis direction, so apply it to C_ref."""
+    def rule6_follow_basis(self, ep, eid, ref, basis, source, radius):
+        """Table 5.2 rule 6: no candidate lies in the basis direction, so apply it to
+        C_ref, unless a similar transform was taken from C_ref already."""
         me = self.candidate(ref)["params"]
-        point = self.space.apply(me, basis)
-        if point is None or not self.space.unexplored(point, self.known_points(),
-                                                      UNEXPLORED_SHARE * radius):
+        taken = [f for f in self.all_facts(Transform)
+                 if f["parent"] == ref and tf.similar(self.space, f["change"], basis)]
+        point = tf.apply(self.space, me, basis)
+        if taken or point is None or not self.space.unexplored(
+                point, self.known_points(), UNEXPLORED_SHARE * radius):
             self.change(ep, basis_clear=False)
-            self.note(f"rule 6: {basis.text()} from C{ref} lands on explored ground "
-                      "(a range edge or a known candidate); over to rule 7", episode=eid)
+            why = (f"C{taken[0]['child']} was made from C{ref} by a similar transform"
+                   if taken else "it lands on explored ground (a range edge or a known "
+                   "candidate)")
+            self.note(f"rule 6: {basis.text()} from C{ref}: {why}; over to rule 7", episode=eid)
             return
         self.retract(ep)
+        origin = f" (followed from C{source})" if source else ""
         self.assert_fact(Proposal(eid=eid, params=point, parent=ref, rule="rule6_follow_basis",
-                                  because=f"rule 6: C{ref} moved along {basis.text()}"))
-        self.note(f"rule 6: apply {basis.text()} to C{ref}", cids=[ref], episode=eid)
+                                  because=f"rule 6: C{ref} moved along {basis.text()}{origin}"))
+        self.note(f"rule 6: apply {basis.text()}{origin} to C{ref}", cids=[ref, source],
+                  episode=eid)
+        self.__dict__.setdefault("_changes", {})[("next", eid)] = basis
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, ref=MATCH.ref, step=MATCH.step,
                          basis=MATCH.basis, basis_clear=False),
         TEST(lambda step: step in ("apply", "random")),
         Policy(radius=MATCH.radius),
-        salience=rank("rule7_random_transform"),
+        salience=_rank("rule7_random_transform"),
     )
     def rule7_random_transform(self, ep, eid, ref, step, basis, radius):
-        """Table 5.2 rule 7: progressively greater random transforms until one leads to
-        unexplored space; apply it to C_ref."""
+        """Table 5.2 rule 7: progressively greater random transforms (sometimes structural)
+        until one leads to unexplored space, none similar to a transform from C_ref to a
+        neighbour or to a known Transform; apply it to C_ref."""
         me = self.candidate(ref)["params"]
         existing = [
-            self.space.transform(me, c["params"]) for c in self.candidates()
+            tf.move(self.space, me, c["params"]) for c in self.candidates()
             if c["cid"] != ref and c["params"].n_channels == me.n_channels
             and self.space.distance(me, c["params"]) <= radius
-        ]
+        ] + [f["change"] for f in self.all_facts(Transform)]
         found = random_transform_search(self.space, me, basis, existing, self.known_points(),
                                         radius, self.rng)
         if found is None:
@@ -298,37 +568,34 @@ class Generation:
             return
         point, t, tries = found
         self.retract(ep)
+        kind = "structural" if t.structural else "random"
         self.assert_fact(Proposal(eid=eid, params=point, parent=ref,
                                   rule="rule7_random_transform",
-                                  because=f"rule 7: C{ref} moved along random {t.text()}"))
-        self.note(f"rule 7: random {t.text()} from C{ref} reaches unexplored space after "
+                                  because=f"rule 7: C{ref} moved along {kind} {t.text()}"))
+        self.note(f"rule 7: {kind} {t.text()} from C{ref} reaches unexplored space after "
                   f"{tries} tries", cids=[ref], episode=eid)
+        self.__dict__.setdefault("_changes", {})[("next", eid)] = t
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step=MATCH.step),
-        TEST(lambda step: step in ("prefer", "fallback", "widest", "basis", "barren")),
+        TEST(lambda step: step in PASSING),
         salience=rank("episode_step_passes"),
     )
     def episode_step_passes(self, ep, eid, step):
-        """A generation rule whose condition does not hold passes the episode to the next."""
-        following = {"prefer": ("fallback", "rule 2: no better neighbour with the greatest "
-                                            "disparity; C_ref kept"),
-                     "fallback": ("widest", "rule 3: a neighbour is in the top two thirds "
-                                            "(or C_ref is the incumbent); C_ref kept"),
-                     "widest": ("apply", "rule 4: C_ref has no well-tested neighbour"),
-                     "basis": ("apply", "rule 5: no neighbourhood, no basis transform")}
+        """A generation rule whose condition does not hold passes the episode to the next
+        step of TABLE_5_2 (saying which condition failed); a barren episode ends."""
+        survey = next((s for s in self.all_facts(Survey) if s["eid"] == eid), None)
         if step == "barren":
             self.retract(ep)
-            for s in list(self.all_facts(Survey)):
-                if s["eid"] == eid:
-                    self.retract(s)
+            if survey is not None:
+                self.retract(survey)
             pool = self.one_fact(Pool)
             self.change(pool, barren=pool["barren"] + 1)
             self.note(f"generation episode {eid} ended without a new candidate", episode=eid)
             return
-        nxt, why = following[step]
-        self.change(ep, step=nxt)
-        self.note(why, episode=eid)
+        row = STEPS[step]
+        self.change(ep, step=row.then)
+        self.note(row.passes(survey), episode=eid)
 
     @Rule(
         AS.proposal << Proposal(eid=MATCH.eid, params=MATCH.params, parent=MATCH.parent,
@@ -336,11 +603,14 @@ class Generation:
         salience=rank("admit_proposal"),
     )
     def admit_proposal(self, proposal, eid, params, parent, rule, because):
-        """A proposal that is new becomes a candidate of the pool, recording who made it."""
+        """A proposal that is new becomes a candidate of the pool, recording who made it
+        and counting it in its rule's yield."""
         self.retract(proposal)
         for s in list(self.all_facts(Survey)):
             if s["eid"] == eid:
                 self.retract(s)
+        changes = self.__dict__.setdefault("_changes", {})
+        change = changes.pop(("next", eid), None)
         if params in self.known_points():
             pool = self.one_fact(Pool)
             self.change(pool, barren=pool["barren"] + 1)
@@ -348,5 +618,18 @@ class Generation:
                       episode=eid)
             return
         cid = self.add_candidate(params, origin=rule, parent=parent, episode=eid)
+        if change is not None:
+            changes[cid] = change
+        y = next((f for f in self.all_facts(Yield) if f["rule"] == rule), None)
+        if y is None:
+            self.assert_fact(Yield(rule=rule, group=rule_group(self, rule), made=1))
+        else:
+            self.change(y, made=y["made"] + 1)
         self.note(f"C{cid} = {self.space.format(params)} generated by {rule} from C{parent} "
                   f"({because})", cids=[cid, parent], episode=eid)
+
+
+def rule_group(engine, rule: str) -> str:
+    """The rule file (stem) a generating rule belongs to: the unit that gets turns."""
+    where = getattr(engine, "rule_files", {}).get(rule, "")
+    return where.rsplit("/", 1)[-1].removesuffix(".py") or "generation"

@@ -12,7 +12,7 @@ with their square.
 from __future__ import annotations
 
 from knowledge_base.expert import AS, MATCH, Rule
-from knowledge_base.facts import Neighbor, NewlyWellTested, Policy
+from knowledge_base.facts import Neighbor, NewlyWellTested, Policy, Pool
 from knowledge_base.ranks import rank
 
 MAX_NEIGHBOURS = 8
@@ -25,8 +25,12 @@ class Neighbourhoods:
         salience=rank("link_neighbourhood"),
     )
     def link_neighbourhood(self, news, cid, radius):
-        """Link a newly well-tested candidate to its nearest well-tested neighbours."""
+        """Link a newly well-tested candidate to its nearest well-tested neighbours, and tell
+        generation that something new is known."""
         self.retract(news)
+        pool = self.one_fact(Pool)
+        if pool is not None:
+            self.change(pool, news=pool["news"] + 1)
         me = self.candidate(cid)
         linked = {(f["a"], f["b"]) for f in self.all_facts(Neighbor) if cid in (f["a"], f["b"])}
         near = []

@@ -27,9 +27,9 @@ from knowledge_base.facts import (
 )
 from knowledge_base.ranks import rank
 
-# Generation is spread over the first part of a stage, so that every new
-# candidate is made from what the tests so far have shown.
-GROWTH_SHARE = 0.5
+# Generation is spread over the whole stage, so that every new candidate is made
+# from what the tests so far have shown (news makes it sooner: rules/generation.py).
+GROWTH_SHARE = 1.0
 # Consecutive generation episodes without a new candidate before a stage stops asking.
 BARREN_LIMIT = 3
 

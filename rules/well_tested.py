@@ -7,18 +7,26 @@ sample mean lies within delta of its population mean (Student t, n-1 degrees
 of freedom) reaches gamma; delta and gamma are the run's Policy.  The flag
 comes down again if more tests widen the doubt clearly (below gamma minus a
 margin, so that it does not flap from one test to the next).
+
+Also held here: when a candidate and the one it was made from are both
+well-tested, the outcome of the transform between them is known (a
+Transform fact, paired on their common tiles), which is what Table 5.2's
+rules 4-7 and the turns of rules/turns.py reason from.
 """
 
 from __future__ import annotations
 
+from knowledge_base import transforms as tf
 from knowledge_base.confidence import is_well_tested, mean_confidence
 from knowledge_base.expert import AS, MATCH, TEST, Rule
-from knowledge_base.facts import Candidate, NewlyWellTested, Policy
+from knowledge_base.facts import Candidate, NewlyWellTested, Policy, Pool, Transform, Yield
 from knowledge_base.ranks import rank
 
 # The flag comes down only when the confidence falls this far below gamma, so
 # that one test more or less does not make it flap (each flap costs firings).
 HYSTERESIS = 0.1
+# Transform facts kept at most (experta's joins are unindexed: ../shared/EXPERTA.md).
+MAX_TRANSFORMS = 64
 
 
 class WellTested:
@@ -47,3 +55,55 @@ class WellTested:
         """Lower the flag when further tests have widened the doubt about the mean."""
         self.change(cand, well_tested=False)
         self.note(f"C{cand['cid']} no longer well-tested after {n} tests", cids=[cand["cid"]])
+
+
+class KnownTransforms:
+    @Rule(
+        NewlyWellTested(cid=MATCH.cid),
+        salience=rank("record_transform"),
+    )
+    def record_transform(self, cid):
+        """When a candidate and its parent (or a child of it) are both well-tested, the
+        outcome of the transform between them is known: assert a Transform fact with the
+        step and the paired quality change on their common tiles, count it in the
+        child's rule's yield, and tell generation that something new is known."""
+        me = self.candidate(cid)
+        pairs = [(me["parent"], cid)] if me["parent"] else []
+        pairs += [(cid, c["cid"]) for c in self.candidates() if c["parent"] == cid]
+        known = {f["child"] for f in self.all_facts(Transform)}
+        changes = self.__dict__.setdefault("_changes", {})
+        for parent, child in pairs:
+            p, c = self.candidate(parent), self.candidate(child)
+            if child in known or p is None or c is None \
+                    or not (p["well_tested"] and c["well_tested"]):
+                continue
+            change = changes.get(child) or tf.describe(self.space, p["params"], c["params"])
+            diffs = self.scores.paired(parent, child) if self.scores is not None else []
+            if change is None or len(diffs) == 0:
+                continue
+            gain, half, common = tf.paired_gain(diffs)
+            self.assert_fact(Transform(parent=parent, child=child, rule=c["origin"],
+                                       change=change, kind=change.kind,
+                                       size=tf.size(self.space, change), gain=gain,
+                                       half=half, common=common))
+            y = next((f for f in self.all_facts(Yield) if f["rule"] == c["origin"]), None)
+            if y is not None:
+                self.change(y, tested=y["tested"] + 1, better=y["better"] + (gain > 0),
+                            gain=y["gain"] + gain)
+            pool = self.one_fact(Pool)
+            if pool is not None:
+                self.change(pool, news=pool["news"] + 1)
+            self.note(f"transform C{parent} → C{child} ({c['origin']}) known: "
+                      f"{change.text()}, Δ = {gain:+.4g} ± {half:.2g} paired on {common} tiles",
+                      cids=[parent, child])
+        self._bound_transforms()
+
+    def _bound_transforms(self) -> None:
+        """Keep at most MAX_TRANSFORMS Transform facts: drop the least informative
+        (smallest |gain|) first, so rules that scan them stay cheap."""
+        facts = list(self.all_facts(Transform))
+        extra = len(facts) - MAX_TRANSFORMS
+        if extra <= 0:
+            return
+        for f in sorted(facts, key=lambda f: (abs(f["gain"]), f["child"]))[:extra]:
+            self.retract(f)

@@ -129,9 +129,9 @@ def test_dask_local_cluster_runs_a_tuning_run_with_no_test_lost_or_doubled(
 
 
 def test_process_pool_and_dask_record_the_tests_of_an_inline_run(evaluator, store, cluster):
-    # Results come back in test order, and with this seed and budget the decisions
-    # made with one result outstanding match those made with none.
-    _, inline = _tune(evaluator, store, InlineRunner(evaluator))
+    # Results come back in test order, and the rules decide --width tests ahead of
+    # their results, so an inline run of width 2 makes the 2-worker runs' decisions.
+    _, inline = _tune(evaluator, store, InlineRunner(evaluator), width=2)
     _, pool = _tune(evaluator, store, process_runner(evaluator, 2))
     _, dask = _tune(evaluator, store, dask_runner(evaluator, cluster.scheduler_address))
     assert _tests(store, pool.run) == _tests(store, inline.run)

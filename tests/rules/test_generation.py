@@ -39,7 +39,7 @@ POOL = [
 def test_rule1_draws_c_ref_from_the_top_third(space):
     for seed in range(8):
         eng = _engine(space, POOL, seed=seed)
-        eng.assert_fact(Episode(eid=1, step="select"))
+        eng.assert_fact(Episode(eid=1, step="select", turn="generation"))
         eng.run(steps=1)
         assert _fired(eng) == ["rule1_select_reference"]
         ep = eng.one_fact(Episode)
@@ -48,7 +48,7 @@ def test_rule1_draws_c_ref_from_the_top_third(space):
 
 def test_start_rule_when_nothing_is_well_tested(space):
     eng = _engine(space, [(c, t, m, False) for c, t, m, _ in POOL], var=1.0)
-    eng.assert_fact(Episode(eid=1, step="select"))
+    eng.assert_fact(Episode(eid=1, step="select", turn="generation"))
     eng.run(steps=1)
     assert _fired(eng) == ["start_without_well_tested"]
     assert eng.one_fact(Episode)["ref"] == 4 and eng.one_fact(Episode)["step"] == "random"

@@ -105,9 +105,9 @@ def test_nearest_good_of_the_same_channel_count(space):
 
 # ------------------------------------------------------------------ rule
 
-def test_rule_takes_every_other_episode_and_proposes(space):
+def test_rule_takes_its_turn_and_proposes(space):
     eng = _engine(space)
-    eng.assert_fact(Episode(eid=EVERY, step="select"))
+    eng.assert_fact(Episode(eid=EVERY, step="select", turn="model_proposals"))
     eng.run()
     assert _fired(eng)[:2] == ["model_propose_from_good_density", "admit_proposal"]
     new = eng.candidate(100)
@@ -124,15 +124,15 @@ def test_rule_is_deterministic_given_the_seed(space):
     made = []
     for _ in range(2):
         eng = _engine(space, seed=7)
-        eng.assert_fact(Episode(eid=EVERY, step="select"))
+        eng.assert_fact(Episode(eid=EVERY, step="select", turn="model_proposals"))
         eng.run()
         made.append(eng.candidate(100)["params"])
     assert made[0] == made[1]
 
 
-def test_rule_leaves_the_other_episodes_to_table_5_2(space):
+def test_rule_leaves_other_turns_to_table_5_2(space):
     eng = _engine(space)
-    eng.assert_fact(Episode(eid=EVERY + 1, step="select"))
+    eng.assert_fact(Episode(eid=EVERY + 1, step="select", turn="generation"))
     eng.run(steps=1)
     assert _fired(eng) == ["rule1_select_reference"]
 
@@ -143,7 +143,7 @@ def test_rule_is_not_built_in():
 
 def test_rule_waits_for_enough_candidate_seens(space):
     eng = _engine(space, pool=POOL[: MIN_SCORED - 1])
-    eng.assert_fact(Episode(eid=EVERY, step="select"))
+    eng.assert_fact(Episode(eid=EVERY, step="select", turn="model_proposals"))
     eng.run(steps=2)
     assert _fired(eng) == ["model_propose_from_good_density", "rule1_select_reference"]
     assert eng.candidate(100) is None

@@ -15,7 +15,8 @@ can jump to a channel count or a region (one channel with low, equal
 thresholds, say) that no short transform of a seed reaches.
 
 How it takes part in a generation episode without disturbing Table 5.2's
-order: on every EVERY-th episode, once MIN_SCORED candidates have a score,
+order: in the episodes rules/turns.py gives this file by its yield (without
+turns, every EVERY-th episode), once MIN_SCORED candidates have a score,
 it takes the episode at its first step (``select``, rank above rule 1) and
 proposes; when the model has too little to go on or every draw lands on
 explored ground it says so and leaves the episode to rule 1 as if it had
@@ -195,17 +196,17 @@ def nearest(space: ParameterSpace, point: Params, among: Sequence[tuple[float, i
 
 class ModelProposals:
     @Rule(
-        AS.ep << Episode(eid=MATCH.eid, step="select"),
-        TEST(lambda eid: eid % EVERY == 0),
+        AS.ep << Episode(eid=MATCH.eid, step="select", turn=MATCH.turn),
+        TEST(lambda eid, turn: turn == "model_proposals" or (turn == "" and eid % EVERY == 0)),
         Policy(radius=MATCH.radius),
         salience=rank("model_propose_from_good_density"),
     )
-    def model_propose_from_good_density(self, ep, eid, radius):
-        """On every other generation episode, propose where the good candidates are dense and
-        the others sparse: draw from a density over the top quarter by score and keep the
-        unexplored draw with the greatest ratio to the density over the rest (TPE).  With
-        too few tested candidates, or no unexplored draw, Table 5.2's rule 1 takes the
-        episode."""
+    def model_propose_from_good_density(self, ep, eid, turn, radius):
+        """In this file's turns (rules/turns.py; without turns, every other episode),
+        propose where the good candidates are dense and the others sparse: draw from a
+        density over the top quarter by score and keep the unexplored draw with the
+        greatest ratio to the density over the rest (TPE).  With too few tested
+        candidates, or no unexplored draw, Table 5.2's rule 1 takes the episode."""
         scored = [(float(c["score"]), c["cid"], c["params"]) for c in self.candidates()
                   if c["n"] > 0 and math.isfinite(c["score"])]
         if len(scored) < MIN_SCORED:

@@ -1,0 +1,238 @@
+"""Transforms between candidates, structural ones included, on any parameter space.
+
+Knowledge held here: the step from one candidate to another is what Table
+5.2 reasons with (thesis 5.5: the "direction" of the greatest change in
+performance is a transform, recorded and followed).  A step is a
+:class:`Change`:
+
+* ``move``: every value shifted (per channel and shared), same channel count;
+* ``add``: a channel inserted at position ``at``, made from its neighbour
+  channel plus ``offset``;
+* ``remove``: channel ``at`` dropped;
+* ``split``: channel ``at`` replaced by two, itself plus ``offset`` and
+  itself plus ``offset2`` (one blurred more, one less, say);
+* ``merge``: channels ``at`` and ``at + 1`` replaced by their mean plus
+  ``offset``.
+
+Any of them may also move the shared parameters (``--tune-matcher``), and a
+space with no channels (a user's algorithm) has only flat moves.  A change
+recorded between two candidates can be applied to a third (rules 5 and 6
+follow the best one found), is measured in parameter scales, and is
+compared with others by direction and length (rules 6 and 7 refuse to
+repeat a step already taken).
+
+Positions count from the coarsest channel (0); a change applied to a
+candidate with fewer channels acts on its last one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from knowledge_base.space import ParameterSpace, Params, SpaceError
+
+KINDS = ("move", "add", "remove", "split", "merge")
+# Two changes are similar when they are of one kind at one place, their
+# directions agree this well and their lengths are within a factor of two.
+SIMILAR_COSINE = 0.9
+SIMILAR_RATIO = 2.0
+# A structural step counts this many parameter scales in a change's size.
+STRUCTURE_SIZE = 1.0
+
+Vector = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Change:
+    """A step from one candidate to another (see the module docstring)."""
+
+    kind: str
+    move: tuple[Vector, ...] = ()
+    shared: Vector = ()
+    at: int = 0
+    offset: Vector = ()
+    offset2: Vector = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise SpaceError(f"change kind {self.kind!r} is not one of {', '.join(KINDS)}")
+
+    @property
+    def structural(self) -> bool:
+        return self.kind != "move"
+
+    def text(self) -> str:
+        def vec(v):
+            return ",".join(f"{x:+g}" for x in v)
+
+        parts = []
+        if self.kind == "add":
+            parts.append(f"add ch{self.at + 1} ({vec(self.offset)})")
+        elif self.kind == "remove":
+            parts.append(f"remove ch{self.at + 1}")
+        elif self.kind == "split":
+            parts.append(f"split ch{self.at + 1} ({vec(self.offset)} | {vec(self.offset2)})")
+        elif self.kind == "merge":
+            parts.append(f"merge ch{self.at + 1}+ch{self.at + 2} ({vec(self.offset)})")
+        if any(v for ch in self.move for v in ch):
+            parts.append("/".join(vec(ch) for ch in self.move))
+        if any(self.shared):
+            parts.append(":" + vec(self.shared))
+        return "T(" + " ".join(parts or ["0"]) + ")"
+
+    def scaled(self, factor: float) -> Change:
+        return Change(self.kind, tuple(tuple(v * factor for v in ch) for ch in self.move),
+                      tuple(v * factor for v in self.shared), self.at,
+                      tuple(v * factor for v in self.offset),
+                      tuple(v * factor for v in self.offset2))
+
+
+def move(space: ParameterSpace, a: Params, b: Params) -> Change:
+    """The move from ``a`` to ``b`` (same channel count)."""
+    if a.n_channels != b.n_channels:
+        raise SpaceError("a move joins candidates of the same channel count")
+    return Change("move",
+                  tuple(tuple(y - x for x, y in zip(ca, cb)) for ca, cb in zip(a.channels, b.channels)),
+                  tuple(y - x for x, y in zip(a.shared, b.shared)))
+
+
+def _diff(a: Vector, b: Vector) -> Vector:
+    return tuple(y - x for x, y in zip(a, b))
+
+
+def _channel_distance(space: ParameterSpace, a: Sequence, b: Sequence) -> float:
+    return math.sqrt(sum(((y - x) / p.scale) ** 2 for p, x, y in zip(space.channel, a, b)))
+
+
+def describe(space: ParameterSpace, a: Params, b: Params) -> Change | None:
+    """The change that takes ``a`` to ``b``: a move, or a channel added or removed
+    (at the position that explains ``b`` best) plus a move; None when the channel
+    counts differ by more than one."""
+    na, nb = a.n_channels, b.n_channels
+    shared = _diff(a.shared, b.shared)
+    if na == nb:
+        return move(space, a, b)
+    if nb == na + 1:
+        best = None
+        for k in range(nb):
+            rest = b.channels[:k] + b.channels[k + 1:]
+            d = sum(_channel_distance(space, x, y) for x, y in zip(a.channels, rest))
+            if best is None or d < best[0]:
+                best = (d, k, rest)
+        _, k, rest = best
+        src = a.channels[min(k, na - 1)] if na else b.channels[k]
+        return Change("add", tuple(_diff(x, y) for x, y in zip(a.channels, rest)), shared, k,
+                      _diff(src, b.channels[k]))
+    if na == nb + 1:
+        best = None
+        for k in range(na):
+            rest = a.channels[:k] + a.channels[k + 1:]
+            d = sum(_channel_distance(space, x, y) for x, y in zip(rest, b.channels))
+            if best is None or d < best[0]:
+                best = (d, k, rest)
+        _, k, rest = best
+        return Change("remove", tuple(_diff(x, y) for x, y in zip(rest, b.channels)), shared, k)
+    return None
+
+
+def apply(space: ParameterSpace, params: Params, change: Change) -> Params | None:
+    """``params`` changed by ``change``, repaired into the space; None when the change
+    does not apply (channel counts out of range, a move of another channel count)
+    or moves nothing."""
+    chans = [tuple(ch) for ch in params.channels]
+    n = len(chans)
+    if change.kind == "add":
+        if n + 1 > space.max_channels or not space.channel:
+            return None
+        src = chans[min(change.at, n - 1)]
+        chans.insert(min(change.at, n), tuple(v + d for v, d in zip(src, change.offset)))
+    elif change.kind == "remove":
+        if n - 1 < max(1, space.min_channels):
+            return None
+        del chans[min(change.at, n - 1)]
+    elif change.kind == "split":
+        if n + 1 > space.max_channels or n == 0:
+            return None
+        j = min(change.at, n - 1)
+        ch = chans[j]
+        chans[j: j + 1] = [tuple(v + d for v, d in zip(ch, change.offset)),
+                           tuple(v + d for v, d in zip(ch, change.offset2))]
+    elif change.kind == "merge":
+        if n < 2 or n - 1 < max(1, space.min_channels):
+            return None
+        j = min(change.at, n - 2)
+        mean = tuple((x + y) / 2 for x, y in zip(chans[j], chans[j + 1]))
+        chans[j: j + 2] = [tuple(v + d for v, d in zip(mean, change.offset))]
+    if any(v for ch in change.move for v in ch):
+        if len(change.move) != len(chans):
+            if change.kind == "move":
+                return None
+        else:
+            chans = [tuple(v + d for v, d in zip(ch, dt)) for ch, dt in zip(chans, change.move)]
+    shared = params.shared
+    if change.shared and len(change.shared) == len(shared):
+        shared = tuple(v + d for v, d in zip(shared, change.shared))
+    moved = space.repair(Params(tuple(chans), shared))
+    try:
+        moved = space.check(moved)
+    except SpaceError:
+        return None
+    return None if moved == params else moved
+
+
+def vector(space: ParameterSpace, change: Change) -> np.ndarray:
+    """The change's numbers in parameter scales (move, shared, offsets), for comparisons."""
+    out = [d / p.scale for ch in change.move for p, d in zip(space.channel, ch)]
+    out += [d / p.scale for p, d in zip(space.shared, change.shared)]
+    out += [d / p.scale for p, d in zip(space.channel, change.offset)]
+    out += [d / p.scale for p, d in zip(space.channel, change.offset2)]
+    return np.array(out, dtype=float)
+
+
+def size(space: ParameterSpace, change: Change) -> float:
+    """Length in parameter scales; a structural step adds STRUCTURE_SIZE."""
+    v = vector(space, change)
+    return float(np.linalg.norm(v)) + (STRUCTURE_SIZE if change.structural else 0.0)
+
+
+def similar(space: ParameterSpace, a: Change, b: Change) -> bool:
+    """Same kind at the same place, and directions within SIMILAR_COSINE and lengths
+    within a factor SIMILAR_RATIO (two structural steps without moves are similar)."""
+    if a.kind != b.kind or (a.structural and a.at != b.at):
+        return False
+    va, vb = vector(space, a), vector(space, b)
+    if va.shape != vb.shape:
+        return False
+    na, nb = float(np.linalg.norm(va)), float(np.linalg.norm(vb))
+    if na == 0 or nb == 0:
+        return a.structural and na == nb
+    cos = float(va @ vb) / (na * nb)
+    return cos >= SIMILAR_COSINE and 1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO
+
+
+def channel_similar(space: ParameterSpace, a: Sequence[float], b: Sequence[float]) -> bool:
+    """Rule 7's test on one channel's part of two moves."""
+    va = np.array([d / p.scale for p, d in zip(space.channel, a)])
+    vb = np.array([d / p.scale for p, d in zip(space.channel, b)])
+    na, nb = float(np.linalg.norm(va)), float(np.linalg.norm(vb))
+    if na == 0 or nb == 0:
+        return False
+    return float(va @ vb) / (na * nb) >= SIMILAR_COSINE and \
+        1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO
+
+
+def paired_gain(diffs: Sequence[float], level: float = 0.95) -> tuple[float, float, int]:
+    """(mean, half-width of its Student-t interval, count) of paired differences;
+    the half-width is nan below two pairs."""
+    x = np.asarray(diffs, dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan, 0
+    if x.size < 2:
+        return float(x.mean()), math.nan, 1
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return float(x.mean()), half, int(x.size)
