@@ -146,6 +146,9 @@ def apply(space: ParameterSpace, params: Params, change: Change) -> Params | Non
     or moves nothing."""
     chans = [tuple(ch) for ch in params.channels]
     n = len(chans)
+    zero = tuple(0.0 for _ in space.channel)
+    change = Change(change.kind, change.move, change.shared, change.at,
+                    change.offset or zero, change.offset2 or zero)
     if change.kind == "add":
         if n + 1 > space.max_channels or not space.channel:
             return None

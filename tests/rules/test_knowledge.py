@@ -1,0 +1,262 @@
+"""Issue 12: Transform facts, the turn meta-rule, rules 1 and 3's corrections,
+structural transforms and a space without channels, on hand-built working memory."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine.blocked import BlockedScores
+from engine.build import engine_class
+from engine.tuning import TuneConfig, Tuner
+from knowledge_base import transforms as tf
+from knowledge_base.evaluator import Measurement
+from knowledge_base.facts import (
+    Candidate,
+    Episode,
+    Neighbor,
+    NewlyWellTested,
+    Pool,
+    Transform,
+    Yield,
+)
+from knowledge_base.space import Parameter, ParameterSpace
+from rules.turns import STARVE
+from tests.rules.working_memory import bare_engine
+
+CLS, _ = engine_class()
+IMAGES = [f"i{k}" for k in range(6)]
+
+
+def var(well_tested: bool) -> float:
+    """A variance that leaves a candidate of six tests well-tested, or not."""
+    return 1e-4 if well_tested else 1.0
+
+
+def _engine(space, cands, *, seed=0):
+    eng = bare_engine(CLS, space, seed=seed, radius=3.0, pool=len(cands))
+    eng.images = IMAGES
+    eng.scores = BlockedScores(IMAGES)
+    for c in cands:
+        cid, text, score, wt = c[:4]
+        parent = c[4] if len(c) > 4 else 0
+        p = space.parse(text)
+        eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p),
+                                  origin="seed" if not parent else "rule7_random_transform",
+                                  parent=parent, n=6, mean=score, m2=5 * var(wt),
+                                  var=var(wt),
+                                  well_tested=wt, score=score))
+    eng.next_cid = 100
+    return eng
+
+
+def _results(eng, cid, qualities):
+    for image, q in zip(IMAGES, qualities):
+        eng.scores.add(cid, image, q)
+
+
+def _fired(eng):
+    return [f.rule for f in eng.firings]
+
+
+# ------------------------------------------------------------ Transform facts
+
+def test_a_transform_is_known_once_child_and_parent_are_well_tested(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True), (2, "1.4-2.0-5.0", 0.6, True, 1)])
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=1))
+    _results(eng, 1, [0.5, 0.4, 0.6, 0.5, 0.5, 0.4])
+    _results(eng, 2, [0.6, 0.5, 0.7, 0.6, 0.5, 0.5])
+    eng.assert_fact(NewlyWellTested(cid=2))
+    eng.run(steps=1)
+    assert _fired(eng) == ["record_transform"]
+    (t,) = list(eng.all_facts(Transform))
+    assert (t["parent"], t["child"], t["kind"], t["common"]) == (1, 2, "move", 6)
+    assert math.isclose(t["gain"], np.mean([0.1, 0.1, 0.1, 0.1, 0.0, 0.1]))
+    assert t["half"] > 0 and math.isclose(t["change"].move[0][0], 0.4)
+    y = eng.one_fact(Yield)
+    assert (y["tested"], y["better"]) == (1, 1) and math.isclose(y["gain"], t["gain"])
+    assert eng.one_fact(Pool)["news"] == 1
+
+
+def test_no_transform_while_the_parent_is_not_well_tested(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, False), (2, "1.4-2.0-5.0", 0.6, True, 1)])
+    _results(eng, 1, [0.5] * 6)
+    _results(eng, 2, [0.6] * 6)
+    eng.assert_fact(NewlyWellTested(cid=2))
+    eng.run(steps=2)
+    assert "record_transform" in _fired(eng)
+    assert list(eng.all_facts(Transform)) == []
+
+
+def test_a_seed_has_no_transform(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True)])
+    _results(eng, 1, [0.5] * 6)
+    eng.assert_fact(NewlyWellTested(cid=1))
+    eng.run(steps=2)
+    assert list(eng.all_facts(Transform)) == []
+
+
+def test_rule5_follows_the_best_known_transform_and_rule6_applies_it(space):
+    # C1 -> C2 raised sigma and quality (paired); C3 is C2's neighbour: the basis is that move.
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True), (2, "1.4-2.0-5.0", 0.7, True, 1),
+                          (3, "1.4-2.6-5.0", 0.6, True)])
+    change = tf.move(space, space.parse("1.0-2.0-5.0"), space.parse("1.4-2.0-5.0"))
+    eng.assert_fact(Transform(parent=1, child=2, rule="rule7_random_transform", change=change,
+                              kind="move", size=1.0, gain=0.2, half=0.05, common=6))
+    for a, b in ((2, 3), (3, 2), (1, 2), (2, 1)):
+        eng.assert_fact(Neighbor(a=a, b=b, distance=1.0))
+    eng.assert_fact(Episode(eid=1, step="widest", ref=3, turn="generation"))
+    eng.run()
+    fired = _fired(eng)
+    assert fired[:5] == ["survey_neighbourhood", "rule4_widest_neighbour",
+                         "rule5_basis_transform", "rule6_follow_basis", "admit_proposal"]
+    new = eng.candidate(100)
+    assert new["origin"] == "rule6_follow_basis" and new["parent"] == 3
+    assert new["params"] == space.parse("1.8-2.6-5.0")
+    notes = " ".join(n for f in eng.firings for n in f.notes)
+    assert "followed from C2" in notes and "paired" in notes
+
+
+def test_rule6_does_not_repeat_a_transform_taken_from_c_ref(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True), (2, "1.4-2.0-5.0", 0.7, True, 1)])
+    change = tf.move(space, space.parse("1.0-2.0-5.0"), space.parse("1.4-2.0-5.0"))
+    eng.assert_fact(Transform(parent=1, child=2, rule="rule7_random_transform", change=change,
+                              kind="move", size=1.0, gain=0.2, half=0.05, common=6))
+    eng.assert_fact(Episode(eid=1, step="apply", ref=1, basis=change, basis_clear=True,
+                            turn="generation"))
+    eng.run()
+    assert "rule6_follow_basis" in _fired(eng)
+    assert eng.candidate(100)["origin"] == "rule7_random_transform"
+
+
+# ----------------------------------------------------------- rules 1 and 3
+
+def test_rule1_draws_only_among_candidates_still_alive(space):
+    for seed in range(6):
+        eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "1.4-2.0-5.0", 0.8, True),
+                              (3, "0.7-2.0-5.0", 0.3, True), (4, "2.0-2.0-5.0", 0.2, True)],
+                      seed=seed)
+        eng.change(eng.candidate(1), alive=False)
+        eng.assert_fact(Episode(eid=1, step="select", turn="generation"))
+        eng.run(steps=1)
+        assert eng.one_fact(Episode)["ref"] == 2
+
+
+def test_rule3_keeps_c_ref_without_neighbours_and_says_so(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", 0.5, True),
+                          (3, "0.2-9.0-9.0", 0.3, True)])
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))
+    eng.run(steps=2)
+    assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
+    assert eng.one_fact(Episode)["ref"] == 2
+    assert "no well-tested neighbour" in eng.firings[-1].notes[0]
+
+
+def test_rule3_falls_back_when_no_neighbour_is_in_the_top_two_thirds(space):
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", 0.5, True),
+                          (3, "3.6-2.0-5.0", 0.1, True), (4, "0.2-9.0-9.0", 0.6, True)])
+    eng.assert_fact(Neighbor(a=2, b=3, distance=1.0))
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))
+    eng.run(steps=2)
+    assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
+    assert eng.one_fact(Episode)["ref"] == 1
+    assert "none of C2's 1 neighbours" in eng.firings[-1].notes[0]
+
+
+# ------------------------------------------------------------------ turns
+
+def test_the_turn_meta_rule_starves_no_group(space):
+    """Even when Table 5.2 pays and the domain rules do not, the domain group gets a
+    turn at least every STARVE + 1 episodes."""
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True)])
+    eng.rule_files = {"rule7_random_transform": "generation.py",
+                      "domain_blur_slow_channel": "domain.py"}
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=40,
+                          tested=40, better=39, gain=1.0))
+    eng.assert_fact(Yield(rule="domain_blur_slow_channel", group="domain", made=40,
+                          tested=40, better=0, gain=-1.0))
+    turns = []
+    for eid in range(1, 41):
+        eng.assert_fact(Episode(eid=eid, step="select"))
+        eng.run(steps=1)
+        ep = next(f for f in eng.all_facts(Episode))
+        turns.append(ep["turn"])
+        eng.retract(ep)
+    assert turns.count("generation") > 25
+    where = [k for k, t in enumerate(turns) if t == "domain"]
+    assert where and where[0] <= STARVE + 1
+    assert all(b - a <= STARVE + 1 for a, b in zip(where, where[1:])), where
+
+
+def test_domain_rules_act_only_in_their_turn(space):
+    eng = _engine(space, [(1, "2.4-2.0-5.0/1.0-2.0-5.0", 0.9, True)])
+    cand = eng.candidate(1)
+    diag = {"channels": 2.0, "pixels": 16384.0, "time": 0.012, "t0": 0.010,
+            "ch1.seconds": 0.002, "ch2.seconds": 0.01}
+    eng.change(cand, diagnostics=diag)
+    eng.assert_fact(Episode(eid=1, step="widest", ref=1, turn="generation"))
+    eng.run()
+    assert not any(r.startswith("domain_") for r in _fired(eng))
+    eng2 = _engine(space, [(1, "2.4-2.0-5.0/1.0-2.0-5.0", 0.9, True)])
+    eng2.change(eng2.candidate(1), diagnostics=diag)
+    eng2.assert_fact(Episode(eid=1, step="widest", ref=1, turn="domain"))
+    eng2.run()
+    assert any(r.startswith("domain_") for r in _fired(eng2))
+
+
+# ------------------------------------------------------- structural transforms
+
+def test_structural_changes_apply_and_are_described(space):
+    two = space.parse("2.4-2.0-5.0/1.0-2.0-5.0")
+    three = tf.apply(space, two, tf.Change("add", at=0, offset=(1.0, 0.0, 0.0)))
+    assert three == space.parse("3.4-2.0-5.0/2.4-2.0-5.0/1.0-2.0-5.0")
+    d = tf.describe(space, two, three)
+    assert (d.kind, d.at) == ("add", 0)
+    one = tf.apply(space, two, tf.Change("remove", at=5))
+    assert one == space.parse("2.4-2.0-5.0")
+    assert tf.describe(space, two, one).kind == "remove"
+    split = tf.apply(space, space.parse("2.0-2.0-5.0"),
+                     tf.Change("split", at=0, offset=(0.5, 0, 0), offset2=(-0.5, 0, 0)))
+    assert split == space.parse("2.5-2.0-5.0/1.5-2.0-5.0")
+    merged = tf.apply(space, split, tf.Change("merge", at=0))
+    assert merged == space.parse("2.0-2.0-5.0")
+    assert tf.apply(space, space.parse("2.0-2.0-5.0"), tf.Change("remove")) is None
+    assert tf.similar(space, tf.Change("remove", at=1), tf.Change("remove", at=1))
+    assert not tf.similar(space, tf.Change("remove", at=1), tf.Change("remove", at=0))
+
+
+# ------------------------------------------------------------ a flat space
+
+FLAT = ParameterSpace(name="flat", channel=(),
+                      shared=(Parameter("x", 0.0, 10.0, default=2.0),
+                              Parameter("y", 0.0, 10.0, default=8.0)),
+                      named={"start": ":x=2.0,y=8.0", "other": ":x=7.0,y=3.0"})
+
+
+class FlatEvaluator:
+    """A user's algorithm with two shared parameters and no channels; best at (6, 6)."""
+
+    space = FLAT
+
+    def images(self):
+        return [f"t{k}" for k in range(8)]
+
+    def evaluate(self, params, image):
+        x, y = params.shared
+        k = int(image[1:])
+        q = math.exp(-((x - 6) ** 2 + (y - 6) ** 2) / 20) * (1 + 0.1 * math.sin(k + x))
+        return Measurement(quality=q)
+
+
+def test_table_5_2_works_on_a_space_without_channels(store):
+    out = Tuner(TuneConfig(budget=120, seed=1), FlatEvaluator(), store).run()
+    assert out.selected is not None
+    origins = {c.origin for c in store.candidates(out.run)}
+    assert origins & {"rule6_follow_basis", "rule7_random_transform"}, origins
+    fired = {f.rule for f in store.firings(out.run)}
+    assert {"rule1_select_reference", "rule7_random_transform"} <= fired
+    assert "record_transform" in fired
+    start = FLAT.parse("start")
+    best = FLAT.parse(out.text)
+    assert math.dist(best.shared, (6, 6)) < math.dist(start.shared, (6, 6))
