@@ -100,6 +100,13 @@ class Problem:
     def ledger(self, budget: int) -> Ledger:
         return Ledger(self, budget)
 
+    def tune_score(self, text: str) -> float:
+        """The mean quality over every tuning tile (cached; charged to no contender)."""
+        p = self.space.parse(text)
+        text = self.space.format(p)
+        qs = [self.tune_cache.measure(self.tune, p, text, t)[0].quality for t in self.tune_tiles]
+        return float(np.mean(qs))
+
     def test_score(self, text: str) -> float:
         """O(P, B_test) of Eq 5.3: the mean quality over every test tile (cached)."""
         p = self.space.parse(text)

@@ -74,7 +74,14 @@ from bench._problem import (
     mean_ci,
     random_candidate,
 )
+from engine.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.space import Params
+
+SPLITS = {
+    "2001": (TUNE_SCENES, TEST_SCENES),
+    "2005": (("Art", "Books", "Dolls", "Laundry", "Moebius", "Reindeer"),
+             ("tsukuba", "venus", "sawtooth", "map", "barn1", "bull", "poster", "barn2")),
+}
 
 
 @dataclass
@@ -96,6 +103,26 @@ class Answer:
     pool_best: float = math.nan  # best test score among the run's top candidates (--why)
     distinct: int = 0  # distinct (candidate, tile) pairs among the subtests used
     origins: str = ""
+    tune_full: float = math.nan  # the answer's mean over every tuning tile
+
+
+def paired_table(answers: list[Answer], budget: int, against: str = "teacher") -> str:
+    """Every contender minus ``against`` on the test set, paired by seed, 95% intervals."""
+    base = {a.seed: a.test for a in answers if a.contender == against and a.budget == budget}
+    if not base:
+        return ""
+    rows = [f"paired by seed at {budget}: contender - {against} on the test set"]
+    for name in dict.fromkeys(a.contender for a in answers):
+        if name == against:
+            continue
+        d = [a.test - base[a.seed] for a in answers
+             if a.contender == name and a.budget == budget and a.seed in base]
+        if len(d) < 2:
+            continue
+        m, h = mean_ci(d)
+        wins = sum(x > 0 for x in d)
+        rows.append(f"  {name:<17} {m:+.4f} ± {h:.4f}  (better in {wins} of {len(d)} seeds)")
+    return "\n".join(rows)
 
 
 class TimedLedger(Ledger):
@@ -124,22 +151,65 @@ class TimedLedger(Ledger):
 TEACHER_RULES: list[str] = []
 
 
-def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None) -> str:
+# Table 5.2's rules 2-6, left out (with the domain rules and the turns) for "rule 7 alone".
+RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
+                "rule4_widest_neighbour", "rule5_basis_transform", "rule6_follow_basis")
+
+
+def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None,
+                rules_off: tuple[str, ...] = (), without: tuple[str, ...] = ()) -> str:
     from engine.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
-    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES))
+    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES),
+                     rules_off=list(rules_off))
     if strategy is not None:
         cfg.strategy = strategy
     with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
         store = Store.open(os.path.join(d, "teacher.db"))
-        out = Tuner(cfg, ledger, store).run()
+        tuner = Tuner(cfg, ledger, store)
+        if without:
+            # Leave single rules out by overriding them with a rule-less attribute.
+            tuner.cls = type("Ablated", (tuner.cls,), {n: None for n in without})
+            tuner.rules = [r for r in tuner.rules if r.name not in without]
+        out = tuner.run()
         store.conn.close()
     ledger.origins = {k: v for k, v in out.summary["by_origin"].items()
                       if not k.startswith("seed")}
     if out.text is None:
         raise RuntimeError("TEACHER selected no candidate")
     return out.text
+
+
+# The space a user would give a peer: sigma, low and high on log scales (good thresholds
+# lie near 1-5 of 0-255), from LOG_FLOOR where a range starts at 0.  --space uniform
+# gives the peers the plain ranges instead.
+SPACE = {"log": True}
+LOG_FLOOR = 0.1
+
+
+def _range(p) -> tuple[float, float, bool]:
+    """(low, high, log) of a channel parameter as the peers are given it."""
+    if SPACE["log"]:
+        return max(p.low, LOG_FLOOR), p.high, True
+    return p.low, p.high, False
+
+
+def peer_candidate(space, rng: np.random.Generator) -> Params:
+    """A random candidate in the peers' space: channel count, then each value uniform
+    (log-uniform with the log space), low <= high."""
+    if not SPACE["log"]:
+        return random_candidate(space, rng)
+    n = int(rng.integers(space.min_channels, space.max_channels + 1))
+    chans = []
+    for _ in range(n):
+        vals = []
+        for p in space.channel:
+            lo, hi, _ = _range(p)
+            vals.append(float(math.exp(rng.uniform(math.log(lo), math.log(hi)))))
+        s, a, b = vals
+        chans.append((s, min(a, b), max(a, b)))
+    return space.repair(Params(tuple(chans)))
 
 
 def run_random(problem: Problem, ledger: Ledger, seed: int) -> str:
@@ -149,7 +219,7 @@ def run_random(problem: Problem, ledger: Ledger, seed: int) -> str:
     try:
         while ledger.left > 0:
             p, text = problem.canonical(queue.pop(0) if queue else
-                                        random_candidate(problem.space, rng))
+                                        peer_candidate(problem.space, rng))
             for tile in tiles:
                 if ledger.left <= 0:
                     break
@@ -167,9 +237,9 @@ def _optuna_params(space, n: int) -> Callable:
                                                              space.max_channels + 1)))
         chans = []
         for i in range(k):
-            s = trial.suggest_float(f"sigma_{i}", sigma.low, sigma.high)
-            lo = trial.suggest_float(f"low_{i}", low.low, low.high)
-            hi = trial.suggest_float(f"high_{i}", high.low, high.high)
+            s = trial.suggest_float(f"sigma_{i}", *_range(sigma)[:2], log=_range(sigma)[2])
+            lo = trial.suggest_float(f"low_{i}", *_range(low)[:2], log=_range(low)[2])
+            hi = trial.suggest_float(f"high_{i}", *_range(high)[:2], log=_range(high)[2])
             chans.append((s, min(lo, hi), hi))
         return Params(tuple(chans))
 
@@ -179,8 +249,10 @@ def _optuna_params(space, n: int) -> Callable:
 def _seed_trial(space, text: str) -> dict:
     p = space.parse(text)
     out: dict = {"channels": p.n_channels}
+    floor = [_range(q)[0] for q in space.channel]
     for i, (s, lo, hi) in enumerate(p.channels):
-        out.update({f"sigma_{i}": s, f"low_{i}": lo, f"high_{i}": hi})
+        out.update({f"sigma_{i}": max(s, floor[0]), f"low_{i}": max(lo, floor[1]),
+                    f"high_{i}": max(hi, floor[2])})
     return out
 
 
@@ -241,8 +313,8 @@ def run_smac(problem: Problem, ledger: Ledger, seed: int) -> str:
                                                          space.max_channels + 1)])
     cs.add(nch)
     for i in range(space.max_channels):
-        hps = [Float(f"sigma_{i}", (sigma.low, sigma.high)), Float(f"low_{i}", (low.low, low.high)),
-               Float(f"high_{i}", (high.low, high.high))]
+        hps = [Float(f"{p.name}_{i}", _range(p)[:2], log=_range(p)[2])
+               for p in (sigma, low, high)]
         cs.add(hps)
         if i >= space.min_channels:
             allowed = [str(k) for k in range(i + 1, space.max_channels + 1)]
@@ -308,7 +380,9 @@ def _crace_files(problem: Problem, work: Path, budget: int, seed: int) -> Path:
         later = [str(k) for k in counts if k > i]
         cond = f' | channels in "({",".join(later)})"' if i >= space.min_channels else ""
         for p in (sigma, low, high):
-            lines.append(f'{p.name}_{i} "--{p.name}_{i} " r ({p.low}, {p.high}){cond}')
+            lo, hi, log = _range(p)
+            kind = "r,log" if log else "r"
+            lines.append(f'{p.name}_{i} "--{p.name}_{i} " {kind} ({lo}, {hi}){cond}')
     (work / "parameters.txt").write_text("\n".join(lines) + "\n")
     names = ["channels"] + [f"{p.name}_{i}" for i in range(space.max_channels)
                             for p in (sigma, low, high)]
@@ -317,7 +391,9 @@ def _crace_files(problem: Problem, work: Path, budget: int, seed: int) -> Path:
         pt = space.parse(text)
         vals = [str(pt.n_channels)]
         for i in range(space.max_channels):
-            vals += [f"{v:g}" for v in pt.channels[i]] if i < pt.n_channels else ["NA"] * 3
+            floor = [_range(q)[0] for q in space.channel]
+            vals += ([f"{max(v, f):g}" for v, f in zip(pt.channels[i], floor)]
+                     if i < pt.n_channels else ["NA"] * 3)
         rows.append(" ".join(vals))
     (work / "default.txt").write_text("\n".join(rows) + "\n")
     (work / "instances.txt").write_text("\n".join(problem.tune_tiles) + "\n")
@@ -388,6 +464,15 @@ def run_crace(problem: Problem, ledger: Ledger, seed: int) -> str:
 CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None),
     "teacher-rr": lambda pb, lg, s: run_teacher(pb, lg, s, strategy="round-robin"),
+    # ablations: Table 5.2 without the domain rules; rule 7 alone (rules 1 and 7, no domain
+    # rules, no turns); everything but the yield meta-rule (rules/turns.py)
+    "teacher-t52": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                 rules_off=("domain",)),
+    "teacher-rule7": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                   rules_off=("domain", "turns"),
+                                                   without=RULES_2_TO_6),
+    "teacher-noturns": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                     rules_off=("turns",)),
     "random": run_random,
     "optuna-wilcoxon": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="wilcoxon"),
     "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),
@@ -430,6 +515,7 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
                len(ledger.log), float(np.mean(list(seen.values()))) if seen else math.nan,
                problem.test_score(text), note)
     a.distinct = sum(len(q) for q in ledger.log.values())
+    a.tune_full = problem.tune_score(text)
     a.origins = ", ".join(f"{k} {v}" for k, v in sorted(ledger.origins.items()))
     if why:
         a.pool_best = max(pool_best(problem, ledger, why), a.test)
@@ -439,9 +525,15 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
 # ---------------------------------------------------------------------- report
 
 
-def table(answers: list[Answer], budget: int, baseline: float) -> str:
+def table(answers: list[Answer], budget: int, baseline: float, picked: float = math.nan,
+          tune_baseline: float = math.nan) -> str:
+    """Per contender: test mean with its 95% interval, ratio to the best seed on the test
+    set (``baseline``) and to the test score of the seed best on the tuning scenes
+    (``picked``: the seed a user would have chosen), and tune-ratio = the answer's mean over
+    every tuning tile / the best seed's."""
     rows = [f"budget {budget} subtests",
-            (f"{'contender':<17} {'test (95% CI)':>20} {'ratio':>6} {'tune':>7} {'used':>5} "
+            (f"{'contender':<17} {'test (95% CI)':>20} {'ratio':>6} {'r-pick':>6} "
+             f"{'r-tune':>6} {'tune':>7} {'used':>5} "
              f"{'new':>5} {'cands':>6} {'own s':>7} {'eval s':>7} {'pool':>7}")]
     names = list(dict.fromkeys(a.contender for a in answers))
     for name in names:
@@ -452,7 +544,9 @@ def table(answers: list[Answer], budget: int, baseline: float) -> str:
         ci = f"{m:.4f} ± {h:.4f}" if math.isfinite(h) else f"{m:.4f}"
         own = np.mean([a.wall - a.inside for a in mine])
         ev = np.mean([a.eval_seconds for a in mine])
-        rows.append(f"{name:<17} {ci:>20} {m / baseline:>6.3f} "
+        tune_full = np.mean([a.tune_full for a in mine])
+        rows.append(f"{name:<17} {ci:>20} {m / baseline:>6.3f} {m / picked:>6.3f} "
+                    f"{tune_full / tune_baseline:>6.3f} "
                     f"{np.mean([a.tune_mean for a in mine]):>7.4f} "
                     f"{np.mean([a.used for a in mine]):>5.0f} "
                     f"{np.mean([a.distinct for a in mine]):>5.0f} "
@@ -474,8 +568,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=None, help="comma-separated contenders "
                     f"(default: {','.join(DEFAULT_CONTENDERS)})")
     ap.add_argument("--data", type=Path, default=DATA, help=f"scene folders (default {DATA})")
-    ap.add_argument("--tune", default=",".join(TUNE_SCENES), help="tuning scenes")
-    ap.add_argument("--test", default=",".join(TEST_SCENES), help="test scenes")
+    ap.add_argument("--split", choices=sorted(SPLITS), default="2001",
+                    help="tuning/test scenes: 2001 (tsukuba, venus, sawtooth, map / barn1, "
+                         "bull, poster, barn2) or 2005 (tune on the 2005 scenes, test on "
+                         "every 2001 scene)")
+    ap.add_argument("--tune", default=None, help="tuning scenes (overrides --split)")
+    ap.add_argument("--test", default=None, help="test scenes (overrides --split)")
+    ap.add_argument("--t0", type=float, default=DEFAULT_T0 * 1e3, metavar="MS",
+                    help=f"objective's time limit t0 in ms (default {DEFAULT_T0 * 1e3:g})")
+    ap.add_argument("--q", type=float, default=DEFAULT_Q, metavar="PER_S",
+                    help=f"objective's time penalty rate q in 1/s (default {DEFAULT_Q:g})")
+    ap.add_argument("--emax", type=float, default=DEFAULT_EMAX, metavar="PX",
+                    help=f"objective's error limit e_max in px (default {DEFAULT_EMAX:g})")
+    ap.add_argument("--space", choices=("log", "uniform"), default="log",
+                    help="the peers' space: sigma, low, high on log scales (default, what a "
+                         "user would give them) or uniform over the ranges")
     ap.add_argument("--tiles", type=int, default=None,
                     help="keep this many tiles of each scene set, spread evenly (default all)")
     ap.add_argument("--smac-max", type=int, default=200, metavar="B",
@@ -499,12 +606,20 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown contender(s) {sorted(unknown)}; choose from {', '.join(CONTENDERS)}")
 
-    problem = build_problem(data=args.data, tune_scenes=args.tune.split(","),
-                            test_scenes=args.test.split(","), tiles=args.tiles,
+    SPACE["log"] = args.space == "log"
+    tune_scenes, test_scenes = SPLITS[args.split]
+    problem = build_problem(data=args.data,
+                            tune_scenes=args.tune.split(",") if args.tune else tune_scenes,
+                            test_scenes=args.test.split(",") if args.test else test_scenes,
+                            tiles=args.tiles, t0=args.t0 / 1e3, q=args.q, e_max=args.emax,
                             **({"tile_size": args.tile_size} if args.tile_size else {}))
     seeds_test = {n: problem.test_score(t) for n, t in problem.seeds.items()}
+    seeds_tune = {n: problem.tune_score(t) for n, t in problem.seeds.items()}
     best_seed = max(seeds_test, key=seeds_test.get)
     baseline = seeds_test[best_seed]
+    pick = max(seeds_tune, key=seeds_tune.get)
+    picked = seeds_test[pick]
+    tune_baseline = seeds_tune[pick]
     print(f"problem: {problem.space.name}, 1-{problem.space.max_channels} channels of "
           f"sigma-low-high; objective Eq 5.1-5.3, t0 {problem.tune.objective.t0 * 1e3:g} ms, "
           f"q {problem.tune.objective.q:g}/s, e_max {problem.tune.objective.e_max:g} px, "
@@ -512,9 +627,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tuning: {len(problem.tune_tiles)} tiles of {', '.join(problem.tune_scenes)}; "
           f"test: {len(problem.test_tiles)} tiles of {', '.join(problem.test_scenes)}")
     print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds 0..{args.seeds - 1}")
+    print(f"peers' space: {args.space}" + (f" (sigma, low, high log-uniform from {LOG_FLOOR})"
+                                             if SPACE["log"] else ""))
     print("table 6.1 seeds on the test set: "
           + ", ".join(f"{n} {v:.4f}" for n, v in seeds_test.items())
           + f"; baseline = {best_seed}")
+    print("table 6.1 seeds on the tuning set: "
+          + ", ".join(f"{n} {v:.4f}" for n, v in seeds_tune.items())
+          + f"; best there = {pick} (r-pick: test / its test score {picked:.4f})")
     sys.stdout.flush()
 
     answers: list[Answer] = []
@@ -531,18 +651,21 @@ def main(argv: list[str] | None = None) -> int:
                       f"tune {a.tune_mean:.4f} used {a.used} new {a.distinct} cands {a.candidates} "
                       f"wall {a.wall:.1f}s pool {a.pool_best:.4f}  {a.text}", flush=True)
         print()
-        print(table(answers, budget, baseline))
+        print(table(answers, budget, baseline, picked, tune_baseline))
+        print(paired_table(answers, budget))
         print(flush=True)
     if args.answers:
         with open(args.answers, "w") as fh:
-            fh.write("contender\tbudget\tseed\ttest\ttune\tused\tnew\tcands\twall\tinside\t"
-                     "eval\tpool\ttext\n")
+            fh.write("contender\tbudget\tseed\ttest\ttune\ttune_full\tused\tnew\tcands\twall\t"
+                     "inside\teval\tpool\ttext\n")
             for a in answers:
                 fh.write(f"{a.contender}\t{a.budget}\t{a.seed}\t{a.test:.6f}\t{a.tune_mean:.6f}\t"
+                         f"{a.tune_full:.6f}\t"
                          f"{a.used}\t{a.distinct}\t{a.candidates}\t{a.wall:.3f}\t"
                          f"{a.inside:.3f}\t{a.eval_seconds:.3f}\t{a.pool_best:.6f}\t{a.text}\n")
     for budget in budgets[:-1] if len(budgets) > 1 else []:
-        print(table(answers, budget, baseline))
+        print(table(answers, budget, baseline, picked, tune_baseline))
+        print(paired_table(answers, budget))
         print()
     print(f"subtest cache: tuning {problem.tune_cache.misses} run, {problem.tune_cache.hits} "
           f"reused; test {problem.test_cache.misses} run, {problem.test_cache.hits} reused")

@@ -154,6 +154,7 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "top": tested[:top],
         "candidates": len(rows),
         "generated": dict(generated),
+        "yield": list(summary.get("yield") or []),
         "stages": stages,
         "wall_seconds": wall,
         "evaluation_seconds": evaluation,
@@ -165,6 +166,21 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "p_best": p_best,
         "selected_p_best": p_best.get(rec.selected, math.nan),
     }
+
+
+def yield_table(rows: list[dict]) -> Table:
+    """Each generating rule's yield (rules/turns.py gives turns by it): children made,
+    children whose outcome is known, those better than their parent (paired on common
+    tiles) and their mean paired gain."""
+    table = Table(title="Yield of the generating rules (paired child - parent)")
+    for col, just in (("group", "left"), ("rule", "left"), ("made", "right"),
+                      ("known", "right"), ("better", "right"), ("gain", "right")):
+        table.add_column(col, justify=just)
+    for r in rows:
+        gain = f"{r['gain'] / r['tested']:+.4f}" if r["tested"] else "–"
+        table.add_row(r["group"], r["rule"], str(r["made"]), str(r["tested"]),
+                      str(r["better"]), gain)
+    return table
 
 
 def _final_pool(store: Store, run: int, tested: list[dict]) -> list[dict]:
@@ -263,6 +279,8 @@ def print_report(console: Console, rep: dict) -> None:
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
     else:
         console.print("Generated per rule: none")
+    if rep.get("yield"):
+        console.print(yield_table(rep["yield"]))
     wall, busy = rep["wall_seconds"], rep["evaluation_seconds"]
     if math.isfinite(wall) and wall:
         if busy > wall:  # parallel workers: their busy time overlaps the driver's
