@@ -535,7 +535,9 @@ class Generation:
             self.note(f"rule 6: {basis.text()} from C{ref}: {why}; over to rule 7", episode=eid)
             return
         self.retract(ep)
-        origin = f" (followed from C{source})" if source else ""
+        known = _transform_of(self, source) if source else None
+        origin = (f" (following the known transform C{known['parent']} → C{known['child']}, "
+                  f"{known['rule']})" if known is not None else "")
         self.assert_fact(Proposal(eid=eid, params=point, parent=ref, rule="rule6_follow_basis",
                                   because=f"rule 6: C{ref} moved along {basis.text()}{origin}"))
         self.note(f"rule 6: apply {basis.text()}{origin} to C{ref}", cids=[ref, source],

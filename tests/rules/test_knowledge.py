@@ -115,7 +115,7 @@ def test_rule5_follows_the_best_known_transform_and_rule6_applies_it(space):
     assert new["origin"] == "rule6_follow_basis" and new["parent"] == 3
     assert new["params"] == space.parse("1.8-2.6-5.0")
     notes = " ".join(n for f in eng.firings for n in f.notes)
-    assert "followed from C2" in notes and "paired" in notes
+    assert "following the known transform C1 → C2" in notes and "paired" in notes
 
 
 def test_rule6_does_not_repeat_a_transform_taken_from_c_ref(space):
