@@ -207,7 +207,9 @@ class Result(Checked):
     quality = Field(_NUMBER, mandatory=True)
     seconds = Field(_NUMBER, default=0.0)
     failure = Field(str, default="")
-    _checks = {"quality": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")}
+    # Any sign: an evaluator with a direction maximises any real number (a quality
+    # >= 0 is checked where the evaluator's measurement is, knowledge_base/evaluator.py).
+    _checks = {"quality": (lambda v: math.isfinite(v), "a finite number")}
 
 
 class Neighbor(Checked):
