@@ -54,8 +54,12 @@ RANK: dict[str, int] = {
     "decide_terminate": 40,
     "decide_advance": 39,
     "decide_generate": 38,
+    # the test decision, one rule per case (rules/scheduling.py); generation on news first
     "decide_generate_on_news": 37,
-    "decide_test": 36,
+    "decide_test_no_candidates": 36,
+    "decide_test_all_images_seen": 35,
+    "decide_test_all_images_seen_barren": 34,
+    "decide_test": 33,
 }
 
 _USER: dict[str, int] = {}
