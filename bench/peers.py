@@ -74,7 +74,7 @@ from bench._problem import (
     mean_ci,
     random_candidate,
 )
-from engine.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
+from engine.cli.options import DEFAULT_EMAX, DEFAULT_Q, DEFAULT_T0
 from knowledge_base.space import Params
 
 SPLITS = {
@@ -158,13 +158,12 @@ RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None,
                 rules_off: tuple[str, ...] = (), without: tuple[str, ...] = ()) -> str:
-    from engine.tuning import TuneConfig, Tuner
+    from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
     cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES),
-                     rules_off=list(rules_off))
-    if strategy is not None:
-        cfg.strategy = strategy
+                     rules_off=list(rules_off),
+                     **({} if strategy is None else {"strategy": strategy}))
     with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
         store = Store.open(os.path.join(d, "teacher.db"))
         tuner = Tuner(cfg, ledger, store)

@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 
-from engine.blocked import BlockedScores
-from engine.build import engine_class
-from engine.tuning import TuneConfig, Tuner
+from engine.inference.loader import engine_class
+from engine.run.tuning import TuneConfig, Tuner
+from engine.statistics.blocked import BlockedScores
 from knowledge_base import transforms as tf
 from knowledge_base.evaluator import Measurement
 from knowledge_base.facts import (
