@@ -40,6 +40,7 @@ DEFAULT_DELTA = 0.25
 DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
+PLAN_NOISES = ("raw", "residual")
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
 
@@ -81,6 +82,9 @@ class TuneConfig:
     split: float | None = None
     # The rule that selects at the end (engine.guidance.SELECTIONS).
     selection: str = DEFAULT_SELECTION
+    # The noise the stage plan assumes: "raw" (each candidate's sample variance, the
+    # thesis's) or "residual" (what is left after the blocked design's image effects).
+    plan_noise: str = "raw"
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -127,6 +131,8 @@ class TuneConfig:
             raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
         get_selection(self.selection)
+        if self.plan_noise not in PLAN_NOISES:
+            raise UsageError(f"--plan-noise {self.plan_noise!r}: choose {' or '.join(PLAN_NOISES)}")
         from engine.inference.loader import BUILTIN_RULES
 
         builtin = sorted(p.stem for p in BUILTIN_RULES.glob("*.py") if not p.name.startswith("_"))
@@ -275,9 +281,13 @@ class Tuner:
                               / max(per, 1e-6)))
         specs: list = []
         if tested and left >= 2:
-            mu0, s0, mv = planning.presample_estimates(
-                np.array([c["mean"] for c in tested]), np.array([c["var"] for c in tested]),
-            )
+            means = np.array([c["mean"] for c in tested])
+            variances = np.array([c["var"] for c in tested])
+            if self.config.plan_noise == "residual":
+                # What the scores compare: quality on the average image, and the noise
+                # left once the image effects of the blocked design are taken out.
+                means, variances = eng.pool_statistics(tested)
+            mu0, s0, mv = planning.presample_estimates(np.asarray(means), np.asarray(variances))
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
@@ -343,6 +353,7 @@ class Tuner:
         eng.scores = BlockedScores(self.images)
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
+        self.waiting = 0.0  # wall seconds the driver spent waiting for test results
         eng.reset()
         unit = "tests" if cfg.budget is not None else "seconds"
         budget = cfg.budget if cfg.budget is not None else cfg.deadline_seconds
@@ -430,7 +441,9 @@ class Tuner:
                     for f in stopped:
                         self._commit(eng, f, cancelled=True)
                     continue
+            t_wait = time.perf_counter()
             finished = self.runner.completed(wait=True, timeout=wait)
+            self.waiting += time.perf_counter() - t_wait
             if not finished and not self.runner.pending():
                 raise TeacherError(
                     "the rules reached no decision with budget left (no test pending, no rule "
@@ -493,6 +506,13 @@ class Tuner:
     def _summary(self, eng) -> dict:
         wall = self.elapsed()
         busy = float(getattr(self.runner, "busy", 0.0))
+        # The engine's share is the driver's own time: its wall time less the time it
+        # waited for workers, less the tests it ran itself (in-process). Workers' busy
+        # seconds overlap the driver's and each other, and are not subtracted.
+        live = getattr(self.runner, "live", self.runner)
+        inline = getattr(getattr(live, "backend", None), "name", "") == "inline"
+        engine = wall - getattr(self, "waiting", 0.0) - (float(getattr(live, "busy", 0.0))
+                                                          if inline else 0.0)
         cands = eng.candidates()
         by_origin: dict[str, int] = {}
         for c in cands:
@@ -502,7 +522,7 @@ class Tuner:
             "tests": eng.tests_issued,
             "wall_seconds": wall,
             "evaluation_seconds": busy,
-            "engine_seconds": max(0.0, wall - busy),
+            "engine_seconds": min(wall, max(0.0, engine)),
             "firings": eng.fire_count,
             "candidates": len(cands),
             "by_origin": by_origin,
