@@ -118,6 +118,9 @@ def register(sub) -> None:
                    help=f"neighbourhood radius in parameter scales (default {DEFAULT_RADIUS})")
     p.add_argument("--rules", metavar="DIR", action="append", default=[],
                    help="also load the rule files in DIR (repeatable)")
+    p.add_argument("--rules-off", metavar="NAME", action="append", default=[],
+                   help="leave a built-in rule file out (repeatable): domain runs Table 5.2 "
+                        "alone, turns drops the yield meta-rule")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
     p.add_argument("--workers", type=int, metavar="N", default=None,
@@ -288,7 +291,8 @@ def config_from_args(args) -> TuneConfig:
                         plan_noise=args.plan_noise,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
-                        width=args.width, evaluator=options.evaluator_settings(args))
+                        width=args.width, evaluator=options.evaluator_settings(args),
+                        rules_off=[n for a in args.rules_off for n in a.split(",") if n])
     config.check()
     if args.test_timeout:
         timeout = options.parse_duration(args.test_timeout)
