@@ -404,9 +404,8 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
                        str(s["spent"]), str(s["n"]))
         say(st)
     _budget_table(console, rep, names, width)
-    # i12-rules' rule yield table goes here, between the budget and the rule counts.
-    if rep.get("rule_yield"):
-        say(rep["rule_yield"])
+    if rep.get("yield"):
+        say(yield_table(rep["yield"]))
     if rep["generated"]:
         say("Generated per rule: " + ", ".join(
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
