@@ -91,7 +91,7 @@ def _one_line(capsys, argv) -> str:
 @pytest.mark.parametrize("argv, words", [
     (["--tile", "0"], ["'0'", "at least 1"]),
     (["--tile", "x"], ["'x'", "whole number"]),
-    (["--tile", "8"], ["tile size 8", "16 or more"]),
+    (["--tile", "8"], ["'8'", "16"]),
     (["--tile", "4000"], ["no tile", "smaller"]),
     (["--tiles", "0"], ["'0'", "at least 1"]),
     (["--tiles", "999"], ["--tiles 999", "at most"]),
