@@ -10,7 +10,40 @@ internals some rules still touch; each is to go (issue 15), none may be added.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, fields
 from typing import Any, Protocol
+
+
+def _silent(kind: str, data: dict) -> None:
+    """An observer that ignores every event."""
+
+
+@dataclass
+class Services:
+    """What a run hands the host, as one object injected once (``TeacherEngine.use``).
+
+    The run (engine/run/tuning.py) and the rule tests (tests/rules/working_memory.py)
+    build one; each field becomes the host attribute of the same name that rules read
+    (RuleHost above).  ``store``, ``run_id`` and ``next_stage`` are LEGACY below.
+    """
+
+    space: Any
+    rng: Any = None
+    images: Sequence[str] = ()
+    tests: Any = None
+    scores: Any = None
+    guidance_for: Callable | None = None
+    goodness: Callable | None = None
+    clock: Callable | None = None
+    on_event: Callable[[str, dict], None] = _silent
+    store: Any = None
+    run_id: int = 0
+    next_stage: Callable | None = None
+
+    def install(self, host) -> None:
+        """Set every service on ``host`` (the engine's ``use``)."""
+        for f in fields(self):
+            setattr(host, f.name, getattr(self, f.name))
 
 
 class RuleHost(Protocol):

@@ -28,6 +28,7 @@ from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
+from knowledge_base.host import Services
 from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
@@ -198,6 +199,11 @@ class TeacherEngine(KnowledgeEngine):
                 cids=firing.cids, episode=firing.episode, facts=firing.facts,
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
+
+    def use(self, services: Services) -> None:
+        """Take the run's services (knowledge_base/host.py), once, before ``reset``."""
+        self.services = services
+        services.install(self)
 
     def note(self, text: str, *, cids=(), episode: int = 0, event: str = "") -> None:
         """Attach a sentence in domain words to the firing under way (for people).

@@ -31,6 +31,7 @@ from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_sele
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
 from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
+from knowledge_base.host import Services
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -318,19 +319,12 @@ class Tuner:
                                              config=asdict(cfg))
         eng = self.cls()
         self.engine = eng
-        eng.space = self.space
-        eng.store = self.store
-        eng.run_id = self.run_id
-        eng.rng = self.rng
-        eng.guidance_for = get_guidance
-        eng.goodness = get_selection(cfg.selection)
-        eng.next_stage = self.next_stage
-        eng.tests = self.runner
-        eng.images = self.images
-        eng.clock = self.elapsed
-        eng.on_event = self.on_event
+        eng.use(Services(space=self.space, rng=self.rng, images=self.images, tests=self.runner,
+                         scores=BlockedScores(self.images), guidance_for=get_guidance,
+                         goodness=get_selection(cfg.selection), clock=self.elapsed,
+                         on_event=self.on_event, store=self.store, run_id=self.run_id,
+                         next_stage=self.next_stage))
         eng.last_diagnostics = {}
-        eng.scores = BlockedScores(self.images)
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
         eng.reset()
