@@ -192,6 +192,10 @@ def main(argv=None) -> int:
     times = [parse_duration(x) for x in args.times.split(",")]
     runners = args.runners.split(",")
     space = stereo_space()
+    # A LocalCluster of dozens of workers being born on a busy machine answers slowly.
+    from engine.runners import executors
+
+    executors.DASK_CONNECT_TIMEOUT = 60.0
 
     print(f"scaling: sleeping tests (spread {args.spread:.0%}), analytic quality, seed "
           f"{args.seed}; a run = max({args.min_tests}, {args.per_worker} x workers) tests at "
