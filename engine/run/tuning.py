@@ -10,6 +10,7 @@ ends when a rule selects a candidate and halts.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -41,6 +42,13 @@ DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
 PLAN_NOISES = ("raw", "residual")
+# Bounds of the options, far beyond any sensible run, so that absurd values are refused
+# with one line instead of failing deep inside (SQLite integers, plans, memory).
+MAX_BUDGET = 10**8
+MAX_RADIUS = 1e3
+MAX_DELTA = 1e3
+MAX_STAGES = 100
+MAX_WIDTH = 10**4
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
 
@@ -89,6 +97,9 @@ class TuneConfig:
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
     rules_dirs: list[str] = field(default_factory=list)
+    # Built-in rule files left out, by name (``domain``: Table 5.2 alone; ``turns``: no
+    # yield meta-rule).
+    rules_off: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
     width: int | None = None
@@ -106,6 +117,30 @@ class TuneConfig:
         return cls(**{k: v for k, v in stored.items() if k in known})
 
     def check(self) -> None:
+        for name, flag in (("delta", "--delta"), ("gamma", "--gamma"), ("radius", "--radius")):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise UsageError(f"{flag} {value}: give a finite number")
+        if self.deadline_seconds is not None and not math.isfinite(self.deadline_seconds):
+            raise UsageError("--deadline must be a finite duration such as 90s or 5min")
+        if not 0 <= self.seed < 2**63:
+            raise UsageError(f"--seed {self.seed}: give a whole number from 0 to 2^63 - 1")
+        if self.budget is not None and self.budget > MAX_BUDGET:
+            raise UsageError(f"--budget {self.budget}: at most {MAX_BUDGET:,} tests; for a "
+                             "longer run give --deadline")
+        if self.radius > MAX_RADIUS:
+            raise UsageError(f"--radius {self.radius}: at most {MAX_RADIUS:g} parameter "
+                             "scales (the space is smaller than that)")
+        if self.delta > MAX_DELTA:
+            raise UsageError(f"--delta {self.delta}: at most {MAX_DELTA:g} (a tolerance "
+                             "relative to the mean)")
+        if self.stages > MAX_STAGES:
+            raise UsageError(f"--stages {self.stages}: at most {MAX_STAGES}")
+        if self.width is not None and self.width > MAX_WIDTH:
+            raise UsageError(f"--width {self.width}: at most {MAX_WIDTH} tests decided at a "
+                             "time")
+        if self.from_run is not None and not 1 <= self.from_run < 2**63:
+            raise UsageError(f"--from {self.from_run}: give a run number from `teacher runs`")
         if self.budget is None and self.deadline_seconds is None:
             raise UsageError("give --budget N (tests) or --deadline D (a duration such as 90s)")
         if self.budget is not None and self.budget <= 0:
@@ -130,6 +165,13 @@ class TuneConfig:
         get_selection(self.selection)
         if self.plan_noise not in PLAN_NOISES:
             raise UsageError(f"--plan-noise {self.plan_noise!r}: choose {' or '.join(PLAN_NOISES)}")
+        from engine.inference.loader import BUILTIN_RULES
+
+        builtin = sorted(p.stem for p in BUILTIN_RULES.glob("*.py") if not p.name.startswith("_"))
+        for name in self.rules_off:
+            if name.removesuffix(".py") not in builtin:
+                raise UsageError(f"--rules-off {name}: no built-in rule file of that name; "
+                                 f"choose from {', '.join(builtin)}")
 
 
 @dataclass(frozen=True)
@@ -173,7 +215,7 @@ class Tuner:
         if not images:
             raise UsageError("the image database holds no test images; check --db")
         self.presample = self._presample(len(self.seed_params))
-        self.cls, self.rules = engine_class(config.rules_dirs)
+        self.cls, self.rules = engine_class(config.rules_dirs, config.rules_off)
         rng = np.random.default_rng(config.seed)
         order = rng.permutation(len(images))
         self.images = [images[i] for i in order]
@@ -516,11 +558,21 @@ class Tuner:
             "firings": eng.fire_count,
             "candidates": len(cands),
             "by_origin": by_origin,
+            "yield": _yield_table(eng),
             "selected": sel["cid"] if sel else None,
             "selected_reason": sel["reason"] if sel else None,
             "plan": [asdict(p) for p in self.plan],
             "presample": asdict(self.presample),
         }
+
+
+def _yield_table(eng) -> list[dict]:
+    """Every generating rule's yield (Yield facts), by group and rule."""
+    from knowledge_base.facts import Yield
+
+    rows = [{"rule": f["rule"], "group": f["group"], "made": f["made"], "tested": f["tested"],
+             "better": f["better"], "gain": float(f["gain"])} for f in eng.all_facts(Yield)]
+    return sorted(rows, key=lambda r: (r["group"], r["rule"]))
 
 
 def tune(config: TuneConfig, evaluator: Evaluator, store: Store, **kw) -> RunOutcome:
