@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import math
 import os
@@ -29,7 +31,7 @@ from engine.run.tuning import (
 )
 from engine.runners.executors import runner_for
 from engine.statistics.guidance import DEFAULT_SELECTION, SELECTIONS
-from knowledge_base.errors import UsageError
+from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.store import Store
 
 DEFAULT_STORE = "teacher.db"
@@ -116,6 +118,9 @@ def register(sub) -> None:
                    help=f"neighbourhood radius in parameter scales (default {DEFAULT_RADIUS})")
     p.add_argument("--rules", metavar="DIR", action="append", default=[],
                    help="also load the rule files in DIR (repeatable)")
+    p.add_argument("--rules-off", metavar="NAME", action="append", default=[],
+                   help="leave a built-in rule file out (repeatable): domain runs Table 5.2 "
+                        "alone, turns drops the yield meta-rule")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
     p.add_argument("--workers", type=int, metavar="N", default=None,
@@ -238,9 +243,44 @@ def _resume(args) -> int:
     return _drive(args, config, evaluator, store, resume=run.run)
 
 
+@contextlib.contextmanager
+def _results_only_on_stdout(active: bool):
+    """With --json or --quiet, stdout carries the result alone: whatever a rule file or
+    a user's evaluator prints (here or in a worker, which inherits the descriptor)
+    goes to stderr, and the result to the original stdout."""
+    try:
+        real_fd = active and sys.stdout.fileno() == 1
+    except (AttributeError, ValueError, OSError, io.UnsupportedOperation):
+        real_fd = False
+    if not real_fd:
+        yield sys.stdout
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    out = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
+    try:
+        yield out
+    finally:
+        try:
+            out.flush()
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            out.close()
+
+
 def cmd_tune(args) -> int:
-    if args.resume is not None:
-        return _resume(args)
+    with _results_only_on_stdout(bool(args.json or args.quiet)) as out:
+        args.result_stream = out
+        if args.resume is not None:
+            return _resume(args)
+        return _tune(args)
+
+
+def config_from_args(args) -> TuneConfig:
+    """The run's configuration from `teacher tune`'s options, checked (UsageError)."""
     budget = args.budget
     deadline = options.parse_duration(args.deadline) if args.deadline else None
     if budget is None and deadline is None:
@@ -251,8 +291,21 @@ def cmd_tune(args) -> int:
                         plan_noise=args.plan_noise,
                         delta=args.delta, gamma=args.gamma, radius=args.radius,
                         rules_dirs=list(args.rules), from_run=args.from_run,
-                        width=args.width, evaluator=options.evaluator_settings(args))
+                        width=args.width, evaluator=options.evaluator_settings(args),
+                        rules_off=[n for a in args.rules_off for n in a.split(",") if n])
     config.check()
+    if args.test_timeout:
+        timeout = options.parse_duration(args.test_timeout)
+        if timeout <= 0:
+            raise UsageError(f"--test-timeout {args.test_timeout}: give a positive duration "
+                             "such as 30s")
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers {args.workers}: give 0 (in-process) or more")
+    return config
+
+
+def _tune(args) -> int:
+    config = config_from_args(args)
     evaluator = builder.build_evaluator(config)
     store = Store.open(args.store)
     store.lock()
@@ -280,9 +333,14 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
         timeout = options.parse_duration(args.test_timeout) if args.test_timeout else None
         tuner.runner = runner_for(evaluator, workers=args.workers, dask=args.dask,
                                   timeout=timeout, json_events=bool(args.json))
-        outcome = tuner.run()
+        try:
+            outcome = tuner.run()
+        except TeacherError:
+            _refuse_if_every_test_failed(store, getattr(tuner, "run_id", None))
+            raise
     finally:
         observer.close()
+    _refuse_if_every_test_failed(store, outcome.run)
     rep = run_report(store, outcome.run)
     page = None
     if args.report:
@@ -290,10 +348,11 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
 
         page = write_html_report(args.report, store, outcome.run, evaluator=evaluator)
     store.close()
+    out = getattr(args, "result_stream", None) or sys.stdout
     if args.json:
-        print(json.dumps(_clean(rep), sort_keys=True))
+        print(json.dumps(_clean(rep), sort_keys=True), file=out)
     elif args.quiet:
-        print(f"{rep['selected']}\t{rep['estimate']:.6g}")
+        print(f"{rep['selected']}\t{rep['estimate']:.6g}", file=out)
     else:
         print_report(console, rep, names=getattr(args, "names", False))
         console.print(f"Trace a candidate: teacher why C{rep['selected_cid']} --store {args.store}")
@@ -302,13 +361,29 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
     return 0
 
 
+def _refuse_if_every_test_failed(store: Store, run: int | None) -> None:
+    """A run none of whose tests succeeded has no answer: say so, exit 1, keep it stored."""
+    if run is None:
+        return
+    results = store.results(run)
+    if not results or any(r.failure is None for r in results):
+        return
+    rec = store.run(run)
+    if rec.status != "failed":
+        store.finish_run(run, status="failed", selected=None, summary=rec.summary or {})
+    first = results[0].failure or "?"
+    first = first if len(first) <= 80 else first[:77] + "..."
+    raise TeacherError(f"run {run}: all {len(results)} tests failed, so there is no answer "
+                       f"(the first: {first}); fix the algorithm or its database and run again")
+
+
 def _latest(store: Store, run: int | None) -> int:
     return store.run(run).run if run is not None else store.latest_run().run
 
 
 def _cid(text: str) -> int:
     t = text.strip().upper().lstrip("C")
-    if not t.isdigit():
+    if not t.isdigit() or int(t) >= 2**63:
         raise UsageError(f"candidate id {text!r} is not like C41; see `teacher show`")
     return int(t)
 
