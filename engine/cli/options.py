@@ -75,6 +75,18 @@ def _seed_int(text: str) -> int:
     return value
 
 
+# A test image smaller than this holds too few edgels to score; larger is no tile.
+MIN_TILE, MAX_TILE = 16, 4096
+
+
+def _tile_side(text: str) -> int:
+    value = _positive_int(text)
+    if not MIN_TILE <= value <= MAX_TILE:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a side from {MIN_TILE} to "
+                                         f"{MAX_TILE} px")
+    return value
+
+
 def add_database_arguments(parser: argparse.ArgumentParser) -> None:
     """--db, --tile-size (or --tile), --tiles, --tile-seed."""
     g = parser.add_argument_group("image database")
@@ -85,7 +97,7 @@ def add_database_arguments(parser: argparse.ArgumentParser) -> None:
     # `teacher picture` has a --tile ID of its own; elsewhere --tile PX is the size.
     names = ["--tile-size"] if "--tile" in parser._option_string_actions else \
         ["--tile-size", "--tile"]
-    g.add_argument(*names, dest="tile_size", metavar="PX", type=_positive_int, default=TILE,
+    g.add_argument(*names, dest="tile_size", metavar="PX", type=_tile_side, default=TILE,
                    help=f"side of a test image in pixels, e.g. 64 (default {TILE})")
     g.add_argument("--tiles", metavar="N", type=_positive_int, default=None,
                    help="use only N tiles, spread evenly over the database (default: all)")

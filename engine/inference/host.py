@@ -27,7 +27,8 @@ from engine.inference import rete
 from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
-from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool
+from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
+from knowledge_base.host import Services
 from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
@@ -102,10 +103,14 @@ class TeacherEngine(KnowledgeEngine):
     clock: Callable[[], float]
     images: list[str]        # the run's common image order
     on_event: Callable[[str, dict], None] = staticmethod(lambda kind, data: None)
+    # The sentence that tells people a candidate left the pool; readers use the
+    # ``dropped`` event instead (tests/engine/report/test_reworded_notes.py rewords it).
+    DROPPED_NOTE = "C{cid} leaves the pool: {reason}"
 
     def __init__(self) -> None:
         super().__init__()
         self.fire_count = 0
+        self.event_count = 0
         self.current: Firing | None = None
         self.firings: list[Firing] = []
         self.next_cid = 1
@@ -195,14 +200,46 @@ class TeacherEngine(KnowledgeEngine):
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
 
-    def note(self, text: str, *, cids=(), episode: int = 0) -> None:
-        """Attach a sentence in domain words to the firing under way."""
+    def use(self, services: Services) -> None:
+        """Take the run's services (knowledge_base/host.py), once, before ``reset``."""
+        self.services = services
+        services.install(self)
+
+    def note(self, text: str, *, cids=(), episode: int = 0, event: str = "") -> None:
+        """Attach a sentence in domain words to the firing under way (for people).
+
+        ``event`` names the structured event (:meth:`event`) the sentence tells,
+        so that a reader can leave the sentence out without reading it.
+        """
         if self.current is not None:
             self.current.notes.append(text)
             self.current.cids.update(int(c) for c in cids if c)
             if episode:
                 self.current.episode = episode
-        self.on_event("note", {"rule": self.current.rule if self.current else "", "text": text})
+        data = {"rule": self.current.rule if self.current else "", "text": text}
+        if event:
+            data["event"] = event
+        self.on_event("note", data)
+
+    def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
+              reason: str = "") -> None:
+        """Record a decision as data: reports, the live view and plots read these fields.
+
+        Kinds: ``dropped`` (a candidate leaves the pool).  ``stage`` defaults to
+        the current stage's index.
+        """
+        if stage is None:
+            st = self.one_fact(Stage)
+            stage = int(st["index"]) if st is not None else 0
+        self.event_count += 1
+        rule = self.current.rule if self.current else ""
+        if self.store is not None:
+            self.store.add_event(self.run_id, seq=self.event_count,
+                                 fire=self.current.fire if self.current else 0,
+                                 tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
+                                 stage=stage, reason=reason)
+        self.on_event("event", {"kind": kind, "cid": int(cid), "stage": stage,
+                                "reason": reason, "rule": rule})
 
     # -------------------------------------------------------------- facts
 
@@ -226,13 +263,17 @@ class TeacherEngine(KnowledgeEngine):
             raise FactError(f"{type(fact).__name__} change made a duplicate: {values}")
         return new
 
-    # experta keeps facts in one dict; rules ask "all Pending", "the Deadline",
-    # "candidate 17" many times per test, so the engine keeps an index by class
-    # (and candidates by cid), updated on every declare and retract.
+    # experta keeps facts in one dict; rules ask "all Action", "the Deadline",
+    # "candidate 17", "the alive candidates" many times per test, so the engine keeps
+    # an index by class, and candidates by cid (all of them, and the alive ones), updated
+    # on every declare and retract.  The cid indexes keep cid order without sorting: a
+    # change (retract + declare) keeps the candidate's place, and cids are made ascending.
 
     def reset(self, **kwargs):
         self._by_class: dict[type, dict[int, object]] = {}
         self._by_cid: dict[int, object] = {}
+        self._alive: dict[int, object] = {}
+        self._alive_sorted = True
         super().reset(**kwargs)
 
     def declare(self, *facts):
@@ -243,8 +284,19 @@ class TeacherEngine(KnowledgeEngine):
             if fid is not None and self.facts.get(fid) is f:
                 index.setdefault(type(f), {})[fid] = f
                 if type(f) is Candidate:
-                    self._by_cid[f["cid"]] = f
+                    self._index_candidate(f)
         return out
+
+    def _index_candidate(self, f) -> None:
+        cid = f["cid"]
+        self._by_cid[cid] = f
+        alive = self.__dict__.setdefault("_alive", {})
+        if f["alive"]:
+            if cid not in alive and alive and cid < next(reversed(alive)):
+                self._alive_sorted = False
+            alive[cid] = f
+        else:
+            alive.pop(cid, None)
 
     def retract(self, idx_or_declared_fact):
         f = idx_or_declared_fact
@@ -253,8 +305,13 @@ class TeacherEngine(KnowledgeEngine):
         out = super().retract(idx_or_declared_fact)
         if f is not None:
             self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
-            if type(f) is Candidate and self._by_cid.get(f["cid"]) is f:
-                del self._by_cid[f["cid"]]
+            if type(f) is Candidate:
+                cid = f["cid"]
+                # A placeholder keeps the candidate's place for the declare of a change.
+                if self._by_cid.get(cid) is f:
+                    self._by_cid[cid] = None
+                if self._alive.get(cid) is f:
+                    self._alive[cid] = None
         return out
 
     def all_facts(self, cls) -> Iterator:
@@ -266,9 +323,16 @@ class TeacherEngine(KnowledgeEngine):
         return None
 
     def candidates(self, *, alive: bool | None = None) -> list:
-        out = [f for f in self._by_cid.values() if alive is None or f["alive"] == alive]
-        out.sort(key=lambda f: f["cid"])
-        return out
+        """Candidates in cid order: all of them, or the alive (or dead) ones."""
+        if alive:
+            if not self._alive_sorted:
+                self._alive = dict(sorted(self._alive.items()))
+                self._alive_sorted = True
+            return [f for f in self._alive.values() if f is not None]
+        out = [f for f in self._by_cid.values() if f is not None]
+        if alive is None:
+            return out
+        return [f for f in out if f["alive"] == alive]
 
     def candidate(self, cid: int):
         return self.__dict__.get("_by_cid", {}).get(cid)
@@ -296,7 +360,9 @@ class TeacherEngine(KnowledgeEngine):
     def retire(self, cand, reason: str) -> None:
         self.change(cand, alive=False)
         self._resize_pool(-1)
-        self.note(f"C{cand['cid']} leaves the pool: {reason}", cids=[cand["cid"]])
+        self.event("dropped", cand["cid"], reason=reason)
+        self.note(self.DROPPED_NOTE.format(cid=cand["cid"], reason=reason),
+                  cids=[cand["cid"]], event="dropped")
 
     def _resize_pool(self, by: int) -> None:
         pool = self.one_fact(Pool)

@@ -8,7 +8,6 @@ chain of rule firings back to the seeds.
 from __future__ import annotations
 
 import math
-import re
 from collections import Counter, defaultdict
 
 import numpy as np
@@ -24,7 +23,6 @@ from stereo.objective import Objective
 
 # The objective's parts, in the order the report shows them (Eq 5.1-5.3).
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
-_LEAVES = re.compile(r"\bC(\d+) leaves the pool")
 # The report fits the additive model to convergence (the engine refits warm, a
 # round or two after each result); what it prints is this one number per candidate.
 REPORT_ROUNDS = 60
@@ -178,7 +176,9 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "stages": stages,
         "wall_seconds": wall,
         "evaluation_seconds": evaluation,
-        "engine_share": (1 - evaluation / wall) if math.isfinite(wall) and wall > 0 else math.nan,
+        "engine_seconds": _engine_seconds(summary, wall, evaluation),
+        "engine_share": (_engine_seconds(summary, wall, evaluation) / wall
+                         if math.isfinite(wall) and wall > 0 else math.nan),
         "firings": summary.get("firings"),
         "versus_seed": versus_seed,
         "per_candidate": per_candidate,
@@ -188,6 +188,15 @@ def run_report(store: Store, run: int, *, top: int = 10) -> dict:
         "selected_p_best": p_best.get(rec.selected, math.nan),
         "width_note": width_note(cfg, stages),
     }
+
+
+def _engine_seconds(summary: dict, wall: float, evaluation: float) -> float:
+    """The driver's own seconds (rules and store); never negative, never above wall."""
+    engine = summary.get("engine_seconds")
+    if engine is None:
+        engine = wall - evaluation if math.isfinite(wall) and math.isfinite(evaluation) \
+            else math.nan
+    return min(max(0.0, engine), wall) if math.isfinite(engine) else math.nan
 
 
 def _clock(cfg: dict) -> str | None:
@@ -260,23 +269,22 @@ def fates(store: Store, run: int) -> dict[int, dict]:
     for a stage cut (rank k by score among the pool, only the top n kept) or
     ``{"failed": True, "tests": t}`` for a candidate dropped for failing.
 
-    Read from the stored firings: a stage cut's firing lists the retired in rank
-    order after the kept ones (rules/scheduling.py ``carry_out_advance``).
+    Read from the stored events (kind ``dropped``), never from notes: a stage cut
+    retires in rank order (rules/scheduling.py ``carry_out_advance``).
     """
     out: dict[int, dict] = {}
     names = {s[0]: s[1] for s in store.stages(run)}
     kept_n = {s[0]: s[4] for s in store.stages(run)}
-    for f in store.firings(run):
-        if f.rule == "drop_failing_candidate":
-            for cid in f.cids:
-                out.setdefault(cid, {"failed": True, "tests": f.tests})
-        elif f.rule == "carry_out_advance" and f.note and "leaves the pool" in f.note:
-            index = int((f.bindings or {}).get("index", 0))
-            n = kept_n.get(index + 1, 0)
-            for k, m in enumerate(_LEAVES.finditer(f.note)):
-                out.setdefault(int(m.group(1)), {
-                    "stage": index, "name": names.get(index, f"stage {index}"),
-                    "rank": n + k + 1, "kept": n, "tests": f.tests})
+    rank_in_cut: dict[int, int] = {}
+    for ev in store.events(run, "dropped"):
+        if ev.rule == "drop_failing_candidate":
+            out.setdefault(ev.cid, {"failed": True, "tests": ev.tests})
+        elif ev.rule == "carry_out_advance":
+            n = kept_n.get(ev.stage + 1, 0)
+            k = rank_in_cut[ev.fire] = rank_in_cut.get(ev.fire, 0) + 1
+            out.setdefault(ev.cid, {
+                "stage": ev.stage, "name": names.get(ev.stage, f"stage {ev.stage}"),
+                "rank": n + k, "kept": n, "tests": ev.tests})
     return out
 
 
@@ -396,9 +404,8 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
                        str(s["spent"]), str(s["n"]))
         say(st)
     _budget_table(console, rep, names, width)
-    # i12-rules' rule yield table goes here, between the budget and the rule counts.
-    if rep.get("rule_yield"):
-        say(rep["rule_yield"])
+    if rep.get("yield"):
+        say(yield_table(rep["yield"]))
     if rep["generated"]:
         say("Generated per rule: " + ", ".join(
             f"{k} ×{v}" for k, v in sorted(rep["generated"].items(), key=lambda kv: -kv[1])))
@@ -406,12 +413,15 @@ def print_report(console: Console, rep: dict, *, names: bool = False) -> None:
         say("Generated per rule: none")
     wall, busy = rep["wall_seconds"], rep["evaluation_seconds"]
     if math.isfinite(wall) and wall:
+        engine = rep["engine_seconds"]
         if busy > wall:  # parallel workers: their busy time overlaps the driver's
             say(f"Wall time {wall:.2f}s; the workers were busy {busy:.2f}s in all "
-                          f"({busy / wall:.1f} at once on average), {rep['firings']} rule firings")
+                          f"({busy / wall:.1f} at once on average); engine and store "
+                          f"{engine:.2f}s ({100 * rep['engine_share']:.1f}%), "
+                          f"{rep['firings']} rule firings")
         else:
             say(f"Wall time {wall:.2f}s: evaluation {busy:.2f}s, engine and store "
-                          f"{wall - busy:.2f}s ({100 * rep['engine_share']:.1f}%), "
+                          f"{engine:.2f}s ({100 * rep['engine_share']:.1f}%), "
                           f"{rep['firings']} rule firings")
     if rep.get("clock"):
         say(f"Clock: {rep['clock']}")

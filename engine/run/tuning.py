@@ -10,6 +10,7 @@ ends when a rule selects a candidate and halts.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -31,6 +32,7 @@ from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_sele
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
 from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
+from knowledge_base.host import Services
 from knowledge_base.space import Params
 from knowledge_base.store import Store
 
@@ -40,6 +42,14 @@ DEFAULT_DELTA = 0.25
 DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
+PLAN_NOISES = ("raw", "residual")
+# Bounds of the options, far beyond any sensible run, so that absurd values are refused
+# with one line instead of failing deep inside (SQLite integers, plans, memory).
+MAX_BUDGET = 10**8
+MAX_RADIUS = 1e3
+MAX_DELTA = 1e3
+MAX_STAGES = 100
+MAX_WIDTH = 10**4
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
 
@@ -81,10 +91,16 @@ class TuneConfig:
     split: float | None = None
     # The rule that selects at the end (engine.guidance.SELECTIONS).
     selection: str = DEFAULT_SELECTION
+    # The noise the stage plan assumes: "raw" (each candidate's sample variance, the
+    # thesis's) or "residual" (what is left after the blocked design's image effects).
+    plan_noise: str = "raw"
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
     rules_dirs: list[str] = field(default_factory=list)
+    # Built-in rule files left out, by name (``domain``: Table 5.2 alone; ``turns``: no
+    # yield meta-rule).
+    rules_off: list[str] = field(default_factory=list)
     from_run: int | None = None
     workers: int = 1
     width: int | None = None
@@ -102,6 +118,30 @@ class TuneConfig:
         return cls(**{k: v for k, v in stored.items() if k in known})
 
     def check(self) -> None:
+        for name, flag in (("delta", "--delta"), ("gamma", "--gamma"), ("radius", "--radius")):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise UsageError(f"{flag} {value}: give a finite number")
+        if self.deadline_seconds is not None and not math.isfinite(self.deadline_seconds):
+            raise UsageError("--deadline must be a finite duration such as 90s or 5min")
+        if not 0 <= self.seed < 2**63:
+            raise UsageError(f"--seed {self.seed}: give a whole number from 0 to 2^63 - 1")
+        if self.budget is not None and self.budget > MAX_BUDGET:
+            raise UsageError(f"--budget {self.budget}: at most {MAX_BUDGET:,} tests; for a "
+                             "longer run give --deadline")
+        if self.radius > MAX_RADIUS:
+            raise UsageError(f"--radius {self.radius}: at most {MAX_RADIUS:g} parameter "
+                             "scales (the space is smaller than that)")
+        if self.delta > MAX_DELTA:
+            raise UsageError(f"--delta {self.delta}: at most {MAX_DELTA:g} (a tolerance "
+                             "relative to the mean)")
+        if self.stages > MAX_STAGES:
+            raise UsageError(f"--stages {self.stages}: at most {MAX_STAGES}")
+        if self.width is not None and self.width > MAX_WIDTH:
+            raise UsageError(f"--width {self.width}: at most {MAX_WIDTH} tests decided at a "
+                             "time")
+        if self.from_run is not None and not 1 <= self.from_run < 2**63:
+            raise UsageError(f"--from {self.from_run}: give a run number from `teacher runs`")
         if self.budget is None and self.deadline_seconds is None:
             raise UsageError("give --budget N (tests) or --deadline D (a duration such as 90s)")
         if self.budget is not None and self.budget <= 0:
@@ -124,6 +164,15 @@ class TuneConfig:
             raise UsageError(f"--split divides two stages; give --stages 2, not {self.stages}")
         get_guidance(self.strategy)
         get_selection(self.selection)
+        if self.plan_noise not in PLAN_NOISES:
+            raise UsageError(f"--plan-noise {self.plan_noise!r}: choose {' or '.join(PLAN_NOISES)}")
+        from engine.inference.loader import BUILTIN_RULES
+
+        builtin = sorted(p.stem for p in BUILTIN_RULES.glob("*.py") if not p.name.startswith("_"))
+        for name in self.rules_off:
+            if name.removesuffix(".py") not in builtin:
+                raise UsageError(f"--rules-off {name}: no built-in rule file of that name; "
+                                 f"choose from {', '.join(builtin)}")
 
 
 @dataclass(frozen=True)
@@ -167,7 +216,7 @@ class Tuner:
         if not images:
             raise UsageError("the image database holds no test images; check --db")
         self.presample = self._presample(len(self.seed_params))
-        self.cls, self.rules = engine_class(config.rules_dirs)
+        self.cls, self.rules = engine_class(config.rules_dirs, config.rules_off)
         rng = np.random.default_rng(config.seed)
         order = rng.permutation(len(images))
         self.images = [images[i] for i in order]
@@ -265,9 +314,13 @@ class Tuner:
                               / max(per, 1e-6)))
         specs: list = []
         if tested and left >= 2:
-            mu0, s0, mv = planning.presample_estimates(
-                np.array([c["mean"] for c in tested]), np.array([c["var"] for c in tested]),
-            )
+            means = np.array([c["mean"] for c in tested])
+            variances = np.array([c["var"] for c in tested])
+            if self.config.plan_noise == "residual":
+                # What the scores compare: quality on the average image, and the noise
+                # left once the image effects of the blocked design are taken out.
+                means, variances = eng.pool_statistics(tested)
+            mu0, s0, mv = planning.presample_estimates(np.asarray(means), np.asarray(variances))
             try:
                 specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
                                              strategy=self.config.strategy,
@@ -318,21 +371,15 @@ class Tuner:
                                              config=asdict(cfg))
         eng = self.cls()
         self.engine = eng
-        eng.space = self.space
-        eng.store = self.store
-        eng.run_id = self.run_id
-        eng.rng = self.rng
-        eng.guidance_for = get_guidance
-        eng.goodness = get_selection(cfg.selection)
-        eng.next_stage = self.next_stage
-        eng.tests = self.runner
-        eng.images = self.images
-        eng.clock = self.elapsed
-        eng.on_event = self.on_event
+        eng.use(Services(space=self.space, rng=self.rng, images=self.images, tests=self.runner,
+                         scores=BlockedScores(self.images), guidance_for=get_guidance,
+                         goodness=get_selection(cfg.selection), clock=self.elapsed,
+                         on_event=self.on_event, store=self.store, run_id=self.run_id,
+                         next_stage=self.next_stage))
         eng.last_diagnostics = {}
-        eng.scores = BlockedScores(self.images)
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
+        self.waiting = 0.0  # wall seconds the driver spent waiting for test results
         eng.reset()
         unit = "tests" if cfg.budget is not None else "seconds"
         budget = cfg.budget if cfg.budget is not None else cfg.deadline_seconds
@@ -420,7 +467,9 @@ class Tuner:
                     for f in stopped:
                         self._commit(eng, f, cancelled=True)
                     continue
+            t_wait = time.perf_counter()
             finished = self.runner.completed(wait=True, timeout=wait)
+            self.waiting += time.perf_counter() - t_wait
             if not finished and not self.runner.pending():
                 raise TeacherError(
                     "the rules reached no decision with budget left (no test pending, no rule "
@@ -483,6 +532,13 @@ class Tuner:
     def _summary(self, eng) -> dict:
         wall = self.elapsed()
         busy = float(getattr(self.runner, "busy", 0.0))
+        # The engine's share is the driver's own time: its wall time less the time it
+        # waited for workers, less the tests it ran itself (in-process). Workers' busy
+        # seconds overlap the driver's and each other, and are not subtracted.
+        live = getattr(self.runner, "live", self.runner)
+        inline = getattr(getattr(live, "backend", None), "name", "") == "inline"
+        engine = wall - getattr(self, "waiting", 0.0) - (float(getattr(live, "busy", 0.0))
+                                                          if inline else 0.0)
         cands = eng.candidates()
         by_origin: dict[str, int] = {}
         for c in cands:
@@ -492,15 +548,25 @@ class Tuner:
             "tests": eng.tests_issued,
             "wall_seconds": wall,
             "evaluation_seconds": busy,
-            "engine_seconds": max(0.0, wall - busy),
+            "engine_seconds": min(wall, max(0.0, engine)),
             "firings": eng.fire_count,
             "candidates": len(cands),
             "by_origin": by_origin,
+            "yield": _yield_table(eng),
             "selected": sel["cid"] if sel else None,
             "selected_reason": sel["reason"] if sel else None,
             "plan": [asdict(p) for p in self.plan],
             "presample": asdict(self.presample),
         }
+
+
+def _yield_table(eng) -> list[dict]:
+    """Every generating rule's yield (Yield facts), by group and rule."""
+    from knowledge_base.facts import Yield
+
+    rows = [{"rule": f["rule"], "group": f["group"], "made": f["made"], "tested": f["tested"],
+             "better": f["better"], "gain": float(f["gain"])} for f in eng.all_facts(Yield)]
+    return sorted(rows, key=lambda r: (r["group"], r["rule"]))
 
 
 def tune(config: TuneConfig, evaluator: Evaluator, store: Store, **kw) -> RunOutcome:

@@ -22,11 +22,13 @@ class EvaluatorInstaller(WorkerPlugin):
     this module imports nothing of ours and executors imports it only for --dask.
     """
 
-    def __init__(self, key: str, blob: bytes, install: Callable[[str, bytes], None]):
+    def __init__(self, key: str, blob: bytes, install: Callable[[str, bytes], None],
+                 tag: str = ""):
         self.key = key
         self.blob = blob
         self.install = install
-        self.name = f"teacher-evaluator-{key[:12]}"
+        # One name per run: a run that ends unregisters its own plugin only.
+        self.name = f"teacher-evaluator-{key[:12]}-{tag}"
 
     def setup(self, worker) -> None:
         self.install(self.key, self.blob)

@@ -110,6 +110,18 @@ class BlockedScores:
             var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
         self._mu, self._beta, self._resid_var = mu, beta, var
         self._dirty = False
+    def paired(self, a: int, b: int) -> np.ndarray:
+        """q(b, i) - q(a, i) over the images both candidates were tested on."""
+        ia, ib = self._cids.get(a), self._cids.get(b)
+        if ia is None or ib is None:
+            return np.zeros(0)
+        k = self._n
+        cand, image, q = self._cand[:k], self._image[:k], self._q[:k]
+        qa = dict(zip(image[cand == ia].tolist(), q[cand == ia].tolist()))
+        qb = dict(zip(image[cand == ib].tolist(), q[cand == ib].tolist()))
+        common = sorted(set(qa) & set(qb))
+        return np.array([qb[i] - qa[i] for i in common], dtype=float)
+
     def score(self, cid: int, fallback: float) -> float:
         """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
         self._refit()
@@ -121,11 +133,15 @@ class BlockedScores:
     def arrays(self, cids: list[int], fallback_mean, fallback_var) -> tuple[np.ndarray, np.ndarray]:
         """Scores and residual variances of ``cids`` (fallbacks where untested)."""
         self._refit()
-        mean = np.array(fallback_mean, dtype=float).copy()
-        var = np.array(fallback_var, dtype=float).copy()
-        for k, cid in enumerate(cids):
-            i = self._cids.get(cid)
-            if i is not None and np.isfinite(self._mu[i]):
-                mean[k] = self._mu[i]
-                var[k] = self._resid_var[i]
+        mean = np.array(fallback_mean, dtype=float)
+        var = np.array(fallback_var, dtype=float)
+        get = self._cids.get
+        idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
+        known = idx >= 0
+        if known.any():
+            at = idx[known]
+            use = np.zeros(len(idx), dtype=bool)
+            use[known] = np.isfinite(self._mu[at])
+            mean[use] = self._mu[idx[use]]
+            var[use] = self._resid_var[idx[use]]
         return mean, var
