@@ -480,15 +480,20 @@ class Store:
         self._check_identity()
         c = self.conn
         cur = None
+        # The buffered firings and events leave the buffer before the transaction, so an
+        # interruption (SIGTERM raises in the driver at any bytecode) just after COMMIT
+        # cannot leave them to be written twice; a rolled-back transaction puts them back.
+        firings, self._pending_firings = self._pending_firings, []
+        events, self._pending_events = self._pending_events, []
         try:
             c.execute("BEGIN IMMEDIATE")
             try:
                 for sql, args in statements:
                     cur = c.execute(sql, args)
-                for row in self._pending_firings:
+                for row in firings:
                     c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, "
                               "facts, bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
-                for row in self._pending_events:
+                for row in events:
                     c.execute("INSERT OR REPLACE INTO events VALUES (?,?,?,?,?,?,?,?,?)", row)
                 c.execute("COMMIT")
             except BaseException:
@@ -497,13 +502,13 @@ class Store:
                         c.execute("ROLLBACK")
                     except sqlite3.Error:
                         pass
+                    self._pending_firings[:0] = firings
+                    self._pending_events[:0] = events
                 raise
         except sqlite3.IntegrityError:
             raise
         except (sqlite3.OperationalError, sqlite3.DatabaseError) as exc:
             raise self._stop(_write_failure(exc)) from None
-        self._pending_firings.clear()
-        self._pending_events.clear()
         return cur
 
     def _kept(self) -> str:

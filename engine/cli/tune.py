@@ -363,8 +363,8 @@ def _drive(args, config, evaluator, store, resume: int | None = None) -> int:
 
 def _refuse_if_every_test_failed(store: Store, run: int | None) -> None:
     """A run none of whose tests succeeded has no answer: say so, exit 1, keep it stored."""
-    if run is None:
-        return
+    if run is None or store.broken is not None:
+        return  # a store that failed a write has told the user already
     results = store.results(run)
     if not results or any(r.failure is None for r in results):
         return

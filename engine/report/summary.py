@@ -14,6 +14,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 from rich.tree import Tree
+from scipy import stats
 
 from engine.report.layout import Col, candidate_table, wrap_params
 from engine.statistics.guidance import probability_best
@@ -44,14 +45,25 @@ def _add_scores(results, rows) -> None:
     ci = {c: i for i, c in enumerate(cids)}
     ii = {m: i for i, m in enumerate(images)}
     mu = np.array([])
+    resid_var, df = math.nan, 0
     if results:
-        mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
-                             np.array([ii[r.image] for r in results]),
-                             np.array([r.quality for r in results]),
-                             n_cand=len(cids), n_image=len(images), rounds=REPORT_ROUNDS)
+        cand = np.array([ci[r.cid] for r in results])
+        image = np.array([ii[r.image] for r in results])
+        q = np.array([r.quality for r in results])
+        mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
+                                rounds=REPORT_ROUNDS)
+        # The model's residual variance, pooled over every result: what is left of a
+        # test's quality once the candidate and the image are known.
+        df = len(q) - len(cids) - len(images) + 1
+        if df >= 1:
+            resid_var = float(np.sum((q - mu[cand] - beta[image]) ** 2) / df)
     for row in rows:
         k = ci.get(row["cid"])
         row["score"] = float(mu[k]) if k is not None and np.isfinite(mu[k]) else row["mean"]
+        # The interval of the score, from the pooled residual variance (so a candidate
+        # with one test has one too); the sample mean's own interval where there is none.
+        if k is not None and row["n"] >= 1 and math.isfinite(resid_var):
+            row["ci95"] = float(stats.t.ppf(0.975, df) * math.sqrt(resid_var / row["n"]))
 
 
 def run_report(store: Store, run: int, *, top: int = 10) -> dict:

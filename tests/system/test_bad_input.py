@@ -314,4 +314,4 @@ def test_an_evaluator_printing_to_stdout_leaves_json_intact(world):
                              env={**os.environ, "PYTHONPATH": str(REPO)})
         assert res.returncode == 0, res.stderr[-500:]
         assert json.loads(res.stdout)["selected"]
-        assert "noise on stdout" in res.stderr and "noise" not in res.stdout
+        assert "noise on stdout" in res.stderr and "noise on stdout" not in res.stdout

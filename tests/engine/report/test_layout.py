@@ -49,8 +49,10 @@ def test_report_fits_the_width_and_shows_every_parameter_string(run, width):
         assert r["text"] in text, f"C{r['cid']} {r['text']} cut at width {width}"
     # Every number of the top table is on its candidate's line, whole.
     for r in rep["top"]:
-        line = next(x for x in lines if f"C{r['cid']} " in x and format(r["score"], ".4g") in x)
-        assert format(r["mean"], ".4g") in line
+        # (a table row: the id starts it; the headline's "Best seed C4 ..." is not one)
+        rows = [x for x in lines if x.strip(" │┃").startswith(f"C{r['cid']} ")
+                and format(r["score"], ".4g") in x]
+        assert any(format(r["mean"], ".4g") in x for x in rows), (r["cid"], rows)
 
 
 def test_report_by_name_shows_every_value(run):

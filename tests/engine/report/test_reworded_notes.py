@@ -55,7 +55,8 @@ def _run(tmp_path, monkeypatch, reword: bool) -> dict:
     result = {
         # The measured clock (wall seconds, the engine's share of them) differs run to run.
         "report": {k: v for k, v in run_report(store, out.run).items()
-                   if k not in ("wall_seconds", "evaluation_seconds", "engine_share")},
+                   if k not in ("wall_seconds", "evaluation_seconds", "engine_seconds",
+                                "engine_share")},
         "fates": fates(store, out.run),
         "tally": {cid: (t.alive, t.n, round(t.mean, 12), t.failures)
                   for cid, t in view.tally.items()},
