@@ -38,7 +38,7 @@ from rich.table import Table
 from rich.text import Text
 
 from engine.report.layout import Col, candidate_table
-from engine.statistics.blocked import fit_additive
+from engine.statistics.blocked import fit_additive, residual_variance, score_half_width
 from knowledge_base.confidence import interval, is_well_tested
 
 REFRESH_PER_SECOND = 4
@@ -163,6 +163,7 @@ class LiveView:
         self._q: list[float] = []
         self._images: dict[str, int] = {}
         self._scores: dict[int, float] = {}
+        self._resid: tuple[float, int] = (math.nan, 0)  # residual variance, df
         self._fitted = 0
         self.first_result: float | None = None
         self.delta, self.gamma = delta, gamma
@@ -314,9 +315,12 @@ class LiveView:
             return
         cids = sorted(set(self._cand))
         index = {c: i for i, c in enumerate(cids)}
-        mu, _ = fit_additive(np.array([index[c] for c in self._cand]), np.array(self._image),
-                             np.array(self._q), n_cand=len(cids), n_image=len(self._images))
+        cand, image, q = np.array([index[c] for c in self._cand]), np.array(self._image), \
+            np.array(self._q)
+        mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(self._images))
         self._scores = {c: float(mu[i]) for c, i in index.items() if np.isfinite(mu[i])}
+        # The score's interval, as the report gives it (engine/report/summary.py).
+        self._resid = residual_variance(cand, image, q, mu, beta)
         self._fitted = k
 
     def _table(self):
@@ -332,6 +336,8 @@ class LiveView:
         rows, params, styles = [], [], []
         for t in ranked:
             ci, wt = self._confidence(t)
+            half = score_half_width(*self._resid, t.n)
+            ci = half if math.isfinite(half) else ci
             score = self.sign * self._scores.get(t.cid, t.mean)
             rows.append([f"C{t.cid}", str(t.n), f"{score:.4g}",
                          f"{ci:.2g}" if math.isfinite(ci) else "–", f"{self.sign * t.mean:.4g}",

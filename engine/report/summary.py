@@ -14,7 +14,6 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 from rich.tree import Tree
-from scipy import stats
 
 from engine.report.layout import Col, candidate_table, wrap_params
 from engine.statistics.guidance import probability_best
@@ -38,7 +37,7 @@ def _stats(values: list[float]) -> tuple[int, float, float]:
 
 def _add_scores(results, rows) -> None:
     """Each row's score: quality on the average image, from the additive model."""
-    from engine.statistics.blocked import fit_additive
+    from engine.statistics.blocked import fit_additive, residual_variance, score_half_width
 
     cids = sorted({r.cid for r in results})
     images = sorted({r.image for r in results})
@@ -52,18 +51,15 @@ def _add_scores(results, rows) -> None:
         q = np.array([r.quality for r in results])
         mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
                                 rounds=REPORT_ROUNDS)
-        # The model's residual variance, pooled over every result: what is left of a
-        # test's quality once the candidate and the image are known.
-        df = len(q) - len(cids) - len(images) + 1
-        if df >= 1:
-            resid_var = float(np.sum((q - mu[cand] - beta[image]) ** 2) / df)
+        resid_var, df = residual_variance(cand, image, q, mu, beta)
     for row in rows:
         k = ci.get(row["cid"])
         row["score"] = float(mu[k]) if k is not None and np.isfinite(mu[k]) else row["mean"]
         # The interval of the score, from the pooled residual variance (so a candidate
         # with one test has one too); the sample mean's own interval where there is none.
-        if k is not None and row["n"] >= 1 and math.isfinite(resid_var):
-            row["ci95"] = float(stats.t.ppf(0.975, df) * math.sqrt(resid_var / row["n"]))
+        half = score_half_width(resid_var, df, row["n"]) if k is not None else math.nan
+        if math.isfinite(half):
+            row["ci95"] = half
 
 
 def run_report(store: Store, run: int, *, top: int = 10) -> dict:

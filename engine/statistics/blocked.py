@@ -17,9 +17,11 @@ variance, so image-to-image spread no longer swamps candidate differences.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import stats
 
 ROUNDS = 6
 
@@ -51,6 +53,27 @@ def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: 
         beta[~i_seen] = 0.0
     mu[~c_seen] = np.nan
     return mu, beta
+
+
+def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
+                      beta: np.ndarray) -> tuple[float, int]:
+    """The model's residual variance pooled over every result, and its degrees of freedom.
+
+    What is left of a test's quality once its candidate and its image are known; nan
+    (and df < 1) while there are no more results than parameters.
+    """
+    df = int(len(q) - np.count_nonzero(np.bincount(cand)) - np.count_nonzero(np.bincount(image))
+             + 1)
+    if df < 1:
+        return math.nan, df
+    return float(np.sum((q - mu[cand] - beta[image]) ** 2) / df), df
+
+
+def score_half_width(resid_var: float, df: int, n: int, level: float = 0.95) -> float:
+    """Half-width of the interval of a score mu_c from n tests (nan when unknown)."""
+    if n < 1 or df < 1 or not math.isfinite(resid_var):
+        return math.nan
+    return float(stats.t.ppf(0.5 + level / 2, df) * math.sqrt(max(resid_var, 0.0) / n))
 
 
 # A refit warm-started from the last one needs few rounds.

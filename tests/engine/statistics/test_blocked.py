@@ -1,0 +1,47 @@
+"""engine/statistics/blocked.py: the score model's residual noise and score intervals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from engine.statistics.blocked import fit_additive, residual_variance, score_half_width
+
+
+def _design(noise: float, tests=(40, 40, 1), images: int = 40, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    beta = rng.normal(0, 0.3, images)
+    mu = np.array([0.5, 0.6, 0.7])
+    cand, image, q = [], [], []
+    for c, n in enumerate(tests):  # prefixes of one image order, as a blocked run has
+        for i in range(n):
+            cand.append(c)
+            image.append(i)
+            q.append(mu[c] + beta[i] + rng.normal(0, noise))
+    return np.array(cand), np.array(image), np.array(q), mu
+
+
+def test_residual_variance_recovers_the_noise_not_the_image_spread():
+    cand, image, q, _ = _design(noise=0.05)
+    mu, beta = fit_additive(cand, image, q, n_cand=3, n_image=40, rounds=60)
+    var, df = residual_variance(cand, image, q, mu, beta)
+    assert df == len(q) - 3 - 40 + 1
+    assert 0.03 < math.sqrt(var) < 0.07  # the image effects (sd 0.3) are not in it
+
+
+def test_a_candidate_with_one_test_has_an_interval_and_it_covers():
+    cand, image, q, truth = _design(noise=0.05)
+    mu, beta = fit_additive(cand, image, q, n_cand=3, n_image=40, rounds=60)
+    var, df = residual_variance(cand, image, q, mu, beta)
+    one = score_half_width(var, df, 1)
+    forty = score_half_width(var, df, 40)
+    assert math.isfinite(one) and one > forty > 0
+    assert abs(mu[2] - truth[2]) < one + 0.05  # the shift of the first image's effect
+
+
+def test_no_interval_without_spare_results():
+    cand, image, q, _ = _design(noise=0.05, tests=(2, 1, 1), images=2)
+    mu, beta = fit_additive(cand, image, q, n_cand=3, n_image=2)
+    var, df = residual_variance(cand, image, q, mu, beta)
+    assert df < 1 and math.isnan(var) and math.isnan(score_half_width(var, df, 3))
