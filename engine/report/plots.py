@@ -75,20 +75,10 @@ def _stage_lines(ax, store: Store, run: int) -> None:
 
 
 def _scores(results, rounds: int = 60) -> dict[int, float]:
-    """Each candidate's score (quality on the average image, statistics/blocked.py) from ``results``."""
-    from engine.statistics.blocked import fit_additive
+    """Each candidate's score (quality on the average image) from ``results``."""
+    from engine.statistics.blocked import result_scores
 
-    if not results:
-        return {}
-    cids = sorted({r.cid for r in results})
-    images = sorted({r.image for r in results})
-    ci = {c: i for i, c in enumerate(cids)}
-    ii = {m: i for i, m in enumerate(images)}
-    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
-                         np.array([ii[r.image] for r in results]),
-                         np.array([r.quality for r in results]), n_cand=len(cids),
-                         n_image=len(images), rounds=rounds)
-    return {c: float(mu[i]) for c, i in ci.items() if np.isfinite(mu[i])}
+    return result_scores(results, rounds)
 
 
 def _sign(store: Store, run: int) -> tuple[float, str]:

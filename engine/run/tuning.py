@@ -27,7 +27,7 @@ from engine.runners.executors import (
     expected_seconds,
 )
 from engine.statistics import planning
-from engine.statistics.blocked import BlockedScores, fit_additive
+from engine.statistics.blocked import ROUNDS, BlockedScores, result_scores
 from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
@@ -260,19 +260,10 @@ class Tuner:
         cids: list[int] = []
         if run.selected is not None:
             cids.append(int(run.selected))
-        results = [r for r in self.store.results(run.run) if r.failure is None]
-        if results:
-            cand_ids = sorted({r.cid for r in results})
-            image_ids = sorted({r.image for r in results})
-            ci = {c: k for k, c in enumerate(cand_ids)}
-            ii = {m: k for k, m in enumerate(image_ids)}
-            mu, _ = fit_additive(
-                np.array([ci[r.cid] for r in results]), np.array([ii[r.image] for r in results]),
-                np.array([r.quality for r in results], dtype=float),
-                n_cand=len(cand_ids), n_image=len(image_ids))
-            ranked = sorted(((float(mu[ci[c]]), c) for c in cand_ids if np.isfinite(mu[ci[c]])),
-                            key=lambda sc: (-sc[0], sc[1]))
-            cids.extend(c for _, c in ranked if c not in cids)
+        scores = result_scores([r for r in self.store.results(run.run) if r.failure is None],
+                               rounds=ROUNDS)
+        ranked = sorted(scores, key=lambda c: (-scores[c], c))
+        cids.extend(c for c in ranked if c not in cids)
         out = []
         for cid in cids[: self.CARRIED_OVER]:
             rec = self.store.candidate(run.run, cid)

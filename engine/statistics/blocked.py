@@ -55,6 +55,25 @@ def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: 
     return mu, beta
 
 
+def result_scores(results, rounds: int = 60) -> dict[int, float]:
+    """cid -> score (quality on the average image) fitted to stored results.
+
+    ``results`` are records with ``cid``, ``image`` and ``quality`` (a store's
+    results); candidates without a finite score are left out.
+    """
+    if not results:
+        return {}
+    cids = sorted({r.cid for r in results})
+    images = sorted({r.image for r in results})
+    ci = {c: i for i, c in enumerate(cids)}
+    ii = {m: i for i, m in enumerate(images)}
+    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
+                         np.array([ii[r.image] for r in results]),
+                         np.array([r.quality for r in results], dtype=float),
+                         n_cand=len(cids), n_image=len(images), rounds=rounds)
+    return {c: float(mu[i]) for c, i in ci.items() if np.isfinite(mu[i])}
+
+
 def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
                       beta: np.ndarray) -> tuple[float, int]:
     """The model's residual variance pooled over every result, and its degrees of freedom.
