@@ -68,7 +68,7 @@ class RuleHost(Protocol):
     def all_facts(self, cls) -> Iterator: """Every fact of ``cls``."""
     def candidate(self, cid: int) -> Any: """The Candidate fact ``cid``."""
     def candidates(self, *, alive: bool | None = None) -> list: """Candidate facts."""
-    def known_points(self) -> list: """Every point ever in the pool (no repeats)."""
+    def known_points(self) -> Sequence: """Every point in the pool: a PointSet (space.py)."""
     def pool_statistics(self, pool) -> tuple: """Mean and spread of the pool's means."""
 
     # -- acts

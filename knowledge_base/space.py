@@ -28,8 +28,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from knowledge_base.errors import UsageError
 
@@ -516,6 +518,8 @@ class ParameterSpace:
         step to it is at least ``cone`` and it lies no further than ``reach``
         times the transform's length.
         """
+        if isinstance(others, PointSet) and others.space is self:
+            return others.in_direction(origin, t, reach=reach, cone=cone)
         tv = self._tvector(t)
         tlen = math.sqrt(sum(v * v for v in tv))
         if tlen == 0:
@@ -536,9 +540,197 @@ class ParameterSpace:
 
     def unexplored(self, point: Params, others: Iterable[Params], radius: float) -> bool:
         """True when no candidate of ``others`` lies within ``radius`` of ``point``."""
+        if isinstance(others, PointSet) and others.space is self:
+            return others.unexplored(point, radius)
         return all(self.distance(point, o) > radius for o in others)
 
     def _tvector(self, t: Transform) -> list[float]:
         out = [d / p.scale for ch in t.channels for p, d in zip(self.channel, ch)]
         out += [d / p.scale for p, d in zip(self.shared, t.shared)]
         return out
+
+
+# A distance computed from the matrix (squares as x * x) and the one
+# ParameterSpace.distance computes (squares as x ** 2, the C library's pow, which
+# differs from x * x in the last bit now and then) agree to ~1e-15 relative; one
+# within this margin of a radius is computed again the scalar way, so every
+# comparison and every distance handed out is exactly ParameterSpace.distance's.
+_MARGIN = 1e-9
+
+
+class PointSet(Sequence):
+    """Points of one space in the order they were added, with their normalised
+    coordinates (``ParameterSpace.vector``) held as one numpy matrix per channel
+    count, so that "which points lie within r of p" costs one array pass instead of
+    a Python loop over every point.  Answers are exactly those of the space's
+    scalar methods (``distance``, ``unexplored``, ``in_direction``).
+
+    A point has a key (a candidate's cid, say) and may be taken out and put back
+    under its key (a fact change retracts and declares again) without losing its
+    place.  As a sequence it holds the points present, in order, each once per key.
+    """
+
+    def __init__(self, space: ParameterSpace, points: Iterable[Params] = ()) -> None:
+        self.space = space
+        self._slot: dict = {}                        # key -> slot
+        self._keys: list = []                        # slot -> key
+        self._points: list[Params | None] = []       # slot -> point (None: taken out)
+        self._stored: list[Params | None] = []       # slot -> the point its row holds
+        self._row: list[tuple[int, int] | None] = []  # slot -> (channel count, row)
+        self._count: dict[Params, int] = {}          # point -> present slots holding it
+        self._present = 0
+        # channel count -> [matrix (capacity x dim), slot of each row, rows used, present]
+        self._blocks: dict[int, list] = {}
+        for i, p in enumerate(points):
+            self.put(i, p)
+
+    # ----------------------------------------------------------- sequence
+
+    def __len__(self) -> int:
+        return self._present
+
+    def __iter__(self) -> Iterator[Params]:
+        return (p for p in self._points if p is not None)
+
+    def __getitem__(self, i):
+        return [p for p in self._points if p is not None][i]
+
+    def __contains__(self, point) -> bool:
+        return self._count.get(point, 0) > 0
+
+    def point(self, key) -> Params | None:
+        """The point held under ``key`` (None if taken out or never put)."""
+        slot = self._slot.get(key)
+        return None if slot is None else self._points[slot]
+
+    # ------------------------------------------------------------ changes
+
+    def put(self, key, point: Params) -> None:
+        """Hold ``point`` under ``key`` (a new key goes last; a known one keeps its place)."""
+        slot = self._slot.get(key)
+        if slot is None:
+            slot = self._slot[key] = len(self._points)
+            self._keys.append(key)
+            self._points.append(None)
+            self._stored.append(None)
+            self._row.append(None)
+        if self._points[slot] is not None:
+            if self._points[slot] == point:
+                return
+            self.take(key)
+        if self._stored[slot] != point:
+            # A new row; the slot's old row, if any, stays absent for good.
+            self._row[slot] = self._store_row(slot, point)
+            self._stored[slot] = point
+        self._points[slot] = point
+        self._count[point] = self._count.get(point, 0) + 1
+        self._present += 1
+        n, row = self._row[slot]
+        self._blocks[n][3][row] = True
+
+    def take(self, key) -> None:
+        """Take the point held under ``key`` out (its place is kept for a ``put``)."""
+        slot = self._slot.get(key)
+        if slot is None or self._points[slot] is None:
+            return
+        point = self._points[slot]
+        self._points[slot] = None
+        self._count[point] -= 1
+        self._present -= 1
+        n, row = self._row[slot]
+        self._blocks[n][3][row] = False
+
+    def _store_row(self, slot: int, point: Params) -> tuple[int, int]:
+        n = point.n_channels
+        v = self.space.vector(point)
+        block = self._blocks.get(n)
+        if block is None:
+            block = self._blocks[n] = [np.empty((8, len(v))), np.empty(8, dtype=np.intp), 0,
+                                       np.zeros(8, dtype=bool)]
+        mat, slots, used, present = block
+        if used == len(mat):
+            block[0] = mat = np.concatenate([mat, np.empty_like(mat)])
+            block[1] = slots = np.concatenate([slots, np.empty_like(slots)])
+            block[3] = np.concatenate([present, np.zeros(len(present), dtype=bool)])
+        mat[used] = v
+        slots[used] = slot
+        block[2] = used + 1
+        return n, used
+
+    def _rows(self, n: int):
+        """(matrix, slots) of the present points with ``n`` channels."""
+        block = self._blocks.get(n)
+        if block is None:
+            return None, None
+        mat, slots, used, present = block
+        keep = np.flatnonzero(present[:used])
+        return mat[keep], slots[keep]
+
+    # ----------------------------------------------------------- geometry
+
+    def _squared(self, point: Params):
+        """(slots, squared distances as x * x sums) to the present points of ``point``'s
+        channel count, summed parameter by parameter in the scalar method's order."""
+        mat, slots = self._rows(point.n_channels)
+        if mat is None or not len(slots):
+            return None, None
+        diff = mat - np.asarray(self.space.vector(point))
+        sq = diff * diff
+        acc = sq[:, 0].copy()
+        for j in range(1, sq.shape[1]):
+            acc += sq[:, j]
+        return slots, acc
+
+    def within(self, point: Params, radius: float) -> list[tuple[float, object]]:
+        """(distance, key) of every present point of ``point``'s channel count within
+        ``radius`` of it (``point`` itself too, if present), in the order added."""
+        slots, sq = self._squared(point)
+        if slots is None:
+            return []
+        d = np.sqrt(sq)
+        out = []
+        for s in sorted(int(x) for x in slots[d <= radius * (1 + _MARGIN)]):
+            p = self._points[s]
+            dist = self.space.distance(point, p)
+            if dist <= radius:
+                out.append((dist, self._keys[s]))
+        return out
+
+    def unexplored(self, point: Params, radius: float) -> bool:
+        """``ParameterSpace.unexplored(point, self, radius)``."""
+        slots, sq = self._squared(point)
+        if slots is None:
+            return True
+        d = np.sqrt(sq)
+        if bool((d < radius * (1 - _MARGIN)).any()):
+            return False
+        near = slots[d <= radius * (1 + _MARGIN)]
+        return all(self.space.distance(point, self._points[s]) > radius for s in near)
+
+    def in_direction(self, origin: Params, t: Transform, *, reach: float = 1.5,
+                     cone: float = 0.9) -> list[Params]:
+        """``ParameterSpace.in_direction(origin, t, self, ...)``, in the order added.
+
+        Exact: the scalar method's steps, lengths and cosines use products only, which
+        the matrix reproduces bit for bit when summed in the same order."""
+        tv = self.space._tvector(t)
+        tlen = math.sqrt(sum(v * v for v in tv))
+        if tlen == 0:
+            return []
+        mat, slots = self._rows(origin.n_channels)
+        if mat is None or not len(slots):
+            return []
+        step = mat - np.asarray(self.space.vector(origin))
+        sq = step * step
+        prod = step * np.asarray(tv)
+        s2, dot = sq[:, 0].copy(), prod[:, 0].copy()
+        for j in range(1, sq.shape[1]):
+            s2 += sq[:, j]
+            dot += prod[:, j]
+        slen = np.sqrt(s2)
+        ok = (slen != 0) & ~(slen > reach * tlen)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos = dot / (slen * tlen)
+        ok &= cos >= cone
+        hits = sorted(int(s) for s in slots[ok])
+        return [p for p in (self._points[s] for s in hits) if p != origin]

@@ -57,7 +57,7 @@ from knowledge_base.facts import (
     Yield,
 )
 from knowledge_base.ranks import rank
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.space import ParameterSpace, Params, PointSet
 from knowledge_base.space import Transform as Move
 from knowledge_base.transforms import Change
 
@@ -292,11 +292,15 @@ def _blocked(space: ParameterSpace, ref: Params, change: Change, point: Params |
     channel count), or at the point it leads to."""
     if point is None:
         return []
-    others = [p for p in known if p != ref]
     if change.kind == "move" and len(change.move) == ref.n_channels:
+        # in_direction leaves ``ref`` itself out.
         return space.in_direction(ref, Move(change.move, change.shared if change.shared
-                                            else tuple(0.0 for _ in space.shared)), others)
-    return [p for p in others if space.distance(p, point) <= UNEXPLORED_SHARE * radius]
+                                            else tuple(0.0 for _ in space.shared)), known)
+    if isinstance(known, PointSet):
+        return [known.point(key) for _, key in known.within(point, UNEXPLORED_SHARE * radius)
+                if known.point(key) != ref]
+    return [p for p in known if p != ref
+            and space.distance(p, point) <= UNEXPLORED_SHARE * radius]
 
 
 # ---------------------------------------------------------------- rules
@@ -556,13 +560,13 @@ class Generation:
         until one leads to unexplored space, none similar to a transform from C_ref to a
         neighbour or to a known Transform; apply it to C_ref."""
         me = self.candidate(ref)["params"]
+        known = self.known_points()
         existing = [
-            tf.move(self.space, me, c["params"]) for c in self.candidates()
-            if c["cid"] != ref and c["params"].n_channels == me.n_channels
-            and self.space.distance(me, c["params"]) <= radius
+            tf.move(self.space, me, known.point(c)) for _, c in known.within(me, radius)
+            if c != ref
         ] + [f["change"] for f in self.all_facts(Transform)]
-        found = random_transform_search(self.space, me, basis, existing, self.known_points(),
-                                        radius, self.rng)
+        found = random_transform_search(self.space, me, basis, existing, known, radius,
+                                        self.rng)
         if found is None:
             self.change(ep, step="barren")
             self.note(f"rule 7: no transform from C{ref} reached unexplored space in "

@@ -34,12 +34,10 @@ class Neighbourhoods:
         me = self.candidate(cid)
         linked = {(f["a"], f["b"]) for f in self.all_facts(Neighbor) if cid in (f["a"], f["b"])}
         near = []
-        for other in self.candidates():
-            o = other["cid"]
-            if o == cid or not other["well_tested"]:
-                continue
-            d = self.space.distance(me["params"], other["params"])
-            if d <= radius:
+        # Every candidate within the radius (one array pass: knowledge_base/space.py's
+        # PointSet), then the well-tested ones among them.
+        for d, o in self.known_points().within(me["params"], radius):
+            if o != cid and self.candidate(o)["well_tested"]:
                 near.append((d, o))
         near.sort()
         found = [o for _, o in near[:MAX_NEIGHBOURS]]

@@ -29,7 +29,7 @@ from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
 from knowledge_base.host import Services
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.space import ParameterSpace, Params, PointSet
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/system/test_crash_resume.py); unset in normal use.
@@ -274,6 +274,7 @@ class TeacherEngine(KnowledgeEngine):
         self._by_cid: dict[int, object] = {}
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
+        self._known = None
         super().reset(**kwargs)
 
     def declare(self, *facts):
@@ -290,6 +291,7 @@ class TeacherEngine(KnowledgeEngine):
     def _index_candidate(self, f) -> None:
         cid = f["cid"]
         self._by_cid[cid] = f
+        self._points().put(cid, f["params"])
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -310,6 +312,7 @@ class TeacherEngine(KnowledgeEngine):
                 # A placeholder keeps the candidate's place for the declare of a change.
                 if self._by_cid.get(cid) is f:
                     self._by_cid[cid] = None
+                    self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
         return out
@@ -376,8 +379,18 @@ class TeacherEngine(KnowledgeEngine):
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
 
-    def known_points(self) -> list[Params]:
-        return [c["params"] for c in self.candidates()]
+    def known_points(self) -> PointSet:
+        """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):
+        a sequence of Params whose geometry (``within``, ``unexplored``, ``in_direction``)
+        is one array pass over all of them."""
+        return self._points()
+
+    def _points(self) -> PointSet:
+        # Kept in step with the candidates on every declare and retract.
+        known = self.__dict__.get("_known")
+        if known is None:
+            known = self._known = PointSet(self.space)
+        return known
 
     def image_for(self, cand) -> str:
         """The image of a candidate's next test: the run's common image order.
