@@ -6,6 +6,13 @@ for all seeds together, a sha256 of the firing sequence read back from the
 store: every firing's rule name and activating facts, in firing order, plus
 every test result (candidate, image, quality).  Two commits whose digests
 agree fired the same rules on the same facts and measured the same numbers.
+A third hash covers what else a run writes to the store (its candidates, stages,
+events, the firings' tests/cids/episode/bindings/notes, and the runs' selected
+candidate): equal ``store`` hashes mean the same record of the run.
+
+``--ignore Fact.field`` leaves a field out of the activating facts before
+hashing: a restructuring that adds a field to a fact (say, the diagnostics a
+Result carries) can still show that every firing and every other field agrees.
 
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py --seeds 0,1,2 --budget 120
@@ -22,6 +29,7 @@ import argparse
 import contextlib
 import hashlib
 import io
+import json
 import re
 import sqlite3
 import sys
@@ -59,8 +67,31 @@ def _masked(facts: str) -> str:
     return _CLOCKS.sub(r"\1~", facts)
 
 
-def run_digest(seed: int, budget: int, extra: list[str]) -> tuple[str, str, int]:
-    """(firings sha256, results sha256, number of firings) of one seeded run."""
+def _without(facts: str, ignore: frozenset[tuple[str, str]]) -> str:
+    """The stored facts JSON with the ``ignore``d (fact, field) pairs left out."""
+    if not ignore:
+        return facts
+    out = []
+    for f in json.loads(facts):
+        out.append({k: v for k, v in f.items() if (f.get("fact"), k) not in ignore})
+    return json.dumps(out)
+
+
+_RECORDS = (
+    "SELECT cid, text, channels, origin, parent, episode, created_seq FROM candidates "
+    "ORDER BY run, cid",
+    "SELECT idx, name, guidance, tests, n, started_at FROM stages ORDER BY run, idx",
+    "SELECT seq, fire, tests, rule, kind, cid, stage, reason FROM events ORDER BY run, seq",
+    "SELECT fire, tests, cids, episode, bindings, note FROM firings ORDER BY run, fire",
+    "SELECT seq, cid, image, stage, failure FROM results ORDER BY run, seq",
+    "SELECT seq, cid, image, stage, reason FROM cancelled ORDER BY run, seq",
+    "SELECT status, selected FROM runs ORDER BY run",
+)
+
+
+def run_digest(seed: int, budget: int, extra: list[str],
+               ignore: frozenset[tuple[str, str]] = frozenset()) -> tuple[str, str, int, str]:
+    """(firings sha256, results sha256, number of firings, store sha256) of one seeded run."""
     with tempfile.TemporaryDirectory() as tmp:
         store = str(Path(tmp) / "digest.db")
         argv = ["tune", "--budget", str(budget), "--time", "work", "--workers", "0",
@@ -78,10 +109,16 @@ def run_digest(seed: int, budget: int, extra: list[str]) -> tuple[str, str, int]
         con = sqlite3.connect(store)
         fir = con.execute("SELECT rule, facts FROM firings ORDER BY run, fire").fetchall()
         res = con.execute("SELECT cid, image, quality FROM results ORDER BY run, seq").fetchall()
+        h_store = hashlib.sha256()
+        for query in _RECORDS:
+            for row in con.execute(query):
+                h_store.update(_masked(repr(row)).encode() + b"\n")
+            h_store.update(b"--\n")
         con.close()
-    h_fire = hashlib.sha256("\n".join(f"{r}\t{_masked(f)}" for r, f in fir).encode()).hexdigest()
+    h_fire = hashlib.sha256("\n".join(f"{r}\t{_masked(_without(f, ignore))}"
+                                       for r, f in fir).encode()).hexdigest()
     h_res = hashlib.sha256("\n".join(f"{c}\t{i}\t{q!r}" for c, i, q in res).encode()).hexdigest()
-    return h_fire, h_res, len(fir)
+    return h_fire, h_res, len(fir), h_store.hexdigest()
 
 
 def main() -> int:
@@ -90,16 +127,20 @@ def main() -> int:
     ap.add_argument("--budget", type=int, default=120)
     ap.add_argument("--repeat", type=int, default=1,
                     help="run each seed this many times and say whether the runs agree")
+    ap.add_argument("--ignore", action="append", default=[], metavar="FACT.FIELD",
+                    help="leave this field of the activating facts out of the firings hash")
     ap.add_argument("extra", nargs="*", help="more `teacher tune` options (after --)")
     a = ap.parse_args()
+    ignore = frozenset(tuple(x.split(".", 1)) for x in a.ignore)
     total = hashlib.sha256()
     for s in (int(x) for x in a.seeds.split(",")):
-        runs = [run_digest(s, a.budget, a.extra) for _ in range(a.repeat)]
-        hf, hr, n = runs[0]
+        runs = [run_digest(s, a.budget, a.extra, ignore) for _ in range(a.repeat)]
+        hf, hr, n, hs = runs[0]
         total.update(f"{hf}{hr}".encode())
         same = "" if a.repeat == 1 else ("  (repeats agree)" if len(set(runs)) == 1
                                          else f"  (UNSTABLE: {len(set(runs))} outcomes)")
-        print(f"seed {s}: {n} firings  firings {hf[:16]}  results {hr[:16]}{same}")
+        print(f"seed {s}: {n} firings  firings {hf[:16]}  results {hr[:16]}  "
+              f"store {hs[:16]}{same}")
     print(f"all: {total.hexdigest()}")
     return 0
 
