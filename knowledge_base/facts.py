@@ -48,6 +48,9 @@ class Checked(Fact):
 
     _types: dict[str, type | tuple[type, ...]] = {}
     _checks: dict[str, tuple] = {}
+    # Fields the firing record (the trace ``teacher why`` reads) leaves out, because
+    # the store keeps them elsewhere (engine/inference/host.py's _fact_summary).
+    _untraced: frozenset[str] = frozenset()
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -204,7 +207,10 @@ class Pending(Checked):
 class Result(Checked):
     """One finished subtest, already committed to the store.
 
-    Consumed by the rule that folds it into its Candidate.
+    Consumed by the rule that folds it into its Candidate.  ``diagnostics`` are
+    the evaluator's internal numbers for this test (a mapping; rules/evaluation.py
+    folds them into the candidate's running means).  The results table stores
+    them, so the firing record leaves them out.
     """
 
     cid = Field(int, mandatory=True)
@@ -213,6 +219,8 @@ class Result(Checked):
     quality = Field(_NUMBER, mandatory=True)
     seconds = Field(_NUMBER, default=0.0)
     failure = Field(str, default="")
+    diagnostics = Field(object, default=None)
+    _untraced = frozenset({"diagnostics"})
     # Any sign: an evaluator with a direction maximises any real number (a quality
     # >= 0 is checked where the evaluator's measurement is, knowledge_base/evaluator.py).
     _checks = {"quality": (lambda v: math.isfinite(v), "a finite number")}

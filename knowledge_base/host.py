@@ -3,14 +3,15 @@
 A rule action runs as a method of the engine (engine/inference/host.py,
 ``TeacherEngine``), so ``self`` is the host.  Rules use only the members of
 :class:`RuleHost` below; tests/knowledge_base/test_host.py checks every
-``self.<name>`` in rules/*.py against this list.  ``LEGACY`` names the host
-internals some rules still touch; each is to go (issue 15), none may be added.
+``self.<name>`` in rules/*.py against this list, and that rules assign no
+attribute of the host: what a rule keeps between firings is a fact, or lives
+in the :class:`Ledger` below, never in hidden attributes of the host.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, Protocol
 
 
@@ -24,7 +25,7 @@ class Services:
 
     The run (engine/run/tuning.py) and the rule tests (tests/rules/working_memory.py)
     build one; each field becomes the host attribute of the same name that rules read
-    (RuleHost above).  ``store``, ``run_id`` and ``next_stage`` are LEGACY below.
+    (RuleHost below).  ``store``, ``run_id`` and ``next_stage`` are the run's, not rules'.
     """
 
     space: Any
@@ -46,6 +47,26 @@ class Services:
             setattr(host, f.name, getattr(self, f.name))
 
 
+@dataclass
+class Ledger:
+    """What rules remember between firings that is not a fact (``self.ledger``).
+
+    One per engine, kept by the host.  Each field is written by the rules named
+    beside it and read by those it names; nothing else touches it.  (Kept out
+    of working memory on purpose: no rule pattern matches on these, and facts
+    for them would renumber every later fact of the trace.)
+    """
+
+    # generating group -> the episode it last had a turn in (rules/turns.py)
+    last_turn: dict[str, int] = field(default_factory=dict)
+    # episode -> the Change its proposal in flight applies (rules/generation.py's
+    # rules 6 and 7 write it, admit_proposal moves it to ``made_by``)
+    proposed: dict[int, Any] = field(default_factory=dict)
+    # cid -> the Change that made it from its parent (rules/well_tested.py's
+    # record_transform reads it instead of re-deriving the step)
+    made_by: dict[int, Any] = field(default_factory=dict)
+
+
 class RuleHost(Protocol):
     """The host as a rule sees it."""
 
@@ -58,7 +79,9 @@ class RuleHost(Protocol):
     guidance_for: Callable     # strategy name -> Guidance (engine/statistics/guidance.py)
     goodness: Callable         # the selection's goodness of a candidate
     on_event: Callable         # (kind, data) -> None: tells the observer (live view)
-    tests_issued: int          # tests issued so far (read only)
+    tests_issued: int          # tests issued so far (read only; issue_test counts them)
+    rule_files: dict           # rule name -> the file it was loaded from (read only)
+    ledger: Ledger             # what rules remember that is not a fact (above)
 
     # -- working memory
     def assert_fact(self, fact) -> Any: """Declare a fact; refuses a duplicate."""
@@ -76,9 +99,17 @@ class RuleHost(Protocol):
                       episode: int = 0) -> int: """A new candidate in the pool."""
     def retire(self, cand, reason: str) -> None: """A candidate leaves the pool."""
     def image_for(self, cand) -> str: """The next image ``cand`` has not seen."""
+    def issue_test(self, cid: int, image: str, *, reason: str) -> Any:
+        """Decide a test: number it (``tests_issued`` + 1), tie it to this firing and
+        assert its Action(kind="test", seq=that number); returns the Action."""
+    def new_episode(self) -> int: """A fresh generation episode number: 1, 2, ..."""
     def sync_deadline(self, deadline=None, **values) -> Any: """Update the Deadline."""
     def note(self, text: str, *, cids=(), episode: int = 0,
              event: str = "") -> None: """A sentence for people about this firing."""
+    def note_once(self, key, text: str, *, cids=(), episode: int = 0) -> bool:
+        """``note`` the first time ``key`` is given; later calls say nothing (False)."""
+    def mark(self, *, cids=(), episode: int = 0) -> None:
+        """Tie this firing to candidates and an episode (``teacher why``), no sentence."""
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
               reason: str = "") -> None: """A decision as data, for reports."""
     def halt(self) -> None: """Stop the engine (the run is over)."""
@@ -89,12 +120,6 @@ MEMBERS = frozenset(n for n in (*RuleHost.__annotations__, *vars(RuleHost))
 
 # Host internals rules still use; to be replaced by members above (issue 15).
 LEGACY = frozenset({
-    "current",           # the firing under way (rules/generation.py, scheduling.py)
     "store", "run_id",   # rules/scheduling.py writes stages: the run's journal should
     "next_stage",        # the Tuner's planner, called from a rule (a call loop)
-    "next_episode",      # a host counter moved by rules/scheduling.py
-    "last_diagnostics",  # diagnostics beside working memory (rules/evaluation.py)
-    "__dict__",          # hidden state of rules/domain.py
 })
-# Host attributes rules still assign (rules/scheduling.py moves these counters).
-LEGACY_WRITES = frozenset({"tests_issued", "next_episode"})

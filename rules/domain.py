@@ -159,13 +159,11 @@ class DomainKnowledge:
         if point is None or point == params or not self.space.unexplored(
                 point, self.known_points(), UNEXPLORED_SHARE * radius):
             # Said once per rule and candidate: later episodes would only repeat it.
-            said = self.__dict__.setdefault("_domain_declined", set())
-            if (rule, ref) not in said:
-                said.add((rule, ref))
-                where = "stays put" if point is None or point == params else \
-                    f"gives {self.space.format(point)}, explored already"
-                self.note(f"{rule}: {because}, but the advice {where}; Table 5.2 continues",
-                          cids=[ref], episode=eid)
+            where = "stays put" if point is None or point == params else \
+                f"gives {self.space.format(point)}, explored already"
+            self.note_once(("domain declined", rule, ref),
+                           f"{rule}: {because}, but the advice {where}; Table 5.2 continues",
+                           cids=[ref], episode=eid)
             return False
         self.retract(ep)
         self.assert_fact(Proposal(eid=eid, params=point, parent=ref, rule=rule,

@@ -4,7 +4,7 @@ Knowledge held here: a decided test is carried out by handing the candidate
 and its next image to the evaluator (the stereo matcher, or the user's
 algorithm); the result comes back as a Result fact only after the store has
 committed it, and is folded at once into the candidate's running statistics
-(Welford's mean and variance) and its diagnostics, then retracted, so working
+(Welford's mean and variance) and the diagnostics it carries, then retracted, so working
 memory holds summaries, never raw results.  A failed subtest counts as
 quality 0, and the candidate's failure count goes up; a candidate that fails
 on most of its images leaves the pool.  A test in flight is its Action(kind="test"),
@@ -56,10 +56,10 @@ class Evaluation:
         mean = cand["mean"] + d / n
         m2 = cand["m2"] + d * (q - mean)
         var = m2 / (n - 1) if n >= 2 else math.nan
+        diag = result["diagnostics"]
         self.retract(result)
         self.retract(action)
         self.sync_deadline()
-        diag = self.last_diagnostics.pop(seq, None)
         values = dict(cand["diagnostics"] or {})
         if diag and not failure:
             k = n - cand["failures"]

@@ -367,7 +367,7 @@ class Generation:
             if old["eid"] == eid:
                 self.retract(old)
         self.assert_fact(_survey(self, eid, ref))
-        self.current.episode = eid
+        self.mark(episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="prefer", ref=MATCH.ref),
@@ -542,7 +542,7 @@ class Generation:
                                   because=f"rule 6: C{ref} moved along {basis.text()}{origin}"))
         self.note(f"rule 6: apply {basis.text()}{origin} to C{ref}", cids=[ref, source],
                   episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = basis
+        self.ledger.proposed[eid] = basis
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, ref=MATCH.ref, step=MATCH.step,
@@ -576,7 +576,7 @@ class Generation:
                                   because=f"rule 7: C{ref} moved along {kind} {t.text()}"))
         self.note(f"rule 7: {kind} {t.text()} from C{ref} reaches unexplored space after "
                   f"{tries} tries", cids=[ref], episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = t
+        self.ledger.proposed[eid] = t
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step=MATCH.step),
@@ -611,8 +611,7 @@ class Generation:
         for s in list(self.all_facts(Survey)):
             if s["eid"] == eid:
                 self.retract(s)
-        changes = self.__dict__.setdefault("_changes", {})
-        change = changes.pop(("next", eid), None)
+        change = self.ledger.proposed.pop(eid, None)
         if params in self.known_points():
             pool = self.one_fact(Pool)
             self.change(pool, barren=pool["barren"] + 1)
@@ -621,7 +620,7 @@ class Generation:
             return
         cid = self.add_candidate(params, origin=rule, parent=parent, episode=eid)
         if change is not None:
-            changes[cid] = change
+            self.ledger.made_by[cid] = change
         y = next((f for f in self.all_facts(Yield) if f["rule"] == rule), None)
         if y is None:
             self.assert_fact(Yield(rule=rule, group=rule_group(self, rule), made=1))
@@ -633,5 +632,5 @@ class Generation:
 
 def rule_group(engine, rule: str) -> str:
     """The rule file (stem) a generating rule belongs to: the unit that gets turns."""
-    where = getattr(engine, "rule_files", {}).get(rule, "")
+    where = engine.rule_files.get(rule, "")
     return where.rsplit("/", 1)[-1].removesuffix(".py") or "generation"

@@ -216,10 +216,7 @@ class Scheduling:
                                     remaining=tests - spent - issued_now))
             chosen = pool[i]
             image = self.image_for(chosen)
-            self.tests_issued += 1
-            self.current.cids.add(chosen["cid"])
-            self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image,
-                                    seq=self.tests_issued, reason=f"{guidance} in stage {index}"))
+            self.issue_test(chosen["cid"], image, reason=f"{guidance} in stage {index}")
             pending[chosen["cid"]] = pending.get(chosen["cid"], 0) + 1
             issued_now += 1
         if issued_now and (issued_now < free or _generation_due(
@@ -236,8 +233,7 @@ class Scheduling:
     def carry_out_generate(self, action):
         """Open a generation episode: Table 5.2's rules take it from here."""
         self.retract(action)
-        eid = self.next_episode
-        self.next_episode += 1
+        eid = self.new_episode()
         self.assert_fact(Episode(eid=eid, step="select"))
         self.note(f"generation episode {eid}: {action['reason']}", episode=eid)
 

@@ -37,14 +37,14 @@ TABLE = "generation"
 def generating_groups(engine) -> list[str]:
     """Table 5.2's group first, then every other loaded file with rules, by name."""
     files = {f.rsplit("/", 1)[-1].removesuffix(".py") for f in
-             getattr(engine, "rule_files", {}).values()}
+             engine.rule_files.values()}
     return [TABLE] + sorted(files - NOT_GENERATING - {TABLE})
 
 
 def group_rank(engine, group: str) -> int:
     """The highest rank among the group's rules (ties between groups go to it)."""
     best = 0
-    for name, where in getattr(engine, "rule_files", {}).items():
+    for name, where in engine.rule_files.items():
         if where.rsplit("/", 1)[-1].removesuffix(".py") == group:
             rule = getattr(type(engine), name, None)
             best = max(best, int(getattr(rule, "salience", 0) or 0))
@@ -74,7 +74,7 @@ class Turns:
         on each group's share of children better than their parent (paired), a group
         without a turn in STARVE episodes first, ties to the higher-ranked group."""
         groups = generating_groups(self)
-        last = self.__dict__.setdefault("_last_turn", {})
+        last = self.ledger.last_turn
         starving = [g for g in groups if eid - last.get(g, 0) > STARVE]
         draws = {}
         for g in groups:

@@ -71,13 +71,12 @@ class KnownTransforms:
         pairs = [(me["parent"], cid)] if me["parent"] else []
         pairs += [(cid, c["cid"]) for c in self.candidates() if c["parent"] == cid]
         known = {f["child"] for f in self.all_facts(Transform)}
-        changes = self.__dict__.setdefault("_changes", {})
         for parent, child in pairs:
             p, c = self.candidate(parent), self.candidate(child)
             if child in known or p is None or c is None \
                     or not (p["well_tested"] and c["well_tested"]):
                 continue
-            change = changes.get(child) or tf.describe(self.space, p["params"], c["params"])
+            change = self.ledger.made_by.get(child) or tf.describe(self.space, p["params"], c["params"])
             diffs = self.scores.paired(parent, child) if self.scores is not None else []
             if change is None or len(diffs) == 0:
                 continue

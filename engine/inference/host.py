@@ -28,7 +28,7 @@ from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
-from knowledge_base.host import Services
+from knowledge_base.host import Ledger, Services
 from knowledge_base.space import ParameterSpace, Params
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
@@ -56,8 +56,9 @@ class Firing:
 
 def _fact_summary(f) -> dict:
     out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
-        if isinstance(k, str) and k.startswith("__"):
+        if isinstance(k, str) and k.startswith("__") or k in untraced:
             continue
         if isinstance(v, Params):
             continue
@@ -117,6 +118,8 @@ class TeacherEngine(KnowledgeEngine):
         self.next_episode = 1
         self.tests_issued = 0
         self.rule_files: dict[str, str] = {}
+        self.ledger = Ledger()
+        self._said: set = set()
         self._by_class = {}
         self._by_cid = {}
 
@@ -220,6 +223,22 @@ class TeacherEngine(KnowledgeEngine):
         if event:
             data["event"] = event
         self.on_event("note", data)
+
+    def note_once(self, key, text: str, *, cids=(), episode: int = 0) -> bool:
+        """:meth:`note`, the first time ``key`` is given in the run; later, nothing (False)."""
+        if key in self._said:
+            return False
+        self._said.add(key)
+        self.note(text, cids=cids, episode=episode)
+        return True
+
+    def mark(self, *, cids=(), episode: int = 0) -> None:
+        """Tie the firing under way to candidates and a generation episode (for
+        ``teacher why`` and the store's firing record), without a sentence."""
+        if self.current is not None:
+            self.current.cids.update(int(c) for c in cids if c)
+            if episode:
+                self.current.episode = episode
 
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
               reason: str = "") -> None:
@@ -389,6 +408,20 @@ class TeacherEngine(KnowledgeEngine):
         """
         k = cand["n"] + self.pending_for(cand["cid"])
         return self.images[k % len(self.images)]
+
+    def issue_test(self, cid: int, image: str, *, reason: str):
+        """Decide a test of ``cid`` on ``image``: the run's next test number, the firing
+        under way concerns ``cid``, and its Action(kind="test") is asserted (returned)."""
+        self.tests_issued += 1
+        self.mark(cids=[cid])
+        return self.assert_fact(Action(kind="test", cid=cid, image=image,
+                                       seq=self.tests_issued, reason=reason))
+
+    def new_episode(self) -> int:
+        """A fresh generation episode number, 1, 2, ... in the order asked."""
+        eid = self.next_episode
+        self.next_episode += 1
+        return eid
 
     def pending_for(self, cid: int) -> int:
         """Tests of ``cid`` in flight: its Action(kind="test") facts."""

@@ -367,7 +367,6 @@ class Tuner:
                          goodness=get_selection(cfg.selection), clock=self.elapsed,
                          on_event=self.on_event, store=self.store, run_id=self.run_id,
                          next_stage=self.next_stage))
-        eng.last_diagnostics = {}
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
         self.waiting = 0.0  # wall seconds the driver spent waiting for test results
@@ -511,9 +510,9 @@ class Tuner:
                                   seconds=m.seconds, components=dict(m.components),
                                   diagnostics=dict(m.diagnostics), failure=m.failure)
         self.test_seconds.append(f.wall)
-        eng.last_diagnostics[f.seq] = dict(m.diagnostics)
         eng.assert_fact(Result(cid=f.cid, image=f.image, seq=f.seq, quality=float(m.quality),
-                               seconds=float(m.seconds), failure=m.failure or ""))
+                               seconds=float(m.seconds), failure=m.failure or "",
+                               diagnostics=dict(m.diagnostics)))
         self.on_event("result", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                  "quality": m.quality, "failure": m.failure,
                                  "issued": eng.tests_issued})

@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 from engine.inference.host import TeacherEngine
-from knowledge_base.host import LEGACY, LEGACY_WRITES, MEMBERS
+from knowledge_base.host import LEGACY, MEMBERS
 
 RULES = Path(__file__).resolve().parents[2] / "rules"
 
@@ -20,6 +20,14 @@ def _used_on_self() -> dict[str, set[str]]:
             if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
                     and node.value.id in ("self", "engine") and node.attr not in own):
                 used.setdefault(node.attr, set()).add(path.name)
+            # getattr(self, "name") / getattr(engine, "name", default) reach the host too.
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                    and node.func.id in ("getattr", "setattr", "hasattr", "vars")
+                    and node.args and isinstance(node.args[0], ast.Name)
+                    and node.args[0].id in ("self", "engine")):
+                name = (node.args[1].value if len(node.args) > 1
+                        and isinstance(node.args[1], ast.Constant) else f"{node.func.id}(...)")
+                used.setdefault(str(name), set()).add(path.name)
     return used
 
 
@@ -35,11 +43,12 @@ def test_every_documented_method_exists_on_the_host():
     assert {"assert_fact", "retire", "note", "event", "halt"} <= methods
     missing = sorted(n for n in MEMBERS - methods
                      if n not in ("space", "rng", "images", "tests", "scores", "guidance_for",
-                                  "goodness", "on_event", "tests_issued"))
+                                  "goodness", "on_event", "tests_issued", "rule_files",
+                                  "ledger"))
     assert not missing
 
 
-def test_rules_assign_no_host_attribute_but_the_legacy_counters():
+def test_rules_assign_no_host_attribute():
     written = set()
     for path in sorted(RULES.glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
@@ -50,4 +59,4 @@ def test_rules_assign_no_host_attribute_but_the_legacy_counters():
                 if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) \
                         and t.value.id == "self":
                     written.add(t.attr)
-    assert written <= LEGACY_WRITES, sorted(written - LEGACY_WRITES)
+    assert not written, f"rules assign host attributes: {sorted(written)}"
