@@ -258,8 +258,12 @@ class Episode(Checked):
 class Survey(Checked):
     """What generation knows about C_ref's neighbourhood in episode ``eid``.
 
-    ``members`` holds (cid, score) of the well-tested neighbours of ``ref``;
-    ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
+    ``members`` holds (cid, score) of the well-tested neighbours of ``ref``
+    (rules 2, 4, 5 reason from them); ``judged`` holds (cid, score, state) of
+    every neighbour with a performance estimate: the well-tested members and
+    every candidate not well-tested within the radius of ``ref`` that was
+    tested at least once, alive or cut by a stage (rule 3 judges the
+    neighbourhood by them); ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
     well-tested candidate of the pool is in the top two thirds;
     ``incumbent`` the best well-tested candidate C_inc of the pool;
     ``transforms`` the children of the Transform facts with an end in the
@@ -271,6 +275,7 @@ class Survey(Checked):
     ref = Field(int, mandatory=True)
     ref_mean = Field(_NUMBER, mandatory=True)
     members = Field(tuple, mandatory=True)
+    judged = Field(tuple, default=())
     two_thirds = Field(_NUMBER, mandatory=True)
     incumbent = Field(int, mandatory=True)
     transforms = Field(tuple, default=())
@@ -278,8 +283,9 @@ class Survey(Checked):
 
     def __init__(self, *args, **kwargs):
         # experta freezes lists into its own frozenlist; hand it tuples.
-        if "members" in kwargs and not _is_constraint(kwargs["members"]):
-            kwargs["members"] = tuple(tuple(m) for m in kwargs["members"])
+        for key in ("members", "judged"):
+            if key in kwargs and not _is_constraint(kwargs[key]):
+                kwargs[key] = tuple(tuple(m) for m in kwargs[key])
         super().__init__(*args, **kwargs)
 
 

@@ -10,9 +10,11 @@ leaving its trace for `teacher why`:
    still in the pool;
 2. if a neighbour of C_ref is better and has the greatest quality disparity
    in the neighbourhood, use it instead;
-3. if C_ref has neighbours and none of them is in the top two thirds of the
-   well-tested, use the incumbent C_inc instead (a C_ref without neighbours
-   is kept, and the note says which case held);
+3. if no candidate near C_ref has a performance in the top two thirds of the
+   well-tested, use the incumbent C_inc instead: every neighbour with a score
+   counts, well-tested or not, alive or cut by a stage (only C_ref must be
+   worthy of reference); a C_ref with no tested neighbour is kept, and the
+   note says which case held;
 4. find C_max and T_max, the known transform of the neighbourhood with the
    greatest quality change Delta (Transform facts, paired on common tiles;
    the neighbours' scores when none is known yet);
@@ -97,13 +99,14 @@ def _pass_rule2(s) -> str:
 
 
 def _pass_rule3(s) -> str:
-    if s is None or not s["members"]:
-        return ("rule 3: C_ref has no well-tested neighbour, so no neighbourhood to judge; "
-                "C_ref kept")
+    if s is None or not s["judged"]:
+        return ("rule 3: no candidate near C_ref has been tested, so there is no "
+                "neighbourhood to judge; C_ref kept")
     if s["incumbent"] == s["ref"]:
         return "rule 3: C_ref is the incumbent; C_ref kept"
-    return (f"rule 3: a neighbour of C{s['ref']} is in the top two thirds "
-            f"(score ≥ {s['two_thirds']:.4g}); C_ref kept")
+    cid, score, how = max(s["judged"], key=lambda m: (m[1], -m[0]))
+    return (f"rule 3: neighbour C{cid} of C{s['ref']} ({how}, score {score:.4g}) is in the "
+            f"top two thirds (score ≥ {s['two_thirds']:.4g}); C_ref kept")
 
 
 def _pass_rule4(s) -> str:
@@ -149,9 +152,17 @@ def better_widest(members, ref_mean: float) -> bool:
     return w is not None and w[1] > 0
 
 
-def none_in_top_two_thirds(members, two_thirds: float) -> bool:
-    """Rule 3's condition: C_ref has neighbours and none reaches the top two thirds."""
-    return bool(members) and all(mean < two_thirds for _, mean in members)
+def none_in_top_two_thirds(judged, two_thirds: float) -> bool:
+    """Rule 3's condition: C_ref has tested neighbours and none reaches the top two thirds
+    (``judged``: (cid, score, ...) of every neighbour with a performance estimate)."""
+    return bool(judged) and all(m[1] < two_thirds for m in judged)
+
+
+def judged_state(c) -> str:
+    """How a neighbour's performance is known, for rule 3's notes."""
+    if c["well_tested"]:
+        return "well-tested" if c["alive"] else "well-tested, cut"
+    return f"{c['n']} tests" + ("" if c["alive"] else ", cut")
 
 
 def _ranked_well_tested(engine, *, alive_only: bool = True) -> list:
@@ -168,6 +179,17 @@ def _survey(engine, eid: int, ref: int) -> Survey:
         if f["a"] == ref and f["b"] in means
     )
     me = engine.candidate(ref)
+    policy = engine.one_fact(Policy)
+    radius = policy["radius"] if policy is not None else math.inf
+    # Rule 3's neighbourhood: the linked well-tested neighbours (Neighbor facts), and every
+    # candidate not (or no longer) well-tested within the radius that link_neighbourhood
+    # uses, tested at least once: its score is its performance so far.
+    linked = {m[0] for m in members}
+    judged = tuple(
+        (c["cid"], float(c["score"]), judged_state(c)) for c in engine.candidates()
+        if c["cid"] in linked or (
+            c["cid"] != ref and c["n"] > 0 and not c["well_tested"]
+            and engine.space.distance(me["params"], c["params"]) <= radius))
     k = max(1, math.ceil(2 * len(alive) / 3))
     two_thirds = alive[k - 1]["score"] if alive else -math.inf
     incumbent = alive[0]["cid"] if alive else ref
@@ -175,7 +197,7 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     local = sorted(f["child"] for f in engine.all_facts(Transform)
                    if f["parent"] in near or f["child"] in near)
     return Survey(eid=eid, ref=ref, ref_mean=float(me["score"]), members=tuple(members),
-                  two_thirds=float(two_thirds), incumbent=int(incumbent),
+                  judged=judged, two_thirds=float(two_thirds), incumbent=int(incumbent),
                   transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)))
 
 
@@ -385,17 +407,25 @@ class Generation:
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="fallback", ref=MATCH.ref),
-        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members,
+        Survey(eid=MATCH.eid, ref=MATCH.ref, judged=MATCH.judged,
                two_thirds=MATCH.cut, incumbent=MATCH.inc),
-        TEST(lambda members, cut, inc, ref: inc != ref and none_in_top_two_thirds(members, cut)),
+        TEST(lambda judged, cut, inc, ref: inc != ref and none_in_top_two_thirds(judged, cut)),
         salience=_rank("rule3_fall_back_to_incumbent"),
     )
-    def rule3_fall_back_to_incumbent(self, ep, eid, ref, members, cut, inc):
-        """Table 5.2 rule 3: C_ref has neighbours, none in the top two thirds: use C_inc."""
+    def rule3_fall_back_to_incumbent(self, ep, eid, ref, judged, cut, inc):
+        """Table 5.2 rule 3: no candidate in C_ref's neighbourhood has a performance in the
+        top two thirds of the well-tested: use C_inc.  The neighbourhood is every candidate
+        near C_ref with a performance estimate (well-tested or not, alive or cut by a
+        stage): only C_ref must be worthy of reference, and a good C_ref's bad children are
+        typically cut before they are well-tested."""
+        best = max(judged, key=lambda m: (m[1], -m[0]))
+        how = ", ".join(f"C{c} {score:.4g} ({state})" for c, score, state in judged[:4])
+        more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""
         self.change(ep, ref=inc, step="widest")
-        self.note(f"rule 3: none of C{ref}'s {len(members)} neighbours reaches the top two "
-                  f"thirds (score ≥ {cut:.4g}); C_ref = incumbent C{inc}",
-                  cids=[ref, inc], episode=eid)
+        self.note(f"rule 3: none of C{ref}'s {len(judged)} tested neighbours reaches the top "
+                  f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}): {how}{more}; "
+                  f"C_ref = incumbent C{inc}",
+                  cids=[ref, inc, *(m[0] for m in judged[:4])], episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref),

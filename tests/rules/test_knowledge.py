@@ -143,25 +143,64 @@ def test_rule1_draws_only_among_candidates_still_alive(space):
         assert eng.one_fact(Episode)["ref"] == 2
 
 
-def test_rule3_keeps_c_ref_without_neighbours_and_says_so(space):
-    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", 0.5, True),
-                          (3, "0.2-9.0-9.0", 0.3, True)])
+def _rule3(space, neighbours, *, ref_score=0.5):
+    """C1 the incumbent (0.9), C4 a well-tested candidate far away (0.6), C2 = C_ref
+    (``ref_score``), and ``neighbours``: (cid, text near C2, score, n, well_tested, alive);
+    the well-tested ones are linked to C2 by Neighbor facts, the others only lie near it."""
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", ref_score, True),
+                          (4, "0.2-9.0-9.0", 0.6, True)])
+    for cid, text, score, n, wt, alive in neighbours:
+        p = space.parse(text)
+        eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), parent=2,
+                                  origin="rule7_random_transform", n=n, mean=score,
+                                  m2=(n - 1) * var(wt), var=var(wt) if n > 1 else math.nan,
+                                  well_tested=wt, alive=alive, score=score))
+        if wt:  # link_neighbourhood links well-tested candidates
+            eng.assert_fact(Neighbor(a=2, b=cid, distance=1.0))
     eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))
     eng.run(steps=2)
+    return eng
+
+
+def test_rule3_keeps_c_ref_without_tested_neighbours_and_says_so(space):
+    # C3 lies near C_ref but has not been tested: it has no performance to judge
+    eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.0, 0, False, True)])
     assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
     assert eng.one_fact(Episode)["ref"] == 2
-    assert "no well-tested neighbour" in eng.firings[-1].notes[0]
+    assert "no candidate near C_ref has been tested" in eng.firings[-1].notes[0]
 
 
 def test_rule3_falls_back_when_no_neighbour_is_in_the_top_two_thirds(space):
-    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", 0.5, True),
-                          (3, "3.6-2.0-5.0", 0.1, True), (4, "0.2-9.0-9.0", 0.6, True)])
-    eng.assert_fact(Neighbor(a=2, b=3, distance=1.0))
-    eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))
-    eng.run(steps=2)
+    # the top two thirds of the well-tested (0.9, 0.6, 0.5) start at 0.6
+    eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.1, 6, True, True)])
     assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
     assert eng.one_fact(Episode)["ref"] == 1
-    assert "none of C2's 1 neighbours" in eng.firings[-1].notes[0]
+    assert "none of C2's 1 tested neighbours" in eng.firings[-1].notes[0]
+
+
+def test_rule3_judges_neighbours_cut_before_they_were_well_tested(space):
+    # C_ref's children: one cut by a stage after 2 tests, one alive with 3 tests; neither
+    # is well-tested, neither reaches 0.6: the neighbourhood is poor, go to C_inc
+    eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.2, 2, False, False),
+                         (5, "3.4-2.4-5.0", 0.3, 3, False, True)])
+    assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
+    assert eng.one_fact(Episode)["ref"] == 1
+    note = eng.firings[-1].notes[0]
+    assert "C3 0.2 (2 tests, cut)" in note and "C5 0.3 (3 tests)" in note
+
+
+def test_rule3_keeps_c_ref_when_a_neighbour_not_yet_well_tested_is_good(space):
+    eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.2, 2, False, False),
+                         (5, "3.4-2.4-5.0", 0.7, 3, False, True)])
+    assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
+    assert eng.one_fact(Episode)["ref"] == 2
+    assert "neighbour C5 of C2 (3 tests, score 0.7)" in eng.firings[-1].notes[0]
+
+
+def test_rule3_keeps_the_incumbent(space):
+    eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.1, 6, True, True)], ref_score=0.95)
+    assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
+    assert "C_ref is the incumbent" in eng.firings[-1].notes[0]
 
 
 # ------------------------------------------------------------------ turns
