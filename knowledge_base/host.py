@@ -87,6 +87,8 @@ class RuleHost(Protocol):
     def assert_fact(self, fact) -> Any: """Declare a fact; refuses a duplicate."""
     def change(self, fact, **values) -> Any: """Modify a fact; returns the new one."""
     def retract(self, fact) -> None: """Remove a fact."""
+    def facts_where(self, cls, field: str, value) -> list:
+        """Every fact of ``cls`` whose ``field`` equals ``value`` (indexed)."""
     def one_fact(self, cls) -> Any: """The single fact of ``cls`` (None if none)."""
     def all_facts(self, cls) -> Iterator: """Every fact of ``cls``."""
     def candidate(self, cid: int) -> Any: """The Candidate fact ``cid``."""

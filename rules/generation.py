@@ -172,11 +172,12 @@ def _ranked_well_tested(engine, *, alive_only: bool = True) -> list:
 
 
 def _survey(engine, eid: int, ref: int) -> Survey:
-    alive = _ranked_well_tested(engine)
-    means = {c["cid"]: c["score"] for c in _ranked_well_tested(engine, alive_only=False)}
+    ranked = _ranked_well_tested(engine, alive_only=False)
+    alive = [c for c in ranked if c["alive"]]
+    means = {c["cid"]: c["score"] for c in ranked}
     members = sorted(
-        (f["b"], means[f["b"]]) for f in engine.all_facts(Neighbor)
-        if f["a"] == ref and f["b"] in means
+        (f["b"], means[f["b"]]) for f in engine.facts_where(Neighbor, "a", ref)
+        if f["b"] in means
     )
     me = engine.candidate(ref)
     policy = engine.one_fact(Policy)
@@ -185,11 +186,14 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     # candidate not (or no longer) well-tested within the radius that link_neighbourhood
     # uses, tested at least once: its score is its performance so far.
     linked = {m[0] for m in members}
+    within = (engine.known_points().within(me["params"], radius) if math.isfinite(radius)
+              else [(0.0, c["cid"]) for c in engine.candidates()])
+    near_ref = linked | {
+        o for _, o in within
+        if o != ref and engine.candidate(o)["n"] > 0 and not engine.candidate(o)["well_tested"]}
     judged = tuple(
-        (c["cid"], float(c["score"]), judged_state(c)) for c in engine.candidates()
-        if c["cid"] in linked or (
-            c["cid"] != ref and c["n"] > 0 and not c["well_tested"]
-            and engine.space.distance(me["params"], c["params"]) <= radius))
+        (c["cid"], float(c["score"]), judged_state(c))
+        for c in (engine.candidate(o) for o in sorted(near_ref)))
     k = max(1, math.ceil(2 * len(alive) / 3))
     two_thirds = alive[k - 1]["score"] if alive else -math.inf
     incumbent = alive[0]["cid"] if alive else ref

@@ -32,7 +32,8 @@ class Neighbourhoods:
         if pool is not None:
             self.change(pool, news=pool["news"] + 1)
         me = self.candidate(cid)
-        linked = {(f["a"], f["b"]) for f in self.all_facts(Neighbor) if cid in (f["a"], f["b"])}
+        linked = {(f["a"], f["b"]) for side in ("a", "b")
+                  for f in self.facts_where(Neighbor, side, cid)}
         near = []
         # Every candidate within the radius (one array pass: knowledge_base/space.py's
         # PointSet), then the well-tested ones among them.

@@ -69,7 +69,8 @@ class KnownTransforms:
         child's rule's yield, and tell generation that something new is known."""
         me = self.candidate(cid)
         pairs = [(me["parent"], cid)] if me["parent"] else []
-        pairs += [(cid, c["cid"]) for c in self.candidates() if c["parent"] == cid]
+        pairs += [(cid, c) for c in sorted(f["cid"] for f in
+                                           self.facts_where(Candidate, "parent", cid))]
         known = {f["child"] for f in self.all_facts(Transform)}
         for parent, child in pairs:
             p, c = self.candidate(parent), self.candidate(child)

@@ -294,17 +294,23 @@ class TeacherEngine(KnowledgeEngine):
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
         self._known = None
+        self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
     def declare(self, *facts):
         out = super().declare(*facts)
         index = self.__dict__.setdefault("_by_class", {})
+        by_field = self.__dict__.setdefault("_by_field", {})
         for f in facts:
             fid = f.get("__factid__")
             if fid is not None and self.facts.get(fid) is f:
                 index.setdefault(type(f), {})[fid] = f
                 if type(f) is Candidate:
                     self._index_candidate(f)
+                fields = by_field.get(type(f))
+                if fields:
+                    for name, values in fields.items():
+                        values.setdefault(f.get(name), {})[fid] = f
         return out
 
     def _index_candidate(self, f) -> None:
@@ -325,7 +331,16 @@ class TeacherEngine(KnowledgeEngine):
             f = self.facts.get(f)
         out = super().retract(idx_or_declared_fact)
         if f is not None:
-            self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
+            fid = f.get("__factid__")
+            self._by_class.get(type(f), {}).pop(fid, None)
+            fields = self._by_field.get(type(f))
+            if fields:
+                for name, values in fields.items():
+                    bucket = values.get(f.get(name))
+                    if bucket is not None:
+                        bucket.pop(fid, None)
+                        if not bucket:
+                            del values[f.get(name)]
             if type(f) is Candidate:
                 cid = f["cid"]
                 # A placeholder keeps the candidate's place for the declare of a change.
@@ -338,6 +353,20 @@ class TeacherEngine(KnowledgeEngine):
 
     def all_facts(self, cls) -> Iterator:
         yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
+
+    def facts_where(self, cls, field: str, value) -> list:
+        """Every fact of ``cls`` whose ``field`` equals ``value``, in ``all_facts`` order.
+
+        The first question about a (class, field) builds an index of that field's
+        values (which must be hashable), kept up to date on every declare and retract
+        from then on, so asking costs the answer's length, not the class's."""
+        fields = self.__dict__.setdefault("_by_field", {}).setdefault(cls, {})
+        values = fields.get(field)
+        if values is None:
+            values = fields[field] = {}
+            for fid, f in self.__dict__.get("_by_class", {}).get(cls, {}).items():
+                values.setdefault(f.get(field), {})[fid] = f
+        return list(values.get(value, {}).values())
 
     def one_fact(self, cls):
         for f in self.__dict__.get("_by_class", {}).get(cls, {}).values():
