@@ -24,8 +24,10 @@ class Services:
     """What a run hands the host, as one object injected once (``TeacherEngine.use``).
 
     The run (engine/run/tuning.py) and the rule tests (tests/rules/working_memory.py)
-    build one; each field becomes the host attribute of the same name that rules read
-    (RuleHost below).  ``store``, ``run_id`` and ``next_stage`` are the run's, not rules'.
+    build one; each field becomes the host attribute of the same name (RuleHost
+    below names those rules read).  ``journal`` (engine/run/journal.py: the only
+    writer of the live run to the store; None records nothing) and ``clock`` are
+    the host's own: rules never reach them.
     """
 
     space: Any
@@ -37,9 +39,8 @@ class Services:
     goodness: Callable | None = None
     clock: Callable | None = None
     on_event: Callable[[str, dict], None] = _silent
-    store: Any = None
-    run_id: int = 0
-    next_stage: Callable | None = None
+    journal: Any = None
+    plan_stage: Callable | None = None
 
     def install(self, host) -> None:
         """Set every service on ``host`` (the engine's ``use``)."""
@@ -78,6 +79,9 @@ class RuleHost(Protocol):
     scores: Any                # the blocked score model (engine/statistics/blocked.py)
     guidance_for: Callable     # strategy name -> Guidance (engine/statistics/guidance.py)
     goodness: Callable         # the selection's goodness of a candidate
+    plan_stage: Callable       # (index, alive pool, tests issued) -> (the planned stage
+    #                            after stage index, a sentence of what was planned or "");
+    #                            engine/run/planner.py, it reads only what it is given
     on_event: Callable         # (kind, data) -> None: tells the observer (live view)
     tests_issued: int          # tests issued so far (read only; issue_test counts them)
     rule_files: dict           # rule name -> the file it was loaded from (read only)
@@ -99,6 +103,9 @@ class RuleHost(Protocol):
                       episode: int = 0) -> int: """A new candidate in the pool."""
     def retire(self, cand, reason: str) -> None: """A candidate leaves the pool."""
     def image_for(self, cand) -> str: """The next image ``cand`` has not seen."""
+    def open_stage(self, index: int, plan, *, start_pool: int) -> Any:
+        """Stage ``index`` begins as ``plan`` says (name, guidance, tests, n, last): asserts
+        its Stage fact, opened at the tests issued so far; the run's journal records it."""
     def issue_test(self, cid: int, image: str, *, reason: str) -> Any:
         """Decide a test: number it (``tests_issued`` + 1), tie it to this firing and
         assert its Action(kind="test", seq=that number); returns the Action."""
@@ -117,9 +124,3 @@ class RuleHost(Protocol):
 
 MEMBERS = frozenset(n for n in (*RuleHost.__annotations__, *vars(RuleHost))
                     if not n.startswith("_"))
-
-# Host internals rules still use; to be replaced by members above (issue 15).
-LEGACY = frozenset({
-    "store", "run_id",   # rules/scheduling.py writes stages: the run's journal should
-    "next_stage",        # the Tuner's planner, called from a rule (a call loop)
-})

@@ -249,20 +249,17 @@ class Scheduling:
         After the presample, plan the remaining stages from its estimates.
         """
         self.retract(action)
-        nxt = self.next_stage(index)
         pool = self.candidates(alive=True)
+        nxt, planned = self.plan_stage(index, pool, self.tests_issued)
+        if planned:
+            self.note(planned)
         score = dict(zip((c["cid"] for c in pool), self.pool_statistics(pool)[0]))
         ranked = sorted(pool, key=lambda c: (-score[c["cid"]], c["cid"]))
         keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked
         for c in ranked[len(keep):]:
             self.retire(c, f"not in the top {nxt.n} by score at the end of stage {index}")
         self.retract(stage)
-        self.assert_fact(Stage(index=index + 1, name=nxt.name, guidance=nxt.guidance,
-                               tests=nxt.tests, n=nxt.n, start_pool=len(keep),
-                               last=nxt.last, opened=self.tests_issued))
-        if self.store is not None:
-            self.store.add_stage(self.run_id, index + 1, nxt.name, nxt.guidance, nxt.tests,
-                                 nxt.n, self.tests_issued)
+        self.open_stage(index + 1, nxt, start_pool=len(keep))
         self.note(f"{nxt.name}: kept {len(keep)} of {len(pool)}; {nxt.guidance}, "
                   f"{nxt.tests} tests, n={nxt.n}", cids=[c["cid"] for c in keep])
         self.on_event("stage", {"index": index + 1, "name": nxt.name, "kept": len(keep),

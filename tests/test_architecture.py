@@ -183,7 +183,32 @@ def test_the_checker_sees_arrows():
     # The checks above would pass on an empty graph; make sure the parse finds imports.
     assert "engine.run.tuning" in GRAPH["engine.cli.tune"]
     assert "knowledge_base.facts" in GRAPH["engine.run.tuning"]
-    assert "engine.statistics.planning" in GRAPH["engine.run.tuning"]
+    assert "engine.statistics.planning" in GRAPH["engine.run.planner"]
+    assert "engine.run.journal" in GRAPH["engine.run.tuning"]
+
+
+# The Store's methods that write a run's record (knowledge_base/store.py).
+RUN_WRITES = {"new_run", "reopen_run", "finish_run", "add_candidate", "add_result",
+              "add_cancelled", "add_firing", "add_event", "add_stage"}
+
+
+def test_the_journal_is_the_only_writer_of_a_run():
+    """engine/run/journal.py alone calls the Store's run-writing methods (the host's
+    ``add_candidate`` act is the engine's own, called on ``self``/``eng``)."""
+    writers = set()
+    for name, path in MODULES.items():
+        if name in ("engine.run.journal", "knowledge_base.store"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr in RUN_WRITES):
+                owner = node.func.value
+                if isinstance(owner, ast.Name) and owner.id in ("self", "eng", "engine",
+                                                               "Journal"):
+                    continue  # the host's acts (add_candidate) and the journal's own
+                writers.add(f"{name}: {ast.unparse(node.func)}")
+    assert not writers, f"writes to the store outside the journal: {sorted(writers)}"
+    assert "add_firing" in (REPO / "engine" / "run" / "journal.py").read_text()
 
 
 def test_readme_layout_names_every_room_and_only_rooms_that_exist():

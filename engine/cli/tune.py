@@ -21,6 +21,7 @@ from engine.cli.candidates import selected_cid
 from engine.inference.loader import engine_class
 from engine.report.live import observer_for
 from engine.report.summary import print_report, run_report, why_tree
+from engine.run.journal import Journal
 from engine.run.tuning import (
     DEFAULT_DELTA,
     DEFAULT_GAMMA,
@@ -370,7 +371,7 @@ def _refuse_if_every_test_failed(store: Store, run: int | None) -> None:
         return
     rec = store.run(run)
     if rec.status != "failed":
-        store.finish_run(run, status="failed", selected=None, summary=rec.summary or {})
+        Journal(store, run).finish(status="failed", selected=None, summary=rec.summary or {})
     first = results[0].failure or "?"
     first = first if len(first) <= 80 else first[:77] + "..."
     raise TeacherError(f"run {run}: all {len(results)} tests failed, so there is no answer "

@@ -1,8 +1,10 @@
 """The inference host: the experta engine every rule file is composed into.
 
 It owns what rule actions use at run time and are given from outside —
-the evaluator's test runner, the guidance strategies, the store, the random
-source, the clock — and the defences against experta's defects:
+the evaluator's test runner, the guidance strategies, the stage planner, the
+run's journal (engine/run/journal.py: the only writer of the run to the
+store), the random source, the clock — and the defences against experta's
+defects:
 
 * a conflict-resolution strategy with a total order and exact removal
   (engine/inference/agenda.py);
@@ -91,14 +93,13 @@ class TeacherEngine(KnowledgeEngine):
 
     __strategy__ = TotalOrderStrategy
 
-    # Services, injected by engine.tuning.Tuner before reset().
+    # Services (knowledge_base.host.Services), injected by the run before reset().
     space: ParameterSpace
-    store = None
-    run_id: int = 0
+    journal = None           # engine.run.journal.Journal; None: nothing is recorded
     rng: np.random.Generator
     guidance_for: Callable   # strategy name -> Guidance (engine/statistics/guidance.py)
     goodness: Callable       # (n, mean, var) -> index selected at the end
-    next_stage: Callable     # stage index -> the planned stage after it
+    plan_stage: Callable     # (index, alive pool, tests issued) -> (stage after it, sentence)
     scores = None            # engine.blocked.BlockedScores
     tests = None             # the test runner: submit(cid=, params=, image=, seq=)
     clock: Callable[[], float]
@@ -196,9 +197,9 @@ class TeacherEngine(KnowledgeEngine):
         self.firings.append(firing)
         if len(self.firings) > 200:
             del self.firings[:100]
-        if self.store is not None:
-            self.store.add_firing(
-                self.run_id, fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
+        if self.journal is not None:
+            self.journal.firing(
+                fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
                 cids=firing.cids, episode=firing.episode, facts=firing.facts,
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
@@ -252,11 +253,11 @@ class TeacherEngine(KnowledgeEngine):
             stage = int(st["index"]) if st is not None else 0
         self.event_count += 1
         rule = self.current.rule if self.current else ""
-        if self.store is not None:
-            self.store.add_event(self.run_id, seq=self.event_count,
-                                 fire=self.current.fire if self.current else 0,
-                                 tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
-                                 stage=stage, reason=reason)
+        if self.journal is not None:
+            self.journal.event(seq=self.event_count,
+                               fire=self.current.fire if self.current else 0,
+                               tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
+                               stage=stage, reason=reason)
         self.on_event("event", {"kind": kind, "cid": int(cid), "stage": stage,
                                 "reason": reason, "rule": rule})
 
@@ -365,9 +366,9 @@ class TeacherEngine(KnowledgeEngine):
         cid = self.next_cid
         self.next_cid += 1
         text = self.space.format(params)
-        if self.store is not None:
-            self.store.add_candidate(self.run_id, cid, text, params.n_channels, origin,
-                                     parent, episode, self.tests_issued)
+        if self.journal is not None:
+            self.journal.candidate(cid, text, params.n_channels, origin, parent, episode,
+                                   self.tests_issued)
         self.assert_fact(Candidate(cid=cid, params=params, text=text, origin=origin,
                                    parent=parent))
         self._resize_pool(+1)
@@ -416,6 +417,17 @@ class TeacherEngine(KnowledgeEngine):
         self.mark(cids=[cid])
         return self.assert_fact(Action(kind="test", cid=cid, image=image,
                                        seq=self.tests_issued, reason=reason))
+
+    def open_stage(self, index: int, plan, *, start_pool: int):
+        """Stage ``index`` begins now, as ``plan`` (a planned stage: name, guidance, tests,
+        n, last) says: its Stage fact is asserted (returned) and the journal records it."""
+        stage = self.assert_fact(Stage(index=index, name=plan.name, guidance=plan.guidance,
+                                       tests=plan.tests, n=plan.n, start_pool=start_pool,
+                                       last=plan.last, opened=self.tests_issued))
+        if self.journal is not None:
+            self.journal.stage(index, plan.name, plan.guidance, plan.tests, plan.n,
+                               self.tests_issued)
+        return stage
 
     def new_episode(self) -> int:
         """A fresh generation episode number, 1, 2, ... in the order asked."""

@@ -19,6 +19,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from engine.inference.loader import engine_class
+from engine.run.journal import Journal
+from engine.run.planner import StagePlanner, presample_stage
 from engine.runners.executors import (
     CANCELLED_AT_DEADLINE,
     Finished,
@@ -26,7 +28,6 @@ from engine.runners.executors import (
     RunnerLost,
     expected_seconds,
 )
-from engine.statistics import planning
 from engine.statistics.blocked import ROUNDS, BlockedScores, result_scores
 from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
@@ -50,8 +51,6 @@ MAX_RADIUS = 1e3
 MAX_DELTA = 1e3
 MAX_STAGES = 100
 MAX_WIDTH = 10**4
-# Fewest tests per candidate a non-final stage plans for.
-MIN_TESTS_PER_CANDIDATE = 3
 
 
 @dataclass(frozen=True)
@@ -175,15 +174,6 @@ class TuneConfig:
                                  f"choose from {', '.join(builtin)}")
 
 
-@dataclass(frozen=True)
-class PlannedStage:
-    name: str
-    guidance: str
-    tests: int
-    n: int
-    last: bool
-
-
 @dataclass
 class RunOutcome:
     run: int
@@ -210,12 +200,12 @@ class Tuner:
         self.on_event = on_event or (lambda kind, data: None)
         self.algorithm = algorithm
         self.resume = resume
-        self.plan: list[PlannedStage] = []
+        self.planner: StagePlanner | None = None
         self.seed_params = self._seed_points()
         images = list(evaluator.images())
         if not images:
             raise UsageError("the image database holds no test images; check --db")
-        self.presample = self._presample(len(self.seed_params))
+        self.presample = presample_stage(config.budget, len(self.seed_params))
         self.cls, self.rules = engine_class(config.rules_dirs, config.rules_off)
         rng = np.random.default_rng(config.seed)
         order = rng.permutation(len(images))
@@ -270,75 +260,10 @@ class Tuner:
             out.append((self.space.parse(rec.text), f"from:run{run.run}:C{cid}"))
         return out
 
-    def _presample(self, seeds: int) -> PlannedStage:
-        each = planning.PRESAMPLE_TESTS
-        if self.config.budget is not None:
-            spec = planning.presample_plan(self.config.budget)
-            n = max(spec.n, seeds)
-            if n * each > self.config.budget // 2:
-                need = 2 * n * each
-                raise UsageError(
-                    f"budget {self.config.budget} is smaller than the presample needs "
-                    f"({each} tests on each of {n} seeds, at most half the budget): "
-                    f"give --budget {need} or more, or fewer --seeds"
-                )
-        else:
-            n = max(2, seeds)
-        return PlannedStage("presample", "round-robin", n * each, n, False)
-
-    def next_stage(self, index: int) -> PlannedStage:
-        """The stage after stage ``index``; after the presample, plan the rest (4.3.3)."""
-        if index == 0:
-            self.plan = self._plan_after_presample()
-        return self.plan[min(index, len(self.plan) - 1)]
-
-    def _plan_after_presample(self) -> list[PlannedStage]:
-        eng = self.engine
-        tested = [c for c in eng.candidates(alive=True) if c["n"] >= 2]
-        issued = eng.tests_issued
-        if self.config.budget is not None:
-            left = self.config.budget - issued
-        else:
-            per = float(np.mean(self.test_seconds)) if self.test_seconds else 1.0
-            width = min(int(getattr(self.runner, "width", 1)), int(self.config.width or 1))
-            left = max(1, int(width * (self.config.deadline_seconds - self.elapsed())
-                              / max(per, 1e-6)))
-        specs: list = []
-        if tested and left >= 2:
-            means = np.array([c["mean"] for c in tested])
-            variances = np.array([c["var"] for c in tested])
-            if self.config.plan_noise == "residual":
-                # What the scores compare: quality on the average image, and the noise
-                # left once the image effects of the blocked design are taken out.
-                means, variances = eng.pool_statistics(tested)
-            mu0, s0, mv = planning.presample_estimates(np.asarray(means), np.asarray(variances))
-            try:
-                specs = planning.plan_stages(left, mu0=mu0, sigma0_sq=s0, mean_var=mv,
-                                             strategy=self.config.strategy,
-                                             stages=self.config.stages,
-                                             split=self.config.split)
-            except UsageError:
-                specs = []
-            eng.note(f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
-                     f"mean σ² = {mv:.3g}; {left} tests left to plan")
-        if not specs:
-            specs = [planning.StageSpec("stage 1", self.config.strategy, max(left, 0),
-                                        max(1, len(tested)))]
-        out = []
-        for i, s in enumerate(specs):
-            last = i == len(specs) - 1
-            tests = s.tests
-            n = max(1, int(s.n))
-            if not last:
-                # Generation refers only to well-tested candidates, which takes a few tests
-                # each; a plan that tests most candidates once would leave rules 1-6 idle.
-                n = max(1, min(n, tests // MIN_TESTS_PER_CANDIDATE))
-            if out:
-                n = min(n, out[-1].n)
-            if last and self.config.budget is None:
-                tests = 10**9  # a duration deadline ends the last stage, not a count
-            out.append(PlannedStage(s.name, s.guidance, int(tests), n, last))
-        return out
+    @property
+    def plan(self) -> list:
+        """The stages planned after the presample (engine/run/planner.py; empty before)."""
+        return self.planner.plan if self.planner is not None else []
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.started
@@ -358,15 +283,20 @@ class Tuner:
             if cfg.width is None:
                 cfg = replace(cfg, width=cfg.workers)
             self.config = cfg
-            self.run_id = self.store.new_run(seed=cfg.seed, algorithm=self.algorithm,
-                                             config=asdict(cfg))
+            self.journal = Journal.new_run(self.store, seed=cfg.seed, algorithm=self.algorithm,
+                                           config=asdict(cfg))
+            self.run_id = self.journal.run
         eng = self.cls()
         self.engine = eng
+        scores = BlockedScores(self.images)
+        self.planner = StagePlanner(cfg, self.presample, scores=scores, clock=self.elapsed,
+                                    test_seconds=self.test_seconds,
+                                    width=int(getattr(self.runner, "width", 1)))
         eng.use(Services(space=self.space, rng=self.rng, images=self.images, tests=self.runner,
-                         scores=BlockedScores(self.images), guidance_for=get_guidance,
+                         scores=scores, guidance_for=get_guidance,
                          goodness=get_selection(cfg.selection), clock=self.elapsed,
-                         on_event=self.on_event, store=self.store, run_id=self.run_id,
-                         next_stage=self.next_stage))
+                         on_event=self.on_event, journal=self.journal,
+                         plan_stage=self.planner.after))
         eng.rule_files = {r.name: f"{r.file.rsplit('/', 1)[-1]}" for r in self.rules}
         self.started = time.perf_counter()
         self.waiting = 0.0  # wall seconds the driver spent waiting for test results
@@ -386,7 +316,7 @@ class Tuner:
         ps = self.presample
         eng.assert_fact(Stage(index=0, name=ps.name, guidance=ps.guidance, tests=ps.tests,
                               n=ps.n, start_pool=len(self.seed_params), last=False))
-        self.store.add_stage(self.run_id, 0, ps.name, ps.guidance, ps.tests, ps.n, 0)
+        self.journal.stage(0, ps.name, ps.guidance, ps.tests, ps.n, 0)
         self.on_event("start", {"run": self.run_id, "budget": budget, "unit": unit,
                                 "seeds": len(self.seed_params), "presample_tests": ps.tests})
         status = "failed"
@@ -406,11 +336,11 @@ class Tuner:
                 f"resume it with `teacher tune --resume {self.run_id}` once the cluster is "
                 f"back") from None
         finally:
-            self.store.flush()
+            self.journal.flush()
             sel = eng.one_fact(Selected)
             summary = self._summary(eng)
-            self.store.finish_run(self.run_id, status=status,
-                                  selected=sel["cid"] if sel else None, summary=summary)
+            self.journal.finish(status=status, selected=sel["cid"] if sel else None,
+                                summary=summary)
             self.runner.close()
         sel = eng.one_fact(Selected)
         cand = eng.candidate(sel["cid"]) if sel else None
@@ -427,7 +357,7 @@ class Tuner:
             raise UsageError(f"run {run} is finished; there is nothing to resume "
                              f"(`teacher show {run}` prints its report)")
         recorded = self.store.results(run)
-        self.store.reopen_run(run)
+        self.journal = Journal.reopen(self.store, run)
         self.run_id = run
         self.runner = ReplayRunner(recorded, self.runner)
         self.on_event("resume", {"run": run, "recorded": len(recorded)})
@@ -483,9 +413,8 @@ class Tuner:
         if cancelled:
             # Recorded apart from the results: a stopped test measured nothing, and
             # must not count in any candidate's statistics.
-            self.store.add_cancelled(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
-                                     stage=stage_index, seconds=f.wall,
-                                     reason=m.failure or CANCELLED_AT_DEADLINE)
+            self.journal.cancelled(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
+                                   seconds=f.wall, reason=m.failure or CANCELLED_AT_DEADLINE)
             for a in list(eng.all_facts(Action)):
                 if a["kind"] == "test" and a["seq"] == f.seq:
                     eng.retract(a)
@@ -505,10 +434,10 @@ class Tuner:
         # The store first: a result is committed before working memory sees it
         # (a result replayed from the store on resume is there already).
         if not getattr(f, "recorded", False):
-            self.store.add_result(self.run_id, seq=f.seq, cid=f.cid, image=f.image,
-                                  stage=stage_index, quality=m.quality,
-                                  seconds=m.seconds, components=dict(m.components),
-                                  diagnostics=dict(m.diagnostics), failure=m.failure)
+            self.journal.result(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
+                                quality=m.quality, seconds=m.seconds,
+                                components=dict(m.components),
+                                diagnostics=dict(m.diagnostics), failure=m.failure)
         self.test_seconds.append(f.wall)
         eng.assert_fact(Result(cid=f.cid, image=f.image, seq=f.seq, quality=float(m.quality),
                                seconds=float(m.seconds), failure=m.failure or "",

@@ -70,12 +70,18 @@ class StageSpec:
         Candidates this stage works with (n_i): the top n_i by sample mean of
         the previous stage, topped up with new candidates when the pool is
         smaller.
+    last : bool
+        The run's last stage (it ends the run when its tests are spent).
+
+    A run's plan is a list of these (engine/run/planner.py); the stage under way
+    is the Stage fact made from one, and the store's stages table records it.
     """
 
     name: str
     guidance: str
     tests: int
     n: int
+    last: bool = False
 
 
 # ---------------------------------------------------------------------------

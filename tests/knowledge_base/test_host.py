@@ -1,12 +1,13 @@
-"""Rules reach the host only through knowledge_base/host.py's RuleHost (plus LEGACY)."""
+"""Rules reach the host only through knowledge_base/host.py's RuleHost: no legacy use left."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
+import knowledge_base.host as contract
 from engine.inference.host import TeacherEngine
-from knowledge_base.host import LEGACY, MEMBERS
+from knowledge_base.host import MEMBERS
 
 RULES = Path(__file__).resolve().parents[2] / "rules"
 
@@ -34,8 +35,13 @@ def _used_on_self() -> dict[str, set[str]]:
 def test_rules_use_only_the_documented_host():
     used = _used_on_self()
     assert used  # the parse sees the rules' calls
-    unknown = {k: sorted(v) for k, v in used.items() if k not in MEMBERS | LEGACY}
+    unknown = {k: sorted(v) for k, v in used.items() if k not in MEMBERS}
     assert not unknown, f"undocumented host members used by rules: {unknown}"
+    # The host internals rules used to touch are gone for good, and so is the list.
+    assert not hasattr(contract, "LEGACY") and not hasattr(contract, "LEGACY_WRITES")
+    gone = {"current", "store", "run_id", "next_stage", "next_episode", "last_diagnostics",
+            "__dict__", "fire_count", "firings", "services"}
+    assert not gone & set(used) and not gone & MEMBERS
 
 
 def test_every_documented_method_exists_on_the_host():
@@ -44,7 +50,7 @@ def test_every_documented_method_exists_on_the_host():
     missing = sorted(n for n in MEMBERS - methods
                      if n not in ("space", "rng", "images", "tests", "scores", "guidance_for",
                                   "goodness", "on_event", "tests_issued", "rule_files",
-                                  "ledger"))
+                                  "ledger", "plan_stage"))
     assert not missing
 
 
@@ -60,3 +66,20 @@ def test_rules_assign_no_host_attribute():
                         and t.value.id == "self":
                     written.add(t.attr)
     assert not written, f"rules assign host attributes: {sorted(written)}"
+
+
+def test_every_member_of_the_contract_says_what_it_does():
+    import inspect
+
+    from knowledge_base.host import RuleHost
+
+    methods = {n: f for n, f in vars(RuleHost).items()
+               if inspect.isfunction(f) and not n.startswith("_")}
+    assert {"issue_test", "new_episode", "open_stage", "note_once", "mark"} <= set(methods)
+    assert all((f.__doc__ or "").strip() for f in methods.values()), \
+        sorted(n for n, f in methods.items() if not (f.__doc__ or "").strip())
+    # Attributes carry a comment on their line in the class body.
+    source = inspect.getsource(RuleHost)
+    for name in RuleHost.__annotations__:
+        line = next(ln for ln in source.splitlines() if ln.strip().startswith(f"{name}:"))
+        assert "#" in line, f"RuleHost.{name} has no comment"
