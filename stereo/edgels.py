@@ -201,20 +201,26 @@ def detect_channels(
 _Job = tuple[np.ndarray, float, float, float, "tuple[int, int, int, int] | None", bool]
 _CANVAS = threading.local()
 
+# The NMS axis of an edgel, by code 0 horizontal, 1 vertical, 2 falling diagonal,
+# 3 rising diagonal: the step (sx, sy) towards the neighbour after it.
+_AXIS_SX = np.array([1.0, 0.0, 1.0, -1.0])
+_AXIS_SY = np.array([0.0, 1.0, 1.0, 1.0])
+
 
 def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """blurred, dx, dy, edges, labels arrays of ``shape``, kept per thread and reused.
+    """blurred, dx, dy, edges, labels, mask arrays of ``shape``, kept per thread and reused.
 
     Fresh arrays of a tile canvas's size come from the kernel page by page; a
-    match spent about a tenth of its time in those page faults.  dx, dy are
-    and edges zeroed (separator rows and cropped columns must read as zero
-    gradient, and Canny leaves the rows between its runs alone); blurred and
-    labels are overwritten where they are read.
+    match spent about a tenth of its time in those page faults.  dx, dy and
+    edges are zeroed (separator rows and cropped columns must read as zero
+    gradient, and Canny leaves the rows between its runs alone); blurred,
+    labels and mask are overwritten where they are read.
     """
     got = getattr(_CANVAS, "arrays", None)
     if got is None or got[0].shape != shape:
         got = (np.empty(shape, np.float32), np.empty(shape, np.int16),
-               np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32))
+               np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32),
+               np.empty(shape, bool))
         _CANVAS.arrays = got
     got[1].fill(0)
     got[2].fill(0)
@@ -243,7 +249,7 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
         row += gray.shape[0] + 1
     width = max(b[0].shape[1] for b in bands)
     shape = (row - 1, width)
-    blurred, dx, dy, edges, labels = _canvas(shape)
+    blurred, dx, dy, edges, labels, mask = _canvas(shape)
     for gray, sigma, _, _, _, r0, c0, _ in bands:
         h, w = gray.shape
         box = (slice(r0, r0 + h), slice(c0, w))
@@ -263,7 +269,8 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
         edges[r0, c0:w] = edges[r0 + h - 1, c0:w] = 0
         edges[r0:r0 + h, c0] = edges[r0:r0 + h, w - 1] = 0
         if chains:
-            cv2.connectedComponents(edges[r0:r0 + h], labels=labels[r0:r0 + h],
+            # Columns left of c0 hold no edges: label only the filtered part.
+            cv2.connectedComponents(edges[r0:r0 + h, c0:w], labels=labels[r0:r0 + h, c0:w],
                                     connectivity=8, ltype=cv2.CV_32S)
     for gray, _, _, _, roi, r0, _, _ in bands:
         if roi is not None:
@@ -274,38 +281,44 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             edges[r0 + min(y1, h):r0 + h, :w] = 0
             edges[r0:r0 + h, :max(x0, 0)] = 0
             edges[r0:r0 + h, min(x1, w):w] = 0
-    points = cv2.findNonZero(edges)  # (x, y) in raster order; much faster than np.nonzero
-    points = np.zeros((0, 2), np.int32) if points is None else points.reshape(-1, 2)
-    xs, ys = points[:, 0], points[:, 1]
+    # Flat indices in raster order (a bool mask's flatnonzero beats findNonZero).
+    at = np.flatnonzero(np.not_equal(edges, 0, out=mask))
+    ys = (at // width).astype(np.int32)
+    xs = (at - ys * width).astype(np.int32)
     # Points come band after band; per-band constants are spread over their edgels.
     bounds = np.searchsorted(ys, [b[5] for b in bands] + [shape[0]])
     counts = np.diff(bounds)
-    r0s = np.repeat(np.array([b[5] for b in bands], np.int32), counts)
-    c0s = np.repeat(np.array([b[6] for b in bands], np.int32), counts)
-    last = np.repeat(np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
-    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
-    # Flat indices: one take() per gathered quantity is several times cheaper than
-    # indexing with (row, column) pairs.
-    at = ys.astype(np.intp) * width + xs
+    per_band = np.array([[b[5] for b in bands], [b[6] for b in bands],
+                         [b[0].shape[1] - 1 for b in bands],
+                         [int(np.ceil(b[1])) + 1 for b in bands]], np.int32)
+    r0s, c0s, last, reach = np.repeat(per_band, counts, axis=1)
+    # One take() per gathered quantity: several times cheaper than (row, column) indexing.
     dxf, dyf = dx.ravel(), dy.ravel()
     gx = dxf.take(at).astype(np.float32)
     gy = dyf.take(at).astype(np.float32)
     mag = np.sqrt(gx * gx + gy * gy)
-    # The NMS axis of each edgel: step (sx, sy) towards the neighbour after it.
+    # The NMS axis of each edgel (code into _AXIS_*): 0 if horizontal, else 1 if
+    # vertical, else 2 falling, 3 rising; as uint8 arithmetic on the three tests.
     ax, ay = np.abs(gx), np.abs(gy)
-    horizontal = ay <= ax * _TAN_22_5
-    vertical = ax <= ay * _TAN_22_5
-    falling = (gx * gy) > 0
-    sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
-    sy = np.where(horizontal, 0, 1)
-    step = sy * width + sx
+    code = np.less_equal(ax, ay * _TAN_22_5).view(np.uint8)  # vertical
+    np.bitwise_xor(code, 1, out=code)
+    rising = np.less_equal(gx * gy, 0).view(np.uint8)
+    rising += 1
+    code *= rising
+    code += 1
+    code *= np.greater(ay, ax * _TAN_22_5).view(np.uint8)  # not horizontal
+    sx, sy = _AXIS_SX.take(code), _AXIS_SY.take(code)
+    step = np.array([1, width, width + 1, width - 1]).take(code)
     # The magnitudes before and after each edgel along its axis, in one gather.
     around = _magnitude_at(dxf, dyf, np.concatenate([at - step, at + step]))
     before, after = around[:at.size], around[at.size:]
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
     slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
-    dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
+    dxrow = sy * slope
+    dxrow += sx
+    dxrow *= s
+    np.clip(dxrow, -1.0, 1.0, out=dxrow)
     local_x = xs - c0s  # column in the cropped image a job's edgels were found in
     y = ys - r0s
     flat_blur = blurred.ravel()
@@ -314,7 +327,9 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     gx_out, gy_out, mag_out = gx / _FIXED, gy / _FIXED, mag / _FIXED
     orientation = np.degrees(np.arctan2(gy, gx)).astype(np.float32)
     chain = labels.ravel().take(at)
-    chain[~np.repeat(np.array([b[7] for b in bands], bool), counts)] = -1
+    for k, band in enumerate(bands):
+        if not band[7]:
+            chain[bounds[k]:bounds[k + 1]] = -1
     side_left = flat_blur.take(at - np.minimum(local_x, reach))
     side_right = flat_blur.take(at + np.minimum(last - xs, reach))
     out = []
@@ -332,12 +347,17 @@ def _magnitude_at(dx: np.ndarray, dy: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Gradient magnitude (1/16 intensity/pixel) at flat indices ``at`` of raveled dx, dy."""
     gx = dx.take(at).astype(np.float32)
     gy = dy.take(at).astype(np.float32)
-    return np.sqrt(gx * gx + gy * gy)
+    gx *= gx
+    gy *= gy
+    gx += gy
+    return np.sqrt(gx, out=gx)
 
 
 def _parabola_peak(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Offset (pixels, within +-0.5) of the peak of the parabola through (-1,a), (0,b), (1,c)."""
     denom = a - 2.0 * b + c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
-    return np.clip(off, -0.5, 0.5)
+    num = a - c
+    num *= 0.5
+    off = np.zeros_like(denom)
+    np.divide(num, denom, out=off, where=denom < 0)
+    return np.clip(off, -0.5, 0.5, out=off)
