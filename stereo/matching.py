@@ -268,9 +268,10 @@ def match_pair(
         predicted = 0
         if parts and sum(p[0].size for p in parts):
             pred, near = _prediction(_sorted_matches(parts), le, reach, 4.0 * (w + reach + 4))
-            predicted = int(near.sum())
-            lo[near] = np.maximum(min_disparity, pred[near] - refine)
-            hi[near] = np.minimum(search, pred[near] + refine)
+            predicted = int(np.count_nonzero(near))
+            # (NaN where nothing is near: np.where keeps the initial window there.)
+            lo = np.where(near, np.maximum(np.float32(min_disparity), pred - np.float32(refine)), lo)
+            hi = np.where(near, np.minimum(np.float32(search), pred + np.float32(refine)), hi)
         d, status, pairs, resolved = _match_channel(
             le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
             intensity=intensity, width=w, continuity=continuity,
@@ -332,30 +333,43 @@ def _prediction(
     keys = ky.astype(np.float64) * stride + kx
     n = len(le)
     base = le.y.astype(np.float64) * stride + le.x
-    last = keys.size - 1
-    inf = np.float32(np.inf)
-    votes = []  # missing votes are +inf, so they sort last
-    count = np.zeros(n, dtype=np.int64)
-    for dv in (-1, 0, 1):
-        q = base + dv * stride
-        right = np.searchsorted(keys, q)
-        for idx in (np.maximum(right - 1, 0), np.minimum(right, last)):
-            near = np.abs(keys.take(idx) - q) <= reach
-            votes.append(np.where(near, kd.take(idx), inf))
-            count += near
-    # The six votes sorted by an optimal sorting network (12 exchanges): far cheaper
-    # than a row-wise sort of an (n, 6) array.
-    for i, j in _SORT6:
-        votes[i], votes[j] = np.minimum(votes[i], votes[j]), np.maximum(votes[i], votes[j])
-    # The lower median: vote (count - 1) // 2 of the sorted ones.
-    middle = np.where(count >= 5, votes[2], np.where(count >= 3, votes[1], votes[0]))
+    # The six neighbours of every edgel in one pass: rows above, own, below (one
+    # search), and on each row the nearest key before and the one after.
+    q = np.empty(6 * n)
+    np.subtract(base, stride, out=q[:n])
+    q[n:2 * n] = base
+    np.add(base, stride, out=q[2 * n:3 * n])
+    q[3 * n:] = q[:3 * n]
+    idx = np.empty(6 * n, dtype=np.intp)
+    right = np.searchsorted(keys, q[:3 * n])
+    np.subtract(right, 1, out=idx[:3 * n])
+    np.maximum(idx[:3 * n], 0, out=idx[:3 * n])
+    np.minimum(right, keys.size - 1, out=idx[3 * n:])
+    gap = keys.take(idx)
+    gap -= q
+    near = np.abs(gap, out=gap) <= reach
+    # Missing votes are +inf, so they sort last.
+    votes = np.where(near, kd.take(idx), np.float32(np.inf)).reshape(6, n)
+    count = near.reshape(6, n).sum(axis=0)
+    # The lower median, vote (count - 1) // 2 of the sorted ones: the three
+    # smallest votes in order from an optimal 6-sorting network, without the
+    # comparators that only order the three largest.
+    v = list(votes)
+    for i, j, need in _SELECT3:
+        lo = np.minimum(v[i], v[j])
+        if need:
+            v[j] = np.maximum(v[i], v[j])
+        v[i] = lo
+    middle = np.where(count >= 3, np.where(count >= 5, v[2], v[1]), v[0])
     middle[count == 0] = np.nan
     return middle, count > 0
 
 
-# Optimal sorting network for 6 values (12 comparators, depth 5).
-_SORT6 = ((0, 5), (1, 3), (2, 4), (1, 2), (3, 4), (0, 3), (2, 5), (0, 1), (2, 3), (4, 5),
-          (1, 2), (3, 4))
+# The optimal sorting network for 6 values (12 comparators, depth 5: (0,5) (1,3)
+# (2,4) | (1,2) (3,4) | (0,3) (2,5) | (0,1) (2,3) (4,5) | (1,2) (3,4)) less what
+# only orders positions 3-5; ``need`` says whether the larger output is read.
+_SELECT3 = ((0, 5, True), (1, 3, True), (2, 4, True), (1, 2, True), (3, 4, False),
+            (0, 3, True), (2, 5, False), (0, 1, True), (2, 3, False), (1, 2, True))
 
 
 def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
@@ -364,7 +378,7 @@ def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ..
     y = np.concatenate([p[1] for p in parts])
     d = np.concatenate([p[3] for p in parts])
     order = np.lexsort((x, y))
-    return x[order], y[order], d[order]
+    return x.take(order), y.take(order), d.take(order)
 
 
 def _candidate_pairs(
@@ -377,32 +391,39 @@ def _candidate_pairs(
     """
     if tuple(rows) == (0,) and subset.size == lx.size:
         # The edgel's own row for every edgel (the common case): no subsets to gather.
-        row = ly * stride + lx
-        s = np.searchsorted(keys, row - hi, side="left")
-        c_all = np.maximum(np.searchsorted(keys, row - lo, side="right") - s, 0)
-        li = np.repeat(subset, c_all)
+        row = ly * stride
+        row += lx
+        s = keys.searchsorted(row - hi, side="left")
+        c_all = keys.searchsorted(row - lo, side="right")
+        c_all -= s
+        np.maximum(c_all, 0, out=c_all)
+        li = subset.repeat(c_all)
+        # Pair k of window j is right edgel s[j] + (k - first pair of window j).
+        first = c_all.cumsum()
+        first -= c_all
+        s -= first
         ri = np.arange(li.size)
-        ri += np.repeat(s - (np.cumsum(c_all) - c_all), c_all)
+        ri += s.repeat(c_all)
         return li, ri, None
     starts, counts, lefts, offsets = [], [], [], []
     x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
     for dv in rows:
         row = (y + dv) * stride + x
-        s = np.searchsorted(keys, row - b, side="left")
-        e = np.searchsorted(keys, row - a, side="right")
+        s = keys.searchsorted(row - b, side="left")
+        e = keys.searchsorted(row - a, side="right")
         starts.append(s)
         counts.append(np.maximum(e - s, 0))
         lefts.append(subset)
         offsets.append(np.full(subset.size, dv, dtype=np.int8))
     c_all = np.concatenate(counts)
     total = int(c_all.sum())
-    li = np.repeat(np.concatenate(lefts), c_all)
+    li = np.concatenate(lefts).repeat(c_all)
     # Pair k of window j is right edgel starts[j] + (k - first pair of window j).
     ri = np.arange(total)
-    ri += np.repeat(np.concatenate(starts) - (np.cumsum(c_all) - c_all), c_all)
+    ri += (np.concatenate(starts) - (c_all.cumsum() - c_all)).repeat(c_all)
     if not any(rows):
         return li, ri, None
-    dv = np.repeat(np.concatenate(offsets), c_all)
+    dv = np.concatenate(offsets).repeat(c_all)
     return li, ri, dv
 
 
@@ -414,29 +435,40 @@ def _similar(
 
     ``dv`` is each pair's row offset, None if all are on the left edgel's row.
     """
-    # The tests one after the other, each on the pairs the previous ones passed
-    # (the same pairs as testing all at once).  take() and flatnonzero() rather
-    # than fancy and boolean indexing: several times faster on random masks.
-    dmag = np.abs(le.magnitude.take(li) - re.magnitude.take(ri))
-    keep = np.flatnonzero(dmag <= gradient)
-    li, ri, dmag = li.take(keep), ri.take(keep), dmag.take(keep)
-    if dv is not None:
-        dv = dv.take(keep)
-    dang = _angle_difference(le.orientation.take(li), re.orientation.take(ri))
-    keep = np.flatnonzero(dang <= orientation)
+    # The tests one after the other, most selective first, each on the pairs the
+    # previous ones passed (the same pairs as testing all at once).  take() and
+    # nonzero() rather than fancy and boolean indexing: several times faster on
+    # random masks.
     if intensity > 0:
+        gap = le.side_left.take(li)
+        gap -= re.side_left.take(ri)
+        ok = np.abs(gap, out=gap) <= intensity
+        gap = le.side_right.take(li)
+        gap -= re.side_right.take(ri)
+        ok &= np.abs(gap, out=gap) <= intensity
+        keep = ok.nonzero()[0]
         li, ri = li.take(keep), ri.take(keep)
-        dmag, dang = dmag.take(keep), dang.take(keep)
         if dv is not None:
             dv = dv.take(keep)
-        ok = np.abs(le.side_left.take(li) - re.side_left.take(ri)) <= intensity
-        ok &= np.abs(le.side_right.take(li) - re.side_right.take(ri)) <= intensity
-        keep = np.flatnonzero(ok)
+    dang = _angle_difference(le.orientation.take(li), re.orientation.take(ri))
+    keep = (dang <= orientation).nonzero()[0]
+    li, ri, dang = li.take(keep), ri.take(keep), dang.take(keep)
+    if dv is not None:
+        dv = dv.take(keep)
+    dmag = le.magnitude.take(li)
+    dmag -= re.magnitude.take(ri)
+    np.abs(dmag, out=dmag)
+    keep = (dmag <= gradient).nonzero()[0]
     li, ri = li.take(keep), ri.take(keep)
-    d = le.x.take(li) - re.x.take(ri)
-    cost = dmag.take(keep) / gradient + dang.take(keep) / orientation
+    d = le.x.take(li)
+    d -= re.x.take(ri)
+    cost = dmag.take(keep)
+    cost /= gradient
+    dang = dang.take(keep)
+    dang /= orientation
+    cost += dang
     if dv is None:
-        return li, ri, d.astype(np.float32), cost
+        return li, ri, d, cost
     dv = dv.take(keep).astype(np.float32)
     if (dv != 0).any():
         # A partner on another row is moved along its contour back to the left
@@ -454,7 +486,8 @@ def _angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Bit for bit ``|(a - b + 180) % 360 - 180|``: the difference lies in
     (-360, 360), so one conditional 360 replaces the (slow) float remainder.
     """
-    u = a - b + np.float32(180.0)
+    u = a - b
+    u += np.float32(180.0)
     np.subtract(u, np.float32(360.0), out=u, where=u >= 360.0)
     np.add(u, np.float32(360.0), out=u, where=u < 0.0)
     u -= np.float32(180.0)
@@ -466,7 +499,7 @@ def _run_heads(a: np.ndarray) -> np.ndarray:
     change = np.empty(a.size, dtype=bool)
     change[:1] = True
     np.not_equal(a[1:], a[:-1], out=change[1:])
-    return np.flatnonzero(change)
+    return change.nonzero()[0]
 
 
 def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
@@ -477,6 +510,16 @@ def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
     return sizes
 
 
+def _stable_order(a: np.ndarray, bound: int) -> np.ndarray:
+    """``argsort(a, kind="stable")`` of non-negative integers below ``bound``.
+
+    As uint16 when they fit: numpy radix-sorts 16-bit keys, several times faster.
+    """
+    if bound <= 65536:
+        a = a.astype(np.uint16)
+    return a.argsort(kind="stable")
+
+
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
     orientation: float, intensity: float, width: int, continuity: bool,
@@ -484,12 +527,14 @@ def _match_channel(
     """Disparity and status of every left edgel; number of pairs compared and resolved."""
     n = len(le)
     disp = np.full(n, np.nan, dtype=np.float32)
-    status = np.full(n, _DISSIMILAR, dtype=np.int8)
+    status = np.zeros(n, dtype=np.int8)  # _DISSIMILAR
     if n == 0 or len(re) == 0:
         return disp, status, 0, 0
     # Right edgels are sorted by (row, x): one key orders them along the rows.
     stride = 4.0 * (width + 2.0 * float(hi.max()) + 4.0)
-    keys = re.y.astype(np.float64) * stride + re.x
+    keys = re.y.astype(np.float64)
+    keys *= stride
+    keys += re.x
     lx = le.x.astype(np.float64)
     ly = le.y.astype(np.float64)
     # The edgel's own row first; the vertical tolerance is spent only on edgels
@@ -500,7 +545,7 @@ def _match_channel(
     if vertical:
         found = np.zeros(n, dtype=bool)
         found[li] = True
-        rest = np.flatnonzero(~found)
+        rest = (~found).nonzero()[0]
         rows = [v for v in range(-vertical, vertical + 1) if v]
         li2, ri2, dv2 = _candidate_pairs(keys, lx, ly, lo, hi, stride, rows, rest)
         total += li2.size
@@ -511,42 +556,50 @@ def _match_channel(
         return disp, status, total, 0
 
     if vertical:
-        order = np.argsort(li, kind="stable")  # radix sort: group the pairs by left edgel
-        li, ri, d, cost = li[order], ri[order], d[order], cost[order]
+        order = _stable_order(li, n)  # group the pairs by left edgel
+        li, ri, d, cost = li.take(order), ri.take(order), d.take(order), cost.take(order)
     heads, best = _groups(li, cost)
-    owners = li[heads]
-    spread = np.maximum.reduceat(d, heads) - np.minimum.reduceat(d, heads)
+    owners = li.take(heads)
+    spread = np.maximum.reduceat(d, heads)
+    spread -= np.minimum.reduceat(d, heads)
     unique = spread <= SAME_FEATURE_PX
     # Uniqueness from the right view too: a right edgel acceptable to left
     # edgels at different disparities cannot vouch for any of them.
-    r_order = np.argsort(ri, kind="stable")
-    rs, rd = ri[r_order], d[r_order]
+    r_order = _stable_order(ri, len(re))
+    rs, rd = ri.take(r_order), d.take(r_order)
     rheads = _run_heads(rs)
-    rspread = np.maximum.reduceat(rd, rheads) - np.minimum.reduceat(rd, rheads)
+    rspread = np.maximum.reduceat(rd, rheads)
+    rspread -= np.minimum.reduceat(rd, rheads)
     r_amb = np.zeros(len(re), dtype=bool)
-    r_amb[rs[rheads[rspread > SAME_FEATURE_PX]]] = True
-    unique &= ~r_amb[ri[best]]
-    disp[owners[unique]] = d[best[unique]]
-    status[owners] = np.where(unique, _MATCHED, _AMBIGUOUS)
+    r_amb[rs.take(rheads.compress(rspread > SAME_FEATURE_PX))] = True
     partner = np.full(n, -1, dtype=np.int64)
-    partner[owners] = ri[best]
+    best_ri = ri.take(best)
+    partner[owners] = best_ri
+    unique &= ~r_amb.take(best_ri)
+    disp[owners.compress(unique)] = d.take(best.compress(unique))
+    # _MATCHED (1) where unique, else _AMBIGUOUS (2).
+    status[owners] = 2 - unique.view(np.int8)
 
     resolved = 0
     if continuity:
         resolved = _continuity(le, li, ri, d, cost, disp, status, partner)
-    _enforce_one_to_one(le, disp, status, partner)
+    _enforce_one_to_one(le, re, disp, status, partner)
     return disp, status, total, resolved
 
 
-
-
 def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start index and cheapest member of each run of equal ``owner`` values."""
+    """Start index and first cheapest member of each run of equal ``owner`` values.
+
+    Costs are non-negative floats, whose bit patterns order like the floats: one
+    minimum over (cost bits, index) packed into int64 finds the first cheapest.
+    """
     heads = _run_heads(owner)
-    sizes = _run_sizes(heads, owner.size)
-    cheapest = np.repeat(np.minimum.reduceat(cost, heads), sizes)
-    idx = np.flatnonzero(cost <= cheapest)
-    return heads, idx[_run_heads(owner[idx])]
+    packed = cost.view(np.int32).astype(np.int64)
+    packed <<= 32
+    packed |= np.arange(cost.size)
+    best = np.minimum.reduceat(packed, heads)
+    best &= 0xFFFFFFFF
+    return heads, best
 
 
 def _continuity(
@@ -554,52 +607,63 @@ def _continuity(
     disp: np.ndarray, status: np.ndarray, partner: np.ndarray,
 ) -> int:
     """Figural continuity: settle ambiguous edgels by their chain's median disparity."""
-    matched = np.flatnonzero(status == _MATCHED)
-    if matched.size == 0 or not (status == _AMBIGUOUS).any():
+    amb_pair = (status.take(li) == _AMBIGUOUS).nonzero()[0]
+    if amb_pair.size == 0:
         return 0
-    chains = le.chain[matched]
+    matched = (status == _MATCHED).nonzero()[0]
+    if matched.size == 0:
+        return 0
+    chains = le.chain.take(matched)
+    dm = disp.take(matched)
     # Disparities lie in 0..search (< 1024 px): one float key sorts by chain, then disparity.
-    order = np.argsort(chains * 1024.0 + disp[matched])
-    cs, ds = chains[order], disp[matched][order]
+    order = (chains * 1024.0 + dm).argsort()
+    cs, ds = chains.take(order), dm.take(order)
     heads = _run_heads(cs)
     sizes = _run_sizes(heads, cs.size)
-    medians = ds[heads + sizes // 2]
-    chain_ids = cs[heads]
+    sizes //= 2
+    sizes += heads
+    medians = ds.take(sizes)
+    chain_ids = cs.take(heads)
     # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
-    amb_pair = np.flatnonzero(status.take(li) == _AMBIGUOUS)
     pl, pr, pd, pc = li.take(amb_pair), ri.take(amb_pair), d.take(amb_pair), cost.take(amb_pair)
     pchain = le.chain.take(pl)
-    pos = np.searchsorted(chain_ids, pchain)
-    pos = np.minimum(pos, chain_ids.size - 1)
+    pos = chain_ids.searchsorted(pchain)
+    np.minimum(pos, chain_ids.size - 1, out=pos)
     has = chain_ids.take(pos) == pchain
-    near = np.flatnonzero(has & (np.abs(pd - medians.take(pos)) <= SAME_FEATURE_PX))
-    pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
-    if pl.size == 0:
+    gap = medians.take(pos)
+    gap -= pd
+    has &= np.abs(gap, out=gap) <= SAME_FEATURE_PX
+    near = has.nonzero()[0]
+    if near.size == 0:
         return 0
+    pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
     heads, best = _groups(pl, pc)  # still grouped by left edgel
-    spread = np.maximum.reduceat(pd, heads) - np.minimum.reduceat(pd, heads)
-    good = spread <= SAME_FEATURE_PX
-    owners = pl[heads[good]]
-    disp[owners] = pd[best[good]]
+    spread = np.maximum.reduceat(pd, heads)
+    spread -= np.minimum.reduceat(pd, heads)
+    good = (spread <= SAME_FEATURE_PX).nonzero()[0]
+    owners = pl.take(heads.take(good))
+    best = best.take(good)
+    disp[owners] = pd.take(best)
     status[owners] = _MATCHED
-    partner[owners] = pr[best[good]]
-    return int(good.sum())
+    partner[owners] = pr.take(best)
+    return int(good.size)
 
 
 def _enforce_one_to_one(
-    le: Edgels, disp: np.ndarray, status: np.ndarray, partner: np.ndarray
+    le: Edgels, re: Edgels, disp: np.ndarray, status: np.ndarray, partner: np.ndarray
 ) -> None:
     """A right edgel claimed by two left edgels of one row goes to neither (uniqueness)."""
-    matched = np.flatnonzero(status == _MATCHED)
+    matched = (status == _MATCHED).nonzero()[0]
     if matched.size < 2:
         return
-    key = partner[matched] * 65536 + le.y[matched].astype(np.int64)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    same = ks[1:] == ks[:-1]
-    shared = np.zeros(matched.size, dtype=bool)
-    shared[1:] = same
-    shared[:-1] |= same
-    clash = matched[order[shared]]
+    claimed = partner.take(matched)
+    # (partner, left row) as one small integer: the left row is within the
+    # vertical tolerance of the partner's row.
+    rows = le.y.take(matched) - re.y.take(claimed)
+    low = int(rows.min())
+    key = claimed * (int(rows.max()) - low + 1)
+    key += rows
+    key -= low
+    clash = matched.compress(np.bincount(key).take(key) > 1)
     status[clash] = _AMBIGUOUS
     disp[clash] = np.nan
