@@ -314,11 +314,12 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     before, after = around[:at.size], around[at.size:]
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
-    slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
+    slope = gy / np.where(ax > 1e-3, gx, np.float32(1e-3))
+    np.minimum(np.maximum(slope, -2.0, out=slope), 2.0, out=slope)
     dxrow = sy * slope
     dxrow += sx
     dxrow *= s
-    np.clip(dxrow, -1.0, 1.0, out=dxrow)
+    np.minimum(np.maximum(dxrow, -1.0, out=dxrow), 1.0, out=dxrow)
     local_x = xs - c0s  # column in the cropped image a job's edgels were found in
     y = ys - r0s
     flat_blur = blurred.ravel()
@@ -360,4 +361,5 @@ def _parabola_peak(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     num *= 0.5
     off = np.zeros_like(denom)
     np.divide(num, denom, out=off, where=denom < 0)
-    return np.clip(off, -0.5, 0.5, out=off)
+    np.maximum(off, -0.5, out=off)
+    return np.minimum(off, 0.5, out=off)

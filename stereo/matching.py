@@ -276,17 +276,21 @@ def match_pair(
             le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
             intensity=intensity, width=w, continuity=continuity,
         )
-        ok = np.flatnonzero(status == _MATCHED)
+        ok = (status == _MATCHED).nonzero()[0]
         my, mcol, md = le.y.take(ok), le.col.take(ok), d.take(ok)
-        sparse.ravel()[my.astype(np.intp) * w + mcol] = md
+        at = my.astype(np.intp)
+        at *= w
+        at += mcol
+        sparse.ravel()[at] = md
         parts.append((le.x.take(ok), my, mcol, md, np.full(ok.size, k, np.int16)))
         channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
                         + pairs * WORK_PER_PAIR)
         work += channel_work
+        tally = np.bincount(status, minlength=3)
         diags.append(ChannelDiagnostics(
             sigma=sigma, low=low, high=high, edgels=n, right_edgels=len(re),
-            matched=ok.size, ambiguous=int((status == _AMBIGUOUS).sum()),
-            dissimilar=int((status == _DISSIMILAR).sum()), resolved=resolved,
+            matched=ok.size, ambiguous=int(tally[_AMBIGUOUS]),
+            dissimilar=int(tally[_DISSIMILAR]), resolved=resolved,
             predicted=predicted, pairs=pairs, seconds=time.perf_counter() - t0,
             work=channel_work,
         ))
@@ -295,17 +299,23 @@ def match_pair(
     if CROSS and len(parts) > 1 and parts[-1][0].size:
         # A coarse match contradicted by the finest channel next to it is dropped
         # from the map (it stays in ``matches``, the record of what each channel found).
-        coarse = matches.channel < len(parts) - 1
-        probe = Edgels(matches.x[coarse], matches.y[coarse], matches.col[coarse], *([None] * 8),
-                       shape=(h, w))
+        # Channels are concatenated in order: the coarse matches come first.
+        nc = len(matches) - parts[-1][0].size
+        cx, cy, ccol, cd = matches.x[:nc], matches.y[:nc], matches.col[:nc], matches.disparity[:nc]
+        probe = Edgels(cx, cy, ccol, *([None] * 8), shape=(h, w))
         fine = parts[-1]
         order = np.lexsort((fine[0], fine[1]))
-        pred, near = _prediction((fine[0][order], fine[1][order], fine[3][order]), probe,
-                                 CROSS_REACH, 4.0 * (w + CROSS_REACH + 4))
-        bad = near & (np.abs(pred - matches.disparity[coarse]) > CROSS)
-        yb, xb = matches.y[coarse][bad], matches.col[coarse][bad]
-        stale = sparse[yb, xb] == matches.disparity[coarse][bad]
-        sparse[yb[stale], xb[stale]] = np.nan
+        pred, near = _prediction((fine[0].take(order), fine[1].take(order), fine[3].take(order)),
+                                 probe, CROSS_REACH, 4.0 * (w + CROSS_REACH + 4))
+        pred -= cd
+        near &= np.abs(pred, out=pred) > CROSS
+        bad = near.nonzero()[0]
+        at = cy.take(bad).astype(np.intp)
+        at *= w
+        at += ccol.take(bad)
+        flat = sparse.ravel()
+        stale = at.compress(flat.take(at) == cd.take(bad))
+        flat[stale] = np.nan
     return MatchResult(
         matches=matches, disparity=sparse, channels=tuple(diags), roi=(x0, y0, x1, y1),
         work=work, seconds=time.perf_counter() - start,
