@@ -28,8 +28,8 @@ from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
-from knowledge_base.host import Services
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.host import Ledger, Services
+from knowledge_base.space import ParameterSpace, Params, PointSet
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/system/test_crash_resume.py); unset in normal use.
@@ -56,8 +56,9 @@ class Firing:
 
 def _fact_summary(f) -> dict:
     out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
-        if isinstance(k, str) and k.startswith("__"):
+        if isinstance(k, str) and k.startswith("__") or k in untraced:
             continue
         if isinstance(v, Params):
             continue
@@ -117,6 +118,8 @@ class TeacherEngine(KnowledgeEngine):
         self.next_episode = 1
         self.tests_issued = 0
         self.rule_files: dict[str, str] = {}
+        self.ledger = Ledger()
+        self._said: set = set()
         self._by_class = {}
         self._by_cid = {}
 
@@ -221,6 +224,22 @@ class TeacherEngine(KnowledgeEngine):
             data["event"] = event
         self.on_event("note", data)
 
+    def note_once(self, key, text: str, *, cids=(), episode: int = 0) -> bool:
+        """:meth:`note`, the first time ``key`` is given in the run; later, nothing (False)."""
+        if key in self._said:
+            return False
+        self._said.add(key)
+        self.note(text, cids=cids, episode=episode)
+        return True
+
+    def mark(self, *, cids=(), episode: int = 0) -> None:
+        """Tie the firing under way to candidates and a generation episode (for
+        ``teacher why`` and the store's firing record), without a sentence."""
+        if self.current is not None:
+            self.current.cids.update(int(c) for c in cids if c)
+            if episode:
+                self.current.episode = episode
+
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
               reason: str = "") -> None:
         """Record a decision as data: reports, the live view and plots read these fields.
@@ -274,6 +293,7 @@ class TeacherEngine(KnowledgeEngine):
         self._by_cid: dict[int, object] = {}
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
+        self._known = None
         super().reset(**kwargs)
 
     def declare(self, *facts):
@@ -290,6 +310,7 @@ class TeacherEngine(KnowledgeEngine):
     def _index_candidate(self, f) -> None:
         cid = f["cid"]
         self._by_cid[cid] = f
+        self._points().put(cid, f["params"])
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -310,6 +331,7 @@ class TeacherEngine(KnowledgeEngine):
                 # A placeholder keeps the candidate's place for the declare of a change.
                 if self._by_cid.get(cid) is f:
                     self._by_cid[cid] = None
+                    self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
         return out
@@ -376,8 +398,18 @@ class TeacherEngine(KnowledgeEngine):
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
 
-    def known_points(self) -> list[Params]:
-        return [c["params"] for c in self.candidates()]
+    def known_points(self) -> PointSet:
+        """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):
+        a sequence of Params whose geometry (``within``, ``unexplored``, ``in_direction``)
+        is one array pass over all of them."""
+        return self._points()
+
+    def _points(self) -> PointSet:
+        # Kept in step with the candidates on every declare and retract.
+        known = self.__dict__.get("_known")
+        if known is None:
+            known = self._known = PointSet(self.space)
+        return known
 
     def image_for(self, cand) -> str:
         """The image of a candidate's next test: the run's common image order.
@@ -389,6 +421,20 @@ class TeacherEngine(KnowledgeEngine):
         """
         k = cand["n"] + self.pending_for(cand["cid"])
         return self.images[k % len(self.images)]
+
+    def issue_test(self, cid: int, image: str, *, reason: str):
+        """Decide a test of ``cid`` on ``image``: the run's next test number, the firing
+        under way concerns ``cid``, and its Action(kind="test") is asserted (returned)."""
+        self.tests_issued += 1
+        self.mark(cids=[cid])
+        return self.assert_fact(Action(kind="test", cid=cid, image=image,
+                                       seq=self.tests_issued, reason=reason))
+
+    def new_episode(self) -> int:
+        """A fresh generation episode number, 1, 2, ... in the order asked."""
+        eid = self.next_episode
+        self.next_episode += 1
+        return eid
 
     def pending_for(self, cid: int) -> int:
         """Tests of ``cid`` in flight: its Action(kind="test") facts."""
