@@ -13,6 +13,9 @@ candidate): equal ``store`` hashes mean the same record of the run.
 ``--ignore Fact.field`` leaves a field out of the activating facts before
 hashing: a restructuring that adds a field to a fact (say, the diagnostics a
 Result carries) can still show that every firing and every other field agrees.
+``--skip-events KIND,...`` leaves events of new kinds out of the store hash (and
+the events' numbers, which new kinds shift): a commit that adds events can show
+that everything else it writes is the same.
 
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py
     PYTHONPATH=$PWD /work/venv/bin/python bench/firing_digest.py --seeds 0,1,2 --budget 120
@@ -90,7 +93,8 @@ _RECORDS = (
 
 
 def run_digest(seed: int, budget: int, extra: list[str],
-               ignore: frozenset[tuple[str, str]] = frozenset()) -> tuple[str, str, int, str]:
+               ignore: frozenset[tuple[str, str]] = frozenset(),
+               skip_events: tuple[str, ...] = ()) -> tuple[str, str, int, str]:
     """(firings sha256, results sha256, number of firings, store sha256) of one seeded run."""
     with tempfile.TemporaryDirectory() as tmp:
         store = str(Path(tmp) / "digest.db")
@@ -111,7 +115,12 @@ def run_digest(seed: int, budget: int, extra: list[str],
         res = con.execute("SELECT cid, image, quality FROM results ORDER BY run, seq").fetchall()
         h_store = hashlib.sha256()
         for query in _RECORDS:
-            for row in con.execute(query):
+            args: tuple = ()
+            if skip_events and " FROM events " in query:
+                query = ("SELECT fire, tests, rule, kind, cid, stage, reason FROM events WHERE "
+                         f"kind NOT IN ({','.join('?' * len(skip_events))}) ORDER BY run, seq")
+                args = skip_events
+            for row in con.execute(query, args):
                 h_store.update(_masked(repr(row)).encode() + b"\n")
             h_store.update(b"--\n")
         con.close()
@@ -129,12 +138,15 @@ def main() -> int:
                     help="run each seed this many times and say whether the runs agree")
     ap.add_argument("--ignore", action="append", default=[], metavar="FACT.FIELD",
                     help="leave this field of the activating facts out of the firings hash")
+    ap.add_argument("--skip-events", default="", metavar="KIND,...",
+                    help="leave events of these kinds (and event numbers) out of the store hash")
     ap.add_argument("extra", nargs="*", help="more `teacher tune` options (after --)")
     a = ap.parse_args()
     ignore = frozenset(tuple(x.split(".", 1)) for x in a.ignore)
     total = hashlib.sha256()
     for s in (int(x) for x in a.seeds.split(",")):
-        runs = [run_digest(s, a.budget, a.extra, ignore) for _ in range(a.repeat)]
+        skip = tuple(k for k in a.skip_events.split(",") if k)
+        runs = [run_digest(s, a.budget, a.extra, ignore, skip) for _ in range(a.repeat)]
         hf, hr, n, hs = runs[0]
         total.update(f"{hf}{hr}".encode())
         same = "" if a.repeat == 1 else ("  (repeats agree)" if len(set(runs)) == 1

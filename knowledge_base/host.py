@@ -118,7 +118,9 @@ class RuleHost(Protocol):
     def mark(self, *, cids=(), episode: int = 0) -> None:
         """Tie this firing to candidates and an episode (``teacher why``), no sentence."""
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
-              reason: str = "") -> None: """A decision as data, for reports."""
+              reason: str = "") -> None:
+        """A decision as data, for reports: ``dropped``, ``chosen``, ``proposed``,
+        ``selected`` (knowledge_base/store.py's events table)."""
     def halt(self) -> None: """Stop the engine (the run is over)."""
 
 

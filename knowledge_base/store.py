@@ -43,7 +43,9 @@ CREATE TABLE IF NOT EXISTS cancelled (
 
 # What reports read of a run's decisions, as data (kind, candidate, stage, reason);
 # the firings' notes are sentences for people.  Kinds: dropped (a candidate
-# leaves the pool; at a stage cut in rank order).
+# leaves the pool; at a stage cut in rank order), chosen (a test of the candidate
+# was decided; reason: its guidance), proposed (a generating rule's proposal became
+# the candidate; reason: the rule's because), selected (the run's answer).
 _EVENTS_TABLE = """
 CREATE TABLE IF NOT EXISTS events (
     run INTEGER NOT NULL REFERENCES runs(run),

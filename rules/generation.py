@@ -653,6 +653,7 @@ class Generation:
                       episode=eid)
             return
         cid = self.add_candidate(params, origin=rule, parent=parent, episode=eid)
+        self.event("proposed", cid, reason=because)
         if change is not None:
             self.ledger.made_by[cid] = change
         y = next((f for f in self.all_facts(Yield) if f["rule"] == rule), None)

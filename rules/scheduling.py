@@ -289,5 +289,7 @@ class Scheduling:
                   f"{mean[k]:.5g} on the average image (sample mean {best['mean']:.5g}) over "
                   f"{best['n']} tests")
         self.assert_fact(Selected(cid=best["cid"], reason=reason))
-        self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]])
+        self.event("selected", best["cid"], reason=reason)
+        self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]],
+                  event="selected")
         self.halt()

@@ -245,7 +245,9 @@ class TeacherEngine(KnowledgeEngine):
               reason: str = "") -> None:
         """Record a decision as data: reports, the live view and plots read these fields.
 
-        Kinds: ``dropped`` (a candidate leaves the pool).  ``stage`` defaults to
+        Kinds: ``dropped`` (a candidate leaves the pool), ``chosen`` (a test of the
+        candidate was decided: issue_test), ``proposed`` (a generating rule's proposal
+        became the candidate), ``selected`` (the run's answer).  ``stage`` defaults to
         the current stage's index.
         """
         if stage is None:
@@ -425,11 +427,14 @@ class TeacherEngine(KnowledgeEngine):
 
     def issue_test(self, cid: int, image: str, *, reason: str):
         """Decide a test of ``cid`` on ``image``: the run's next test number, the firing
-        under way concerns ``cid``, and its Action(kind="test") is asserted (returned)."""
+        under way concerns ``cid``, its Action(kind="test") is asserted (returned), and a
+        ``chosen`` event records the decision (``reason``: the guidance and stage)."""
         self.tests_issued += 1
         self.mark(cids=[cid])
-        return self.assert_fact(Action(kind="test", cid=cid, image=image,
-                                       seq=self.tests_issued, reason=reason))
+        action = self.assert_fact(Action(kind="test", cid=cid, image=image,
+                                         seq=self.tests_issued, reason=reason))
+        self.event("chosen", cid, reason=reason)
+        return action
 
     def open_stage(self, index: int, plan, *, start_pool: int):
         """Stage ``index`` begins now, as ``plan`` (a planned stage: name, guidance, tests,

@@ -208,14 +208,16 @@ class LiveView:
                     t = self.tally.get(int(data["cid"]))
                     if t is not None:
                         t.alive = False
+                elif data.get("kind") == "selected":
+                    # The rule's numbers come from the engine's running model; the report
+                    # below prints the converged ones: one number per thing.
+                    t = self.tally.get(int(data["cid"]))
+                    self.feed.append(f"selected C{data['cid']}"
+                                     + (f" ({t.text})" if t is not None else "")
+                                     + "; its score is in the report below")
             elif kind == "note":
                 if not data.get("event") and data.get("rule") not in _QUIET_RULES:
-                    text = data["text"]
-                    if data.get("rule") == "carry_out_terminate" and ": " in text:
-                        # The rule's numbers come from the engine's running model; the
-                        # report below prints the converged ones: one number per thing.
-                        text = text.split(": ", 1)[0] + "; its score is in the report below"
-                    self.feed.append(text)
+                    self.feed.append(data["text"])
             elif kind == "stage":
                 self.stage = dict(data)
                 self.stage_start = self.done

@@ -513,9 +513,18 @@ def why_tree(store: Store, run: int, cid: int, *, names: bool = False) -> Tree:
     _origin(store, run, cand, root, depth=0)
     tests = root.add("[bold]why it was tested as often as it was[/]")
     per_stage: Counter = Counter()
-    for f in store.firings(run, cid=cid, rule_prefix="decide_test"):
-        stage = next((d for d in f.facts if d.get("fact") == "Stage"), {})
-        per_stage[(stage.get("name", "?"), stage.get("guidance", "?"))] += 1
+    chosen = store.events(run, "chosen")
+    if chosen:
+        # One ``chosen`` event per test decided (engine/inference/host.py issue_test).
+        stages = {s[0]: (s[1], s[2]) for s in store.stages(run)}
+        for ev in chosen:
+            if ev.cid == cid:
+                per_stage[stages.get(ev.stage, (f"stage {ev.stage}", "?"))] += 1
+    else:
+        # A run stored before chosen events: the firings of the test decision.
+        for f in store.firings(run, cid=cid, rule_prefix="decide_test"):
+            stage = next((d for d in f.facts if d.get("fact") == "Stage"), {})
+            per_stage[(stage.get("name", "?"), stage.get("guidance", "?"))] += 1
     for (name, guidance), k in per_stage.items():
         tests.add(f"{k} test(s) in {name}, chosen by {guidance} guidance")
     if not per_stage:

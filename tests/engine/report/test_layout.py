@@ -173,7 +173,11 @@ def test_live_view_by_name_and_its_selection_line(run):
         for res in store.results(r):
             view("result", {"cid": res.cid, "image": res.image, "quality": res.quality,
                             "failure": res.failure, "issued": res.seq})
-        view("note", {"rule": "carry_out_terminate",
+        # The selection as the host tells it: the structured event, and the note for
+        # people, marked as telling that event (the view reads the event's fields).
+        view("event", {"kind": "selected", "cid": run["selected"], "stage": 1,
+                       "reason": "highest", "rule": "carry_out_terminate"})
+        view("note", {"rule": "carry_out_terminate", "event": "selected",
                       "text": f"selected C{run['selected']} (x): score 0.123456 on the average"})
         console = _console(80)
         console.print(view.render())
@@ -181,7 +185,8 @@ def test_live_view_by_name_and_its_selection_line(run):
     finally:
         view.close()
     assert "sigma=" in text and "low=" in text and "high=" in text
-    assert f"selected C{run['selected']} (x); its score is in the report below" in text
+    assert f"selected C{run['selected']} (" in text
+    assert "its score is in the report below" in text
     assert "0.123456" not in text
 
 

@@ -3,8 +3,8 @@
 The same seeded run twice: once with the rule files and the host as they are,
 once with every ``self.note(...)`` sentence of every rule file and the host's
 "leaves the pool" sentence reworded.  The stored notes differ; the report, the
-fates (who was dropped where), the live view's tallies and stage line and the
-plots' pictures must not.
+fates (who was dropped where), ``teacher why``'s test counts and fate, the live
+view's tallies, stage line and selection line, and the plots' pictures must not.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from engine.inference import loader
 from engine.inference.host import TeacherEngine
 from engine.report import plots
 from engine.report.live import LiveView
-from engine.report.summary import fates, run_report
+from engine.report.summary import fates, run_report, why_tree
 from engine.run.tuning import TuneConfig, Tuner
 from knowledge_base.store import Store
 
@@ -61,13 +61,31 @@ def _run(tmp_path, monkeypatch, reword: bool) -> dict:
         "tally": {cid: (t.alive, t.n, round(t.mean, 12), t.failures)
                   for cid, t in view.tally.items()},
         "stage": dict(view.stage),
+        "selected_line": [line for line in view.feed if line.startswith("selected C")],
+        "why": {cid: _why_without_origin(store, out.run, cid)
+                for cid in (out.selected, *sorted(fates(store, out.run))[:2])},
         "plots": pictures,
         "notes": [f.note for f in store.firings(out.run) if f.note],
+        "events": {
+            "chosen": len(store.events(out.run, "chosen")), "tests": out.tests,
+            "proposed": sorted(e.cid for e in store.events(out.run, "proposed")),
+            "generated": sorted(c.cid for c in store.candidates(out.run)
+                                if not c.origin.startswith(("seed", "from:"))),
+            "selected": [e.cid for e in store.events(out.run, "selected")],
+            "answer": out.selected,
+        },
     }
     store.close()
     if reword:
         shutil.rmtree(tmp_path / "rules")
     return result
+
+
+def _why_without_origin(store, run, cid) -> list:
+    """`teacher why`'s tests-per-stage lines and fate (its origin part shows notes)."""
+    tree = why_tree(store, run, cid)
+    tests, fate = tree.children[-2], tree.children[-1]
+    return [str(tests.label), *(str(c.label) for c in tests.children), str(fate.label)]
 
 
 @pytest.fixture(scope="module")
@@ -98,8 +116,25 @@ def test_live_view_does_not_read_notes(both):
     plain, other = both
     assert any(not alive for alive, *_ in plain["tally"].values())
     assert plain["tally"] == other["tally"] and plain["stage"] == other["stage"]
+    assert len(plain["selected_line"]) == 1
+    assert plain["selected_line"] == other["selected_line"]
+
+
+def test_why_does_not_read_notes(both):
+    plain, other = both
+    assert len(plain["why"]) == 3 and plain["why"] == other["why"]
+    assert all("chosen by" in lines[1] for lines in plain["why"].values())
 
 
 def test_plots_do_not_read_notes(both):
     plain, other = both
     assert plain["plots"] == other["plots"]
+
+
+def test_decisions_are_events(both):
+    """One ``chosen`` event per test, one ``proposed`` per generated candidate, and one
+    ``selected``: the run's answer."""
+    ev = both[0]["events"]
+    assert ev["chosen"] == ev["tests"] > 0
+    assert ev["proposed"] == ev["generated"] and ev["generated"]
+    assert ev["selected"] == [ev["answer"]]
