@@ -157,7 +157,11 @@ RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
 
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None,
-                rules_off: tuple[str, ...] = (), without: tuple[str, ...] = ()) -> str:
+                rules_off: tuple[str, ...] = (), without: tuple[str, ...] = (),
+                knobs: dict | None = None) -> str:
+    """One TEACHER run.  ``knobs`` ({"generation.NEWS_GROWTH": 2.0, ...}: rule file stem,
+    constant) set constants of the rule files this run loaded (the loader executes each
+    rule file afresh per run), for a variant arm measured against the default, paired."""
     from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
@@ -171,6 +175,15 @@ def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | 
             # Leave single rules out by overriding them with a rule-less attribute.
             tuner.cls = type("Ablated", (tuner.cls,), {n: None for n in without})
             tuner.rules = [r for r in tuner.rules if r.name not in without]
+        for where, value in (knobs or {}).items():
+            stem, name = where.rsplit(".", 1)
+            mods = {sys.modules[k.__module__] for k in tuner.cls.__mro__
+                    if k.__module__ in sys.modules}
+            mods = [m for m in mods if Path(getattr(m, "__file__", "") or "").stem == stem]
+            if not mods or not all(hasattr(m, name) for m in mods):
+                raise SystemExit(f"knob {where}: no rule file {stem}.py with {name} loaded")
+            for m in mods:
+                setattr(m, name, value)
         out = tuner.run()
         store.conn.close()
     ledger.origins = {k: v for k, v in out.summary["by_origin"].items()
@@ -472,6 +485,12 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
                                                    without=RULES_2_TO_6),
     "teacher-noturns": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("turns",)),
+    # variants of this session (issue 12), each one change against the default
+    "teacher-grow": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.NEWS_GROWTH": 2.0}),
+    "teacher-log": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None,
+        knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
     "random": run_random,
     "optuna-wilcoxon": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="wilcoxon"),
     "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),

@@ -77,6 +77,24 @@ UNEXPLORED_SHARE = 0.25
 # Consecutive episodes without a new candidate before news stops opening episodes
 # (as rules/scheduling.py's BARREN_LIMIT).
 BARREN_LIMIT = 3
+# News may grow the pool past the stage's n, up to NEWS_GROWTH * n, while the stage's
+# tests left still give every candidate of the grown pool MIN_TESTS_EACH tests on
+# average (thesis 4.4's four samples per candidate: enough for a mean and a variance).
+NEWS_GROWTH = 1.0
+MIN_TESTS_EACH = 4
+# Channel parameters whose random steps (rule 7) are relative: a step of one scale
+# multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
+# thresholds move in small steps and large ones in large steps.
+LOG_STEPS: tuple[str, ...] = ()
+LOG_STEP = 1.5
+
+
+def news_room(size: int, n: int, tests: int, spent: int) -> bool:
+    """decide_generate_on_news's room: the pool is below the stage's n, or below
+    NEWS_GROWTH * n with MIN_TESTS_EACH tests left for each candidate of the grown pool."""
+    if size < n:
+        return True
+    return size < math.ceil(NEWS_GROWTH * n) and tests - spent >= MIN_TESTS_EACH * (size + 1)
 
 
 # ------------------------------------------------------------ the table
@@ -248,7 +266,7 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             else:
                 d = rng.normal(size=m)
                 d /= max(1e-12, float(np.linalg.norm(d)))
-                deltas = tuple(float(x * magnitude * p.scale) for x, p in zip(d, space.channel))
+                deltas = channel_step(space, ref.channels[slot], d * magnitude)
                 if any(t.kind == "move" and len(t.move) == k_ch
                        and tf.channel_similar(space, deltas, t.move[slot]) for t in existing):
                     magnitude *= GROWTH
@@ -264,6 +282,20 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             return point, change, tries
         magnitude *= GROWTH
     return None
+
+
+def channel_step(space: ParameterSpace, values, units) -> tuple[float, ...]:
+    """The deltas of one channel moved ``units`` parameter scales: linear steps, or for
+    the parameters named in LOG_STEPS a factor of LOG_STEP per scale (from at least the
+    parameter's resolution, so a value of 0 can move)."""
+    out = []
+    for p, v, u in zip(space.channel, values, units):
+        if p.name in LOG_STEPS and not p.log and not p.choices:
+            base = max(v, p.low, p.resolution)
+            out.append(float(base * LOG_STEP ** float(u) - v))
+        else:
+            out.append(float(u * p.scale))
+    return tuple(out)
 
 
 def _random_structure(space: ParameterSpace, ref: Params, magnitude: float,
@@ -327,14 +359,16 @@ class Generation:
     @Rule(
         AS.pool << Pool(news=MATCH.news, size=MATCH.size, barren=MATCH.barren),
         TEST(lambda news, barren: news > 0 and barren < BARREN_LIMIT),
-        Stage(n=MATCH.n),
-        Deadline(used=MATCH.used, budget=MATCH.budget),
-        TEST(lambda size, n, used, budget: size < n and used < budget),
+        Stage(n=MATCH.n, tests=MATCH.tests, opened=MATCH.opened),
+        Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
+        TEST(lambda size, n, used, budget, tests, issued, opened:
+             used < budget and news_room(size, n, tests, issued - opened)),
         salience=rank("decide_generate_on_news"),
     )
     def decide_generate_on_news(self, pool, news, size, n):
         """Something new is known (a candidate became well-tested, a transform's outcome
-        became known) and the stage has room: generate from it now, not at a set pace."""
+        became known) and the stage has room (below its n, or below NEWS_GROWTH * n while
+        its tests left allow): generate from it now, not at a set pace."""
         self.change(pool, news=0)
         self.assert_fact(Action(kind="generate",
                                 reason=f"{news} new thing(s) known; pool holds {size} of n={n}"))

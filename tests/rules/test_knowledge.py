@@ -130,6 +130,29 @@ def test_rule6_does_not_repeat_a_transform_taken_from_c_ref(space):
     assert eng.candidate(100)["origin"] == "rule7_random_transform"
 
 
+def test_news_grows_the_pool_past_n_only_while_the_tests_left_allow(monkeypatch):
+    from rules import generation as gen
+    assert gen.news_room(size=9, n=10, tests=100, spent=99)  # below n: always room
+    assert not gen.news_room(size=10, n=10, tests=200, spent=0)  # NEWS_GROWTH = 1: n is n
+    monkeypatch.setattr(gen, "NEWS_GROWTH", 2.0)
+    assert gen.news_room(size=10, n=10, tests=200, spent=0)
+    assert not gen.news_room(size=10, n=10, tests=200, spent=160)  # 40 left < 4 * 11
+    assert not gen.news_room(size=20, n=10, tests=1000, spent=0)  # 2n reached
+
+
+def test_log_steps_move_thresholds_by_factors(space, monkeypatch):
+    from rules import generation as gen
+    values = (1.0, 2.0, 5.0)
+    linear = gen.channel_step(space, values, np.array([1.0, 1.0, -1.0]))
+    assert linear == (0.4, 1.5, -2.5)  # one parameter scale each
+    monkeypatch.setattr(gen, "LOG_STEPS", ("low", "high"))
+    logged = gen.channel_step(space, values, np.array([1.0, 1.0, -1.0]))
+    assert logged[0] == 0.4
+    assert math.isclose(logged[1], 2.0 * 1.5 - 2.0) and math.isclose(logged[2], 5.0 / 1.5 - 5.0)
+    # from 0 a relative step starts at the resolution
+    assert gen.channel_step(space, (1.0, 0.0, 5.0), np.array([0.0, 1.0, 0.0]))[1] > 0
+
+
 # ----------------------------------------------------------- rules 1 and 3
 
 def test_rule1_draws_only_among_candidates_still_alive(space):
