@@ -491,6 +491,11 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-log": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None,
         knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
+    "teacher-pooled": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
+    "teacher-grow-pooled": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None,
+        knobs={"generation.NEWS_GROWTH": 2.0, "turns.PRIOR": "pooled"}),
     "random": run_random,
     "optuna-wilcoxon": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="wilcoxon"),
     "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),
@@ -583,6 +588,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=int, default=None, help="one budget in subtests")
     ap.add_argument("--budgets", default=None, help="comma-separated budgets, e.g. 200,400,800")
     ap.add_argument("--seeds", type=int, default=5, help="seeds per contender and budget")
+    ap.add_argument("--first-seed", type=int, default=0, metavar="S",
+                    help="seeds S..S+seeds-1 (default 0)")
     ap.add_argument("--only", default=None, help="comma-separated contenders "
                     f"(default: {','.join(DEFAULT_CONTENDERS)})")
     ap.add_argument("--data", type=Path, default=DATA, help=f"scene folders (default {DATA})")
@@ -644,7 +651,8 @@ def main(argv: list[str] | None = None) -> int:
           "time = work count")
     print(f"tuning: {len(problem.tune_tiles)} tiles of {', '.join(problem.tune_scenes)}; "
           f"test: {len(problem.test_tiles)} tiles of {', '.join(problem.test_scenes)}")
-    print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds 0..{args.seeds - 1}")
+    print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds {args.first_seed}.."
+          f"{args.first_seed + args.seeds - 1}")
     print(f"peers' space: {args.space}" + (f" (sigma, low, high log-uniform from {LOG_FLOOR})"
                                              if SPACE["log"] else ""))
     print("table 6.1 seeds on the test set: "
@@ -662,7 +670,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  smac              B={budget:<4} skipped: above --smac-max "
                       f"{args.smac_max}", flush=True)
                 continue
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
                 a = run_one(problem, name, budget, seed, why=args.why)
                 answers.append(a)
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "

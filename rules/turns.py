@@ -29,6 +29,25 @@ from knowledge_base.ranks import rank
 
 # A group that has had no turn for this many episodes gets the next one.
 STARVE = 8
+# The prior of every group's share of better children: "uniform" is Beta(1, 1); "pooled"
+# centres it on the share over all groups (PRIOR_WEIGHT children's worth, plus one better
+# and one worse), so a group without evidence draws around what children usually do,
+# not around one half, and earns its turns from there.
+PRIOR = "uniform"
+PRIOR_WEIGHT = 4.0
+
+
+def prior(engine, groups) -> tuple[float, float]:
+    """(a, b) of the Beta prior every group's share of better children starts from."""
+    if PRIOR != "pooled":
+        return 1.0, 1.0
+    tested = better = 0
+    for g in groups:
+        _, t, b, _ = group_yield(engine, g)
+        tested += t
+        better += b
+    share = (better + 1) / (tested + 2)
+    return 1.0 + PRIOR_WEIGHT * share, 1.0 + PRIOR_WEIGHT * (1 - share)
 # Rule files that hold no generating rule.
 NOT_GENERATING = frozenset({"evaluation", "scheduling", "well_tested", "neighbourhoods", "turns"})
 TABLE = "generation"
@@ -77,9 +96,10 @@ class Turns:
         last = self.__dict__.setdefault("_last_turn", {})
         starving = [g for g in groups if eid - last.get(g, 0) > STARVE]
         draws = {}
+        a, b = prior(self, groups)
         for g in groups:
             _, tested, better, _ = group_yield(self, g)
-            draws[g] = float(self.rng.beta(1 + better, 1 + tested - better))
+            draws[g] = float(self.rng.beta(a + better, b + tested - better))
         if starving and len(groups) > 1:
             turn = min(starving, key=lambda g: (last.get(g, 0), -group_rank(self, g)))
             why = f"no turn in {eid - last.get(turn, 0) - 1} episodes"

@@ -251,6 +251,22 @@ def test_the_turn_meta_rule_starves_no_group(space):
     assert all(b - a <= STARVE + 1 for a, b in zip(where, where[1:])), where
 
 
+def test_a_pooled_prior_centres_a_group_without_evidence_on_the_pooled_share(space,
+                                                                          monkeypatch):
+    from rules import turns
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True)])
+    eng.rule_files = {"rule7_random_transform": "generation.py",
+                      "domain_blur_slow_channel": "domain.py"}
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=12,
+                          tested=10, better=2, gain=-0.1))
+    groups = turns.generating_groups(eng)
+    assert turns.prior(eng, groups) == (1.0, 1.0)  # the default: uniform
+    monkeypatch.setattr(turns, "PRIOR", "pooled")
+    a, b = turns.prior(eng, groups)
+    assert math.isclose(a / (a + b), (1 + 4 * 3 / 12) / 6)  # share (2 + 1) / (10 + 2)
+    assert math.isclose(a + b, 2 + turns.PRIOR_WEIGHT)
+
+
 def test_domain_rules_act_only_in_their_turn(space):
     eng = _engine(space, [(1, "2.4-2.0-5.0/1.0-2.0-5.0", 0.9, True)])
     cand = eng.candidate(1)
