@@ -59,7 +59,7 @@ from knowledge_base.facts import (
     Yield,
 )
 from knowledge_base.ranks import rank
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.space import ParameterSpace, Params, PointSet
 from knowledge_base.space import Transform as Move
 from knowledge_base.transforms import Change
 
@@ -346,11 +346,15 @@ def _blocked(space: ParameterSpace, ref: Params, change: Change, point: Params |
     channel count), or at the point it leads to."""
     if point is None:
         return []
-    others = [p for p in known if p != ref]
     if change.kind == "move" and len(change.move) == ref.n_channels:
+        # in_direction leaves ``ref`` itself out.
         return space.in_direction(ref, Move(change.move, change.shared if change.shared
-                                            else tuple(0.0 for _ in space.shared)), others)
-    return [p for p in others if space.distance(p, point) <= UNEXPLORED_SHARE * radius]
+                                            else tuple(0.0 for _ in space.shared)), known)
+    if isinstance(known, PointSet):
+        return [known.point(key) for _, key in known.within(point, UNEXPLORED_SHARE * radius)
+                if known.point(key) != ref]
+    return [p for p in known if p != ref
+            and space.distance(p, point) <= UNEXPLORED_SHARE * radius]
 
 
 # ---------------------------------------------------------------- rules
@@ -423,7 +427,7 @@ class Generation:
             if old["eid"] == eid:
                 self.retract(old)
         self.assert_fact(_survey(self, eid, ref))
-        self.current.episode = eid
+        self.mark(episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="prefer", ref=MATCH.ref),
@@ -606,7 +610,7 @@ class Generation:
                                   because=f"rule 6: C{ref} moved along {basis.text()}{origin}"))
         self.note(f"rule 6: apply {basis.text()}{origin} to C{ref}", cids=[ref, source],
                   episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = basis
+        self.ledger.proposed[eid] = basis
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, ref=MATCH.ref, step=MATCH.step,
@@ -620,13 +624,13 @@ class Generation:
         until one leads to unexplored space, none similar to a transform from C_ref to a
         neighbour or to a known Transform; apply it to C_ref."""
         me = self.candidate(ref)["params"]
+        known = self.known_points()
         existing = [
-            tf.move(self.space, me, c["params"]) for c in self.candidates()
-            if c["cid"] != ref and c["params"].n_channels == me.n_channels
-            and self.space.distance(me, c["params"]) <= radius
+            tf.move(self.space, me, known.point(c)) for _, c in known.within(me, radius)
+            if c != ref
         ] + [f["change"] for f in self.all_facts(Transform)]
-        found = random_transform_search(self.space, me, basis, existing, self.known_points(),
-                                        radius, self.rng)
+        found = random_transform_search(self.space, me, basis, existing, known, radius,
+                                        self.rng)
         if found is None:
             self.change(ep, step="barren")
             self.note(f"rule 7: no transform from C{ref} reached unexplored space in "
@@ -640,7 +644,7 @@ class Generation:
                                   because=f"rule 7: C{ref} moved along {kind} {t.text()}"))
         self.note(f"rule 7: {kind} {t.text()} from C{ref} reaches unexplored space after "
                   f"{tries} tries", cids=[ref], episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = t
+        self.ledger.proposed[eid] = t
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step=MATCH.step),
@@ -675,8 +679,7 @@ class Generation:
         for s in list(self.all_facts(Survey)):
             if s["eid"] == eid:
                 self.retract(s)
-        changes = self.__dict__.setdefault("_changes", {})
-        change = changes.pop(("next", eid), None)
+        change = self.ledger.proposed.pop(eid, None)
         if params in self.known_points():
             pool = self.one_fact(Pool)
             self.change(pool, barren=pool["barren"] + 1)
@@ -685,7 +688,7 @@ class Generation:
             return
         cid = self.add_candidate(params, origin=rule, parent=parent, episode=eid)
         if change is not None:
-            changes[cid] = change
+            self.ledger.made_by[cid] = change
         y = next((f for f in self.all_facts(Yield) if f["rule"] == rule), None)
         if y is None:
             self.assert_fact(Yield(rule=rule, group=rule_group(self, rule), made=1))
@@ -697,5 +700,5 @@ class Generation:
 
 def rule_group(engine, rule: str) -> str:
     """The rule file (stem) a generating rule belongs to: the unit that gets turns."""
-    where = getattr(engine, "rule_files", {}).get(rule, "")
+    where = engine.rule_files.get(rule, "")
     return where.rsplit("/", 1)[-1].removesuffix(".py") or "generation"

@@ -1,8 +1,10 @@
 """The inference host: the experta engine every rule file is composed into.
 
 It owns what rule actions use at run time and are given from outside —
-the evaluator's test runner, the guidance strategies, the store, the random
-source, the clock — and the defences against experta's defects:
+the evaluator's test runner, the guidance strategies, the stage planner, the
+run's journal (engine/run/journal.py: the only writer of the run to the
+store), the random source, the clock — and the defences against experta's
+defects:
 
 * a conflict-resolution strategy with a total order and exact removal
   (engine/inference/agenda.py);
@@ -28,8 +30,8 @@ from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
-from knowledge_base.host import Services
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.host import Ledger, Services
+from knowledge_base.space import ParameterSpace, Params, PointSet
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/system/test_crash_resume.py); unset in normal use.
@@ -56,8 +58,9 @@ class Firing:
 
 def _fact_summary(f) -> dict:
     out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
-        if isinstance(k, str) and k.startswith("__"):
+        if isinstance(k, str) and k.startswith("__") or k in untraced:
             continue
         if isinstance(v, Params):
             continue
@@ -90,14 +93,13 @@ class TeacherEngine(KnowledgeEngine):
 
     __strategy__ = TotalOrderStrategy
 
-    # Services, injected by engine.tuning.Tuner before reset().
+    # Services (knowledge_base.host.Services), injected by the run before reset().
     space: ParameterSpace
-    store = None
-    run_id: int = 0
+    journal = None           # engine.run.journal.Journal; None: nothing is recorded
     rng: np.random.Generator
     guidance_for: Callable   # strategy name -> Guidance (engine/statistics/guidance.py)
     goodness: Callable       # (n, mean, var) -> index selected at the end
-    next_stage: Callable     # stage index -> the planned stage after it
+    plan_stage: Callable     # (index, alive pool, tests issued) -> (stage after it, sentence)
     scores = None            # engine.blocked.BlockedScores
     tests = None             # the test runner: submit(cid=, params=, image=, seq=)
     clock: Callable[[], float]
@@ -117,6 +119,8 @@ class TeacherEngine(KnowledgeEngine):
         self.next_episode = 1
         self.tests_issued = 0
         self.rule_files: dict[str, str] = {}
+        self.ledger = Ledger()
+        self._said: set = set()
         self._by_class = {}
         self._by_cid = {}
 
@@ -193,9 +197,9 @@ class TeacherEngine(KnowledgeEngine):
         self.firings.append(firing)
         if len(self.firings) > 200:
             del self.firings[:100]
-        if self.store is not None:
-            self.store.add_firing(
-                self.run_id, fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
+        if self.journal is not None:
+            self.journal.firing(
+                fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
                 cids=firing.cids, episode=firing.episode, facts=firing.facts,
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
@@ -221,6 +225,22 @@ class TeacherEngine(KnowledgeEngine):
             data["event"] = event
         self.on_event("note", data)
 
+    def note_once(self, key, text: str, *, cids=(), episode: int = 0) -> bool:
+        """:meth:`note`, the first time ``key`` is given in the run; later, nothing (False)."""
+        if key in self._said:
+            return False
+        self._said.add(key)
+        self.note(text, cids=cids, episode=episode)
+        return True
+
+    def mark(self, *, cids=(), episode: int = 0) -> None:
+        """Tie the firing under way to candidates and a generation episode (for
+        ``teacher why`` and the store's firing record), without a sentence."""
+        if self.current is not None:
+            self.current.cids.update(int(c) for c in cids if c)
+            if episode:
+                self.current.episode = episode
+
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
               reason: str = "") -> None:
         """Record a decision as data: reports, the live view and plots read these fields.
@@ -233,11 +253,11 @@ class TeacherEngine(KnowledgeEngine):
             stage = int(st["index"]) if st is not None else 0
         self.event_count += 1
         rule = self.current.rule if self.current else ""
-        if self.store is not None:
-            self.store.add_event(self.run_id, seq=self.event_count,
-                                 fire=self.current.fire if self.current else 0,
-                                 tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
-                                 stage=stage, reason=reason)
+        if self.journal is not None:
+            self.journal.event(seq=self.event_count,
+                               fire=self.current.fire if self.current else 0,
+                               tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
+                               stage=stage, reason=reason)
         self.on_event("event", {"kind": kind, "cid": int(cid), "stage": stage,
                                 "reason": reason, "rule": rule})
 
@@ -274,6 +294,7 @@ class TeacherEngine(KnowledgeEngine):
         self._by_cid: dict[int, object] = {}
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
+        self._known = None
         super().reset(**kwargs)
 
     def declare(self, *facts):
@@ -290,6 +311,7 @@ class TeacherEngine(KnowledgeEngine):
     def _index_candidate(self, f) -> None:
         cid = f["cid"]
         self._by_cid[cid] = f
+        self._points().put(cid, f["params"])
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -310,6 +332,7 @@ class TeacherEngine(KnowledgeEngine):
                 # A placeholder keeps the candidate's place for the declare of a change.
                 if self._by_cid.get(cid) is f:
                     self._by_cid[cid] = None
+                    self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
         return out
@@ -346,9 +369,9 @@ class TeacherEngine(KnowledgeEngine):
         cid = self.next_cid
         self.next_cid += 1
         text = self.space.format(params)
-        if self.store is not None:
-            self.store.add_candidate(self.run_id, cid, text, params.n_channels, origin,
-                                     parent, episode, self.tests_issued)
+        if self.journal is not None:
+            self.journal.candidate(cid, text, params.n_channels, origin, parent, episode,
+                                   self.tests_issued)
         self.assert_fact(Candidate(cid=cid, params=params, text=text, origin=origin,
                                    parent=parent))
         self._resize_pool(+1)
@@ -376,8 +399,18 @@ class TeacherEngine(KnowledgeEngine):
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
 
-    def known_points(self) -> list[Params]:
-        return [c["params"] for c in self.candidates()]
+    def known_points(self) -> PointSet:
+        """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):
+        a sequence of Params whose geometry (``within``, ``unexplored``, ``in_direction``)
+        is one array pass over all of them."""
+        return self._points()
+
+    def _points(self) -> PointSet:
+        # Kept in step with the candidates on every declare and retract.
+        known = self.__dict__.get("_known")
+        if known is None:
+            known = self._known = PointSet(self.space)
+        return known
 
     def image_for(self, cand) -> str:
         """The image of a candidate's next test: the run's common image order.
@@ -389,6 +422,31 @@ class TeacherEngine(KnowledgeEngine):
         """
         k = cand["n"] + self.pending_for(cand["cid"])
         return self.images[k % len(self.images)]
+
+    def issue_test(self, cid: int, image: str, *, reason: str):
+        """Decide a test of ``cid`` on ``image``: the run's next test number, the firing
+        under way concerns ``cid``, and its Action(kind="test") is asserted (returned)."""
+        self.tests_issued += 1
+        self.mark(cids=[cid])
+        return self.assert_fact(Action(kind="test", cid=cid, image=image,
+                                       seq=self.tests_issued, reason=reason))
+
+    def open_stage(self, index: int, plan, *, start_pool: int):
+        """Stage ``index`` begins now, as ``plan`` (a planned stage: name, guidance, tests,
+        n, last) says: its Stage fact is asserted (returned) and the journal records it."""
+        stage = self.assert_fact(Stage(index=index, name=plan.name, guidance=plan.guidance,
+                                       tests=plan.tests, n=plan.n, start_pool=start_pool,
+                                       last=plan.last, opened=self.tests_issued))
+        if self.journal is not None:
+            self.journal.stage(index, plan.name, plan.guidance, plan.tests, plan.n,
+                               self.tests_issued)
+        return stage
+
+    def new_episode(self) -> int:
+        """A fresh generation episode number, 1, 2, ... in the order asked."""
+        eid = self.next_episode
+        self.next_episode += 1
+        return eid
 
     def pending_for(self, cid: int) -> int:
         """Tests of ``cid`` in flight: its Action(kind="test") facts."""
