@@ -157,7 +157,11 @@ RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
 
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None,
-                rules_off: tuple[str, ...] = (), without: tuple[str, ...] = ()) -> str:
+                rules_off: tuple[str, ...] = (), without: tuple[str, ...] = (),
+                knobs: dict | None = None) -> str:
+    """One TEACHER run.  ``knobs`` ({"generation.NEWS_GROWTH": 2.0, ...}: rule file stem,
+    constant) set constants of the rule files this run loaded (the loader executes each
+    rule file afresh per run), for a variant arm measured against the default, paired."""
     from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
@@ -171,6 +175,15 @@ def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | 
             # Leave single rules out by overriding them with a rule-less attribute.
             tuner.cls = type("Ablated", (tuner.cls,), {n: None for n in without})
             tuner.rules = [r for r in tuner.rules if r.name not in without]
+        for where, value in (knobs or {}).items():
+            stem, name = where.rsplit(".", 1)
+            mods = {sys.modules[k.__module__] for k in tuner.cls.__mro__
+                    if k.__module__ in sys.modules}
+            mods = [m for m in mods if Path(getattr(m, "__file__", "") or "").stem == stem]
+            if not mods or not all(hasattr(m, name) for m in mods):
+                raise SystemExit(f"knob {where}: no rule file {stem}.py with {name} loaded")
+            for m in mods:
+                setattr(m, name, value)
         out = tuner.run()
         store.conn.close()
     ledger.origins = {k: v for k, v in out.summary["by_origin"].items()
@@ -472,6 +485,17 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
                                                    without=RULES_2_TO_6),
     "teacher-noturns": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("turns",)),
+    # variants of this session (issue 12), each one change against the default
+    "teacher-grow": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.NEWS_GROWTH": 2.0}),
+    "teacher-log": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None,
+        knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
+    "teacher-pooled": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
+    "teacher-grow-pooled": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None,
+        knobs={"generation.NEWS_GROWTH": 2.0, "turns.PRIOR": "pooled"}),
     "random": run_random,
     "optuna-wilcoxon": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="wilcoxon"),
     "optuna-sha": lambda pb, lg, s: run_optuna(pb, lg, s, pruner="sha"),
@@ -564,6 +588,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=int, default=None, help="one budget in subtests")
     ap.add_argument("--budgets", default=None, help="comma-separated budgets, e.g. 200,400,800")
     ap.add_argument("--seeds", type=int, default=5, help="seeds per contender and budget")
+    ap.add_argument("--first-seed", type=int, default=0, metavar="S",
+                    help="seeds S..S+seeds-1 (default 0)")
     ap.add_argument("--only", default=None, help="comma-separated contenders "
                     f"(default: {','.join(DEFAULT_CONTENDERS)})")
     ap.add_argument("--data", type=Path, default=DATA, help=f"scene folders (default {DATA})")
@@ -625,7 +651,8 @@ def main(argv: list[str] | None = None) -> int:
           "time = work count")
     print(f"tuning: {len(problem.tune_tiles)} tiles of {', '.join(problem.tune_scenes)}; "
           f"test: {len(problem.test_tiles)} tiles of {', '.join(problem.test_scenes)}")
-    print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds 0..{args.seeds - 1}")
+    print(f"contenders: {', '.join(names)}; budgets {budgets}; seeds {args.first_seed}.."
+          f"{args.first_seed + args.seeds - 1}")
     print(f"peers' space: {args.space}" + (f" (sigma, low, high log-uniform from {LOG_FLOOR})"
                                              if SPACE["log"] else ""))
     print("table 6.1 seeds on the test set: "
@@ -643,7 +670,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  smac              B={budget:<4} skipped: above --smac-max "
                       f"{args.smac_max}", flush=True)
                 continue
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
                 a = run_one(problem, name, budget, seed, why=args.why)
                 answers.append(a)
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
