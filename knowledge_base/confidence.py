@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from scipy import stats
+from scipy import special
 
 
 def mean_confidence(n: int, mean: float, var: float, delta_rel: float) -> float:
@@ -25,7 +25,7 @@ def mean_confidence(n: int, mean: float, var: float, delta_rel: float) -> float:
     if delta <= 0:
         return 0.0
     t = delta * math.sqrt(n) / math.sqrt(var)
-    return float(2.0 * stats.t.cdf(t, df=n - 1) - 1.0)
+    return float(2.0 * special.stdtr(n - 1, t) - 1.0)
 
 
 def is_well_tested(n: int, mean: float, var: float, delta_rel: float, gamma: float) -> bool:
@@ -36,4 +36,4 @@ def interval(n: int, mean: float, var: float, level: float = 0.95) -> float:
     """Half-width of the Student-t confidence interval of the mean (nan below 2 tests)."""
     if n < 2 or not math.isfinite(var):
         return math.nan
-    return float(stats.t.ppf(0.5 + level / 2, df=n - 1) * math.sqrt(max(var, 0.0) / n))
+    return float(special.stdtrit(n - 1, 0.5 + level / 2) * math.sqrt(max(var, 0.0) / n))

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from knowledge_base.space import ParameterSpace, Params, SpaceError
 
@@ -237,5 +237,5 @@ def paired_gain(diffs: Sequence[float], level: float = 0.95) -> tuple[float, flo
         return math.nan, math.nan, 0
     if x.size < 2:
         return float(x.mean()), math.nan, 1
-    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    half = float(special.stdtrit(x.size - 1, 0.5 + level / 2) * x.std(ddof=1) / math.sqrt(x.size))
     return float(x.mean()), half, int(x.size)

@@ -17,7 +17,6 @@ import math
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from scipy import stats
 
 from engine.algorithms.builder import describe
 from engine.cli import options
@@ -72,6 +71,8 @@ def register(sub) -> None:
 
 def paired_tests(a: np.ndarray, b: np.ndarray) -> dict:
     """Mean difference a - b with a paired t-test and a Wilcoxon signed-rank test."""
+    from scipy import stats  # ~0.5 s to import: only the commands that test pairs pay it
+
     d = a - b
     out = {"pairs": int(d.size), "mean_difference": float(d.mean()) if d.size else math.nan,
            "t": math.nan, "t_p": math.nan, "wilcoxon": math.nan, "wilcoxon_p": math.nan}

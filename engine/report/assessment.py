@@ -28,7 +28,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from engine.algorithms import builder
 from engine.statistics.blocked import fit_additive
@@ -253,6 +252,8 @@ def assess(store: Store, run: int | None = None, *, workers: int = 0,
     tested = [r for r in rows if r.tests >= 2 and math.isfinite(r.in_run)]
     spearman = math.nan
     if len(tested) >= 3:
+        from scipy import stats  # ~0.5 s to import: only an assessment pays it
+
         spearman = float(stats.spearmanr([r.in_run for r in tested],
                                          [r.truth for r in tested]).statistic)
     loss = best.truth - selected.truth if selected else math.nan

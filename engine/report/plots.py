@@ -41,7 +41,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from engine.statistics.planning import StageSpec, best_single_stage, best_two_stage
 from engine.statistics.simulation import SyntheticPool, simulate
@@ -200,7 +200,7 @@ def plot_distribution(store: Store, run: int, path: str | Path) -> Path:
             if v.size >= 2 and np.std(v) > 0:
                 x = np.linspace(v[0] - 0.1 * np.ptp(v), v[-1] + 0.1 * np.ptp(v), 200)
                 mu, sd = float(np.mean(v)), float(np.std(v, ddof=1))
-                ax.plot(x, stats.norm.cdf(x, mu, sd), linestyle="--",
+                ax.plot(x, special.ndtr((x - mu) / sd), linestyle="--",
                         label=f"normal fit N({mu:.3g}, {sd:.2g}²)")
         ax.set_xlabel(what)
         ax.set_ylabel("cumulative fraction")

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 ROUNDS = 6
 
@@ -92,7 +92,7 @@ def score_half_width(resid_var: float, df: int, n: int, level: float = 0.95) -> 
     """Half-width of the interval of a score mu_c from n tests (nan when unknown)."""
     if n < 1 or df < 1 or not math.isfinite(resid_var):
         return math.nan
-    return float(stats.t.ppf(0.5 + level / 2, df) * math.sqrt(max(resid_var, 0.0) / n))
+    return float(special.stdtrit(df, 0.5 + level / 2) * math.sqrt(max(resid_var, 0.0) / n))
 
 
 # A refit warm-started from the last one needs few rounds.

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 __all__ = ["NormalityRow", "geary", "geary_threshold", "kolmogorov_smirnov", "ks_threshold",
            "normality_table"]
@@ -47,6 +47,8 @@ def kolmogorov_smirnov(sample) -> float:
 @lru_cache(maxsize=1024)
 def ks_threshold(n: int, alpha: float = 0.05) -> float:
     """Critical D for n points (0.24 for n = 30, alpha = 0.05)."""
+    from scipy import stats  # ~0.5 s to import: only `teacher normality` pays it
+
     return float(stats.kstwo.ppf(1.0 - alpha, n))
 
 
@@ -65,7 +67,7 @@ def geary(sample) -> float:
 @lru_cache(maxsize=1024)
 def geary_threshold(n: int, alpha: float = 0.05) -> float:
     """Critical |G| for n points: the t quantile with n d.o.f. (2.042 for n = 30)."""
-    return float(stats.t.ppf(1.0 - alpha / 2.0, n))
+    return float(special.stdtrit(n, 1.0 - alpha / 2.0))
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from knowledge_base.errors import UsageError
 
@@ -142,6 +142,19 @@ def shrunk_estimate(mean, n, *, mu0: float, sigma0_sq: float, var: float):
 # ---------------------------------------------------------------------------
 # The upper bound (Eq 4.7)
 
+_LOG_SQRT_2PI = np.log(np.sqrt(2 * np.pi))
+
+
+def _norm_logpdf(x):
+    """log N(0, 1) density, as scipy.stats.norm.logpdf computes it."""
+    return -x**2 / 2.0 - _LOG_SQRT_2PI
+
+
+def _norm_pdf(x):
+    """N(0, 1) density, as scipy.stats.norm.pdf computes it."""
+    return np.exp(-x**2 / 2.0) / np.sqrt(2 * np.pi)
+
+
 _X = np.linspace(-9.0, 11.0, 8001)
 _DX = _X[1] - _X[0]
 
@@ -150,7 +163,7 @@ _DX = _X[1] - _X[0]
 def _expected_max_normal(count: int) -> float:
     if count <= 1:
         return 0.0
-    log_density = np.log(count) + stats.norm.logpdf(_X) + (count - 1) * special.log_ndtr(_X)
+    log_density = np.log(count) + _norm_logpdf(_X) + (count - 1) * special.log_ndtr(_X)
     return float(np.sum(_X * np.exp(log_density)) * _DX)
 
 
@@ -163,7 +176,7 @@ def upper_bound_pdf(x, T: int, *, mu0: float = 0.0, sigma0_sq: float = 1.0):
     """f_best(x) = T F_mu(x)^{T-1} f_mu(x) (Eq 4.7) for f_mu = N(mu0, sigma0^2)."""
     sd = np.sqrt(sigma0_sq)
     z = (np.asarray(x, dtype=float) - mu0) / sd
-    return np.exp(np.log(T) + stats.norm.logpdf(z) + (T - 1) * special.log_ndtr(z)) / sd
+    return np.exp(np.log(T) + _norm_logpdf(z) + (T - 1) * special.log_ndtr(z)) / sd
 
 
 def upper_bound_expectation(T: int, *, mu0: float = 0.0, sigma0_sq: float = 1.0) -> float:
@@ -290,7 +303,7 @@ def multistage_rr_value(T: float, fractions: Sequence[float], sizes: Sequence[in
         edges = np.concatenate([[x[0] - (x[1] - x[0]) / 2], (x[:-1] + x[1:]) / 2,
                                 [x[-1] + (x[1] - x[0]) / 2]])
         if joint is None:
-            prior = stats.norm.pdf(mu)
+            prior = _norm_pdf(mu)
             prior /= prior.sum()
             joint = prior[:, None] * _bin_kernel(mu, np.full_like(mu, sd_total), edges)
         else:
