@@ -10,9 +10,11 @@ leaving its trace for `teacher why`:
    still in the pool;
 2. if a neighbour of C_ref is better and has the greatest quality disparity
    in the neighbourhood, use it instead;
-3. if C_ref has neighbours and none of them is in the top two thirds of the
-   well-tested, use the incumbent C_inc instead (a C_ref without neighbours
-   is kept, and the note says which case held);
+3. if no candidate near C_ref has a performance in the top two thirds of the
+   well-tested, use the incumbent C_inc instead: every neighbour with a score
+   counts, well-tested or not, alive or cut by a stage (only C_ref must be
+   worthy of reference); a C_ref with no tested neighbour is kept, and the
+   note says which case held;
 4. find C_max and T_max, the known transform of the neighbourhood with the
    greatest quality change Delta (Transform facts, paired on common tiles;
    the neighbours' scores when none is known yet);
@@ -57,7 +59,7 @@ from knowledge_base.facts import (
     Yield,
 )
 from knowledge_base.ranks import rank
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.space import ParameterSpace, Params, PointSet
 from knowledge_base.space import Transform as Move
 from knowledge_base.transforms import Change
 
@@ -75,6 +77,24 @@ UNEXPLORED_SHARE = 0.25
 # Consecutive episodes without a new candidate before news stops opening episodes
 # (as rules/scheduling.py's BARREN_LIMIT).
 BARREN_LIMIT = 3
+# News may grow the pool past the stage's n, up to NEWS_GROWTH * n, while the stage's
+# tests left still give every candidate of the grown pool MIN_TESTS_EACH tests on
+# average (thesis 4.4's four samples per candidate: enough for a mean and a variance).
+NEWS_GROWTH = 1.0
+MIN_TESTS_EACH = 4
+# Channel parameters whose random steps (rule 7) are relative: a step of one scale
+# multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
+# thresholds move in small steps and large ones in large steps.
+LOG_STEPS: tuple[str, ...] = ()
+LOG_STEP = 1.5
+
+
+def news_room(size: int, n: int, tests: int, spent: int) -> bool:
+    """decide_generate_on_news's room: the pool is below the stage's n, or below
+    NEWS_GROWTH * n with MIN_TESTS_EACH tests left for each candidate of the grown pool."""
+    if size < n:
+        return True
+    return size < math.ceil(NEWS_GROWTH * n) and tests - spent >= MIN_TESTS_EACH * (size + 1)
 
 
 # ------------------------------------------------------------ the table
@@ -97,13 +117,14 @@ def _pass_rule2(s) -> str:
 
 
 def _pass_rule3(s) -> str:
-    if s is None or not s["members"]:
-        return ("rule 3: C_ref has no well-tested neighbour, so no neighbourhood to judge; "
-                "C_ref kept")
+    if s is None or not s["judged"]:
+        return ("rule 3: no candidate near C_ref has been tested, so there is no "
+                "neighbourhood to judge; C_ref kept")
     if s["incumbent"] == s["ref"]:
         return "rule 3: C_ref is the incumbent; C_ref kept"
-    return (f"rule 3: a neighbour of C{s['ref']} is in the top two thirds "
-            f"(score ≥ {s['two_thirds']:.4g}); C_ref kept")
+    cid, score, how = max(s["judged"], key=lambda m: (m[1], -m[0]))
+    return (f"rule 3: neighbour C{cid} of C{s['ref']} ({how}, score {score:.4g}) is in the "
+            f"top two thirds (score ≥ {s['two_thirds']:.4g}); C_ref kept")
 
 
 def _pass_rule4(s) -> str:
@@ -149,9 +170,17 @@ def better_widest(members, ref_mean: float) -> bool:
     return w is not None and w[1] > 0
 
 
-def none_in_top_two_thirds(members, two_thirds: float) -> bool:
-    """Rule 3's condition: C_ref has neighbours and none reaches the top two thirds."""
-    return bool(members) and all(mean < two_thirds for _, mean in members)
+def none_in_top_two_thirds(judged, two_thirds: float) -> bool:
+    """Rule 3's condition: C_ref has tested neighbours and none reaches the top two thirds
+    (``judged``: (cid, score, ...) of every neighbour with a performance estimate)."""
+    return bool(judged) and all(m[1] < two_thirds for m in judged)
+
+
+def judged_state(c) -> str:
+    """How a neighbour's performance is known, for rule 3's notes."""
+    if c["well_tested"]:
+        return "well-tested" if c["alive"] else "well-tested, cut"
+    return f"{c['n']} tests" + ("" if c["alive"] else ", cut")
 
 
 def _ranked_well_tested(engine, *, alive_only: bool = True) -> list:
@@ -168,6 +197,17 @@ def _survey(engine, eid: int, ref: int) -> Survey:
         if f["a"] == ref and f["b"] in means
     )
     me = engine.candidate(ref)
+    policy = engine.one_fact(Policy)
+    radius = policy["radius"] if policy is not None else math.inf
+    # Rule 3's neighbourhood: the linked well-tested neighbours (Neighbor facts), and every
+    # candidate not (or no longer) well-tested within the radius that link_neighbourhood
+    # uses, tested at least once: its score is its performance so far.
+    linked = {m[0] for m in members}
+    judged = tuple(
+        (c["cid"], float(c["score"]), judged_state(c)) for c in engine.candidates()
+        if c["cid"] in linked or (
+            c["cid"] != ref and c["n"] > 0 and not c["well_tested"]
+            and engine.space.distance(me["params"], c["params"]) <= radius))
     k = max(1, math.ceil(2 * len(alive) / 3))
     two_thirds = alive[k - 1]["score"] if alive else -math.inf
     incumbent = alive[0]["cid"] if alive else ref
@@ -175,7 +215,7 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     local = sorted(f["child"] for f in engine.all_facts(Transform)
                    if f["parent"] in near or f["child"] in near)
     return Survey(eid=eid, ref=ref, ref_mean=float(me["score"]), members=tuple(members),
-                  two_thirds=float(two_thirds), incumbent=int(incumbent),
+                  judged=judged, two_thirds=float(two_thirds), incumbent=int(incumbent),
                   transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)))
 
 
@@ -226,7 +266,7 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             else:
                 d = rng.normal(size=m)
                 d /= max(1e-12, float(np.linalg.norm(d)))
-                deltas = tuple(float(x * magnitude * p.scale) for x, p in zip(d, space.channel))
+                deltas = channel_step(space, ref.channels[slot], d * magnitude)
                 if any(t.kind == "move" and len(t.move) == k_ch
                        and tf.channel_similar(space, deltas, t.move[slot]) for t in existing):
                     magnitude *= GROWTH
@@ -242,6 +282,20 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             return point, change, tries
         magnitude *= GROWTH
     return None
+
+
+def channel_step(space: ParameterSpace, values, units) -> tuple[float, ...]:
+    """The deltas of one channel moved ``units`` parameter scales: linear steps, or for
+    the parameters named in LOG_STEPS a factor of LOG_STEP per scale (from at least the
+    parameter's resolution, so a value of 0 can move)."""
+    out = []
+    for p, v, u in zip(space.channel, values, units):
+        if p.name in LOG_STEPS and not p.log and not p.choices:
+            base = max(v, p.low, p.resolution)
+            out.append(float(base * LOG_STEP ** float(u) - v))
+        else:
+            out.append(float(u * p.scale))
+    return tuple(out)
 
 
 def _random_structure(space: ParameterSpace, ref: Params, magnitude: float,
@@ -292,11 +346,15 @@ def _blocked(space: ParameterSpace, ref: Params, change: Change, point: Params |
     channel count), or at the point it leads to."""
     if point is None:
         return []
-    others = [p for p in known if p != ref]
     if change.kind == "move" and len(change.move) == ref.n_channels:
+        # in_direction leaves ``ref`` itself out.
         return space.in_direction(ref, Move(change.move, change.shared if change.shared
-                                            else tuple(0.0 for _ in space.shared)), others)
-    return [p for p in others if space.distance(p, point) <= UNEXPLORED_SHARE * radius]
+                                            else tuple(0.0 for _ in space.shared)), known)
+    if isinstance(known, PointSet):
+        return [known.point(key) for _, key in known.within(point, UNEXPLORED_SHARE * radius)
+                if known.point(key) != ref]
+    return [p for p in known if p != ref
+            and space.distance(p, point) <= UNEXPLORED_SHARE * radius]
 
 
 # ---------------------------------------------------------------- rules
@@ -305,14 +363,16 @@ class Generation:
     @Rule(
         AS.pool << Pool(news=MATCH.news, size=MATCH.size, barren=MATCH.barren),
         TEST(lambda news, barren: news > 0 and barren < BARREN_LIMIT),
-        Stage(n=MATCH.n),
-        Deadline(used=MATCH.used, budget=MATCH.budget),
-        TEST(lambda size, n, used, budget: size < n and used < budget),
+        Stage(n=MATCH.n, tests=MATCH.tests, opened=MATCH.opened),
+        Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
+        TEST(lambda size, n, used, budget, tests, issued, opened:
+             used < budget and news_room(size, n, tests, issued - opened)),
         salience=rank("decide_generate_on_news"),
     )
     def decide_generate_on_news(self, pool, news, size, n):
         """Something new is known (a candidate became well-tested, a transform's outcome
-        became known) and the stage has room: generate from it now, not at a set pace."""
+        became known) and the stage has room (below its n, or below NEWS_GROWTH * n while
+        its tests left allow): generate from it now, not at a set pace."""
         self.change(pool, news=0)
         self.assert_fact(Action(kind="generate",
                                 reason=f"{news} new thing(s) known; pool holds {size} of n={n}"))
@@ -367,7 +427,7 @@ class Generation:
             if old["eid"] == eid:
                 self.retract(old)
         self.assert_fact(_survey(self, eid, ref))
-        self.current.episode = eid
+        self.mark(episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="prefer", ref=MATCH.ref),
@@ -385,17 +445,25 @@ class Generation:
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="fallback", ref=MATCH.ref),
-        Survey(eid=MATCH.eid, ref=MATCH.ref, members=MATCH.members,
+        Survey(eid=MATCH.eid, ref=MATCH.ref, judged=MATCH.judged,
                two_thirds=MATCH.cut, incumbent=MATCH.inc),
-        TEST(lambda members, cut, inc, ref: inc != ref and none_in_top_two_thirds(members, cut)),
+        TEST(lambda judged, cut, inc, ref: inc != ref and none_in_top_two_thirds(judged, cut)),
         salience=_rank("rule3_fall_back_to_incumbent"),
     )
-    def rule3_fall_back_to_incumbent(self, ep, eid, ref, members, cut, inc):
-        """Table 5.2 rule 3: C_ref has neighbours, none in the top two thirds: use C_inc."""
+    def rule3_fall_back_to_incumbent(self, ep, eid, ref, judged, cut, inc):
+        """Table 5.2 rule 3: no candidate in C_ref's neighbourhood has a performance in the
+        top two thirds of the well-tested: use C_inc.  The neighbourhood is every candidate
+        near C_ref with a performance estimate (well-tested or not, alive or cut by a
+        stage): only C_ref must be worthy of reference, and a good C_ref's bad children are
+        typically cut before they are well-tested."""
+        best = max(judged, key=lambda m: (m[1], -m[0]))
+        how = ", ".join(f"C{c} {score:.4g} ({state})" for c, score, state in judged[:4])
+        more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""
         self.change(ep, ref=inc, step="widest")
-        self.note(f"rule 3: none of C{ref}'s {len(members)} neighbours reaches the top two "
-                  f"thirds (score ≥ {cut:.4g}); C_ref = incumbent C{inc}",
-                  cids=[ref, inc], episode=eid)
+        self.note(f"rule 3: none of C{ref}'s {len(judged)} tested neighbours reaches the top "
+                  f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}): {how}{more}; "
+                  f"C_ref = incumbent C{inc}",
+                  cids=[ref, inc, *(m[0] for m in judged[:4])], episode=eid)
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref),
@@ -542,7 +610,7 @@ class Generation:
                                   because=f"rule 6: C{ref} moved along {basis.text()}{origin}"))
         self.note(f"rule 6: apply {basis.text()}{origin} to C{ref}", cids=[ref, source],
                   episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = basis
+        self.ledger.proposed[eid] = basis
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, ref=MATCH.ref, step=MATCH.step,
@@ -556,13 +624,13 @@ class Generation:
         until one leads to unexplored space, none similar to a transform from C_ref to a
         neighbour or to a known Transform; apply it to C_ref."""
         me = self.candidate(ref)["params"]
+        known = self.known_points()
         existing = [
-            tf.move(self.space, me, c["params"]) for c in self.candidates()
-            if c["cid"] != ref and c["params"].n_channels == me.n_channels
-            and self.space.distance(me, c["params"]) <= radius
+            tf.move(self.space, me, known.point(c)) for _, c in known.within(me, radius)
+            if c != ref
         ] + [f["change"] for f in self.all_facts(Transform)]
-        found = random_transform_search(self.space, me, basis, existing, self.known_points(),
-                                        radius, self.rng)
+        found = random_transform_search(self.space, me, basis, existing, known, radius,
+                                        self.rng)
         if found is None:
             self.change(ep, step="barren")
             self.note(f"rule 7: no transform from C{ref} reached unexplored space in "
@@ -576,7 +644,7 @@ class Generation:
                                   because=f"rule 7: C{ref} moved along {kind} {t.text()}"))
         self.note(f"rule 7: {kind} {t.text()} from C{ref} reaches unexplored space after "
                   f"{tries} tries", cids=[ref], episode=eid)
-        self.__dict__.setdefault("_changes", {})[("next", eid)] = t
+        self.ledger.proposed[eid] = t
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step=MATCH.step),
@@ -611,8 +679,7 @@ class Generation:
         for s in list(self.all_facts(Survey)):
             if s["eid"] == eid:
                 self.retract(s)
-        changes = self.__dict__.setdefault("_changes", {})
-        change = changes.pop(("next", eid), None)
+        change = self.ledger.proposed.pop(eid, None)
         if params in self.known_points():
             pool = self.one_fact(Pool)
             self.change(pool, barren=pool["barren"] + 1)
@@ -621,7 +688,7 @@ class Generation:
             return
         cid = self.add_candidate(params, origin=rule, parent=parent, episode=eid)
         if change is not None:
-            changes[cid] = change
+            self.ledger.made_by[cid] = change
         y = next((f for f in self.all_facts(Yield) if f["rule"] == rule), None)
         if y is None:
             self.assert_fact(Yield(rule=rule, group=rule_group(self, rule), made=1))
@@ -633,5 +700,5 @@ class Generation:
 
 def rule_group(engine, rule: str) -> str:
     """The rule file (stem) a generating rule belongs to: the unit that gets turns."""
-    where = getattr(engine, "rule_files", {}).get(rule, "")
+    where = engine.rule_files.get(rule, "")
     return where.rsplit("/", 1)[-1].removesuffix(".py") or "generation"
