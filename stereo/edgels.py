@@ -53,6 +53,9 @@ class Edgels:
         the edgel along its row: what the edge separates.
     shape : tuple of int
         (rows, columns) of the image the edgels come from.
+    sides : ndarray of complex64, shape (n,), or None
+        ``side_left + 1j * side_right``, the two sides in one array (the
+        matcher compares both with one gather); None if not given.
     """
 
     x: np.ndarray
@@ -67,6 +70,7 @@ class Edgels:
     side_left: np.ndarray
     side_right: np.ndarray
     shape: tuple[int, int]
+    sides: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -222,9 +226,6 @@ def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
                np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32),
                np.empty(shape, bool))
         _CANVAS.arrays = got
-    got[1].fill(0)
-    got[2].fill(0)
-    got[3].fill(0)
     return got
 
 
@@ -254,6 +255,12 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
         h, w = gray.shape
         box = (slice(r0, r0 + h), slice(c0, w))
         _filter_into(gray[:, c0:] if c0 else gray, sigma, blurred[box], dx[box], dy[box])
+        # Zero gradient where nothing is filtered: the cropped-off columns, the
+        # columns right of a narrower image, the separator row below.
+        for g in (dx, dy):
+            g[r0:r0 + h, :c0] = 0
+            g[r0:r0 + h, w:] = 0
+            g[r0 + h:r0 + h + 1] = 0
     # One Canny per run of bands with equal thresholds (the separators between
     # runs stay zero).
     start = 0
@@ -263,6 +270,7 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             rows = slice(bands[start][5], bands[k - 1][5] + bands[k - 1][0].shape[0])
             cv2.Canny(dx[rows], dy[rows], max(low, 1e-3) * _FIXED, high * _FIXED,
                       edges=edges[rows], L2gradient=True)
+            edges[rows.stop:rows.stop + 1] = 0  # the separator row after the run
             start = k
     for gray, _, _, _, _, r0, c0, chains in bands:
         h, w = gray.shape
@@ -331,8 +339,13 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     for k, band in enumerate(bands):
         if not band[7]:
             chain[bounds[k]:bounds[k + 1]] = -1
-    side_left = flat_blur.take(at - np.minimum(local_x, reach))
-    side_right = flat_blur.take(at + np.minimum(last - xs, reach))
+    # Both sides in one gather, as (left, right) pairs: complex64 for the matcher.
+    around = np.empty((at.size, 2), dtype=np.intp)
+    np.subtract(at, np.minimum(local_x, reach), out=around[:, 0])
+    np.add(at, np.minimum(last - xs, reach), out=around[:, 1])
+    sides = flat_blur.take(around)
+    side_left, side_right = sides[:, 0], sides[:, 1]
+    sides = sides.view(np.complex64).reshape(-1)
     out = []
     for k, band in enumerate(bands):
         a, b = bounds[k], bounds[k + 1]
@@ -340,6 +353,7 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             x=x[a:b], y=y[a:b], col=xs[a:b], y_sub=y_sub[a:b], gx=gx_out[a:b], gy=gy_out[a:b],
             magnitude=mag_out[a:b], orientation=orientation[a:b], chain=chain[a:b],
             side_left=side_left[a:b], side_right=side_right[a:b], shape=band[0].shape,
+            sides=sides[a:b],
         ))
     return out
 

@@ -450,12 +450,20 @@ def _similar(
     # nonzero() rather than fancy and boolean indexing: several times faster on
     # random masks.
     if intensity > 0:
-        gap = le.side_left.take(li)
-        gap -= re.side_left.take(ri)
-        ok = np.abs(gap, out=gap) <= intensity
-        gap = le.side_right.take(li)
-        gap -= re.side_right.take(ri)
-        ok &= np.abs(gap, out=gap) <= intensity
+        if le.sides is not None and re.sides is not None:
+            # Both sides at once: (left, right) as complex64, compared as float pairs.
+            gap = le.sides.take(li)
+            gap -= re.sides.take(ri)
+            gap = gap.view(np.float32)
+            both = np.abs(gap, out=gap) <= intensity
+            ok = both.view(np.uint16) == 0x0101
+        else:
+            gap = le.side_left.take(li)
+            gap -= re.side_left.take(ri)
+            ok = np.abs(gap, out=gap) <= intensity
+            gap = le.side_right.take(li)
+            gap -= re.side_right.take(ri)
+            ok &= np.abs(gap, out=gap) <= intensity
         keep = ok.nonzero()[0]
         li, ri = li.take(keep), ri.take(keep)
         if dv is not None:
