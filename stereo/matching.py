@@ -528,16 +528,6 @@ def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
     return sizes
 
 
-def _stable_order(a: np.ndarray, bound: int) -> np.ndarray:
-    """``argsort(a, kind="stable")`` of non-negative integers below ``bound``.
-
-    As uint16 when they fit: numpy radix-sorts 16-bit keys, several times faster.
-    """
-    if bound <= 65536:
-        a = a.astype(np.uint16)
-    return a.argsort(kind="stable")
-
-
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
     orientation: float, intensity: float, width: int, continuity: bool,
@@ -573,23 +563,13 @@ def _match_channel(
     if li.size == 0:
         return disp, status, total, 0
 
-    if vertical:
-        order = _stable_order(li, n)  # group the pairs by left edgel
-        li, ri, d, cost = li.take(order), ri.take(order), d.take(order), cost.take(order)
-    heads, best = _groups(li, cost)
-    owners = li.take(heads)
-    spread = np.maximum.reduceat(d, heads)
-    spread -= np.minimum.reduceat(d, heads)
-    unique = spread <= SAME_FEATURE_PX
+    # Per left edgel, by scatter (ufunc.at): the first cheapest pair and the
+    # spread of its partners' disparities.
+    owners, best = _cheapest(li, cost, n)
+    unique = _spread(li, d, n).take(owners) <= SAME_FEATURE_PX
     # Uniqueness from the right view too: a right edgel acceptable to left
     # edgels at different disparities cannot vouch for any of them.
-    r_order = _stable_order(ri, len(re))
-    rs, rd = ri.take(r_order), d.take(r_order)
-    rheads = _run_heads(rs)
-    rspread = np.maximum.reduceat(rd, rheads)
-    rspread -= np.minimum.reduceat(rd, rheads)
-    r_amb = np.zeros(len(re), dtype=bool)
-    r_amb[rs.take(rheads.compress(rspread > SAME_FEATURE_PX))] = True
+    r_amb = _spread(ri, d, len(re)) > SAME_FEATURE_PX
     partner = np.full(n, -1, dtype=np.int64)
     best_ri = ri.take(best)
     partner[owners] = best_ri
@@ -605,19 +585,35 @@ def _match_channel(
     return disp, status, total, resolved
 
 
-def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start index and first cheapest member of each run of equal ``owner`` values.
+_NONE = np.iinfo(np.int64).max
+
+
+def _cheapest(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The owners (ascending) among 0..n-1 and each one's first cheapest member.
 
     Costs are non-negative floats, whose bit patterns order like the floats: one
-    minimum over (cost bits, index) packed into int64 finds the first cheapest.
+    scattered minimum over (cost bits, index) packed into int64 finds the first
+    cheapest member of every owner, whatever the order of the members.
     """
-    heads = _run_heads(owner)
     packed = cost.view(np.int32).astype(np.int64)
     packed <<= 32
     packed |= np.arange(cost.size)
-    best = np.minimum.reduceat(packed, heads)
+    first = np.full(n, _NONE, dtype=np.int64)
+    np.minimum.at(first, owner, packed)
+    owners = (first != _NONE).nonzero()[0]
+    best = first.take(owners)
     best &= 0xFFFFFFFF
-    return heads, best
+    return owners, best
+
+
+def _spread(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none)."""
+    top = np.full(n, -np.inf, dtype=values.dtype)
+    np.maximum.at(top, owner, values)
+    bottom = np.full(n, np.inf, dtype=values.dtype)
+    np.minimum.at(bottom, owner, values)
+    top -= bottom
+    return top
 
 
 def _continuity(
@@ -655,11 +651,10 @@ def _continuity(
     if near.size == 0:
         return 0
     pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
-    heads, best = _groups(pl, pc)  # still grouped by left edgel
-    spread = np.maximum.reduceat(pd, heads)
-    spread -= np.minimum.reduceat(pd, heads)
-    good = (spread <= SAME_FEATURE_PX).nonzero()[0]
-    owners = pl.take(heads.take(good))
+    n = len(le)
+    owners, best = _cheapest(pl, pc, n)
+    good = (_spread(pl, pd, n).take(owners) <= SAME_FEATURE_PX).nonzero()[0]
+    owners = owners.take(good)
     best = best.take(good)
     disp[owners] = pd.take(best)
     status[owners] = _MATCHED
