@@ -337,30 +337,31 @@ def _prediction(
     ``known`` holds the coarser matches (x, y, disparity) sorted by (y, x).  On
     the edgel's row and the rows above and below, the nearest match on either
     side within ``reach`` pixels votes; the prediction is the median vote, so
-    one wrong coarse match does not steer its neighbours.
+    one wrong coarse match does not steer its neighbours.  Where nothing is
+    near, the prediction is +inf.
     """
     kx, ky, kd = known
     keys = ky.astype(np.float64) * stride + kx
     n = len(le)
     base = le.y.astype(np.float64) * stride + le.x
     # The six neighbours of every edgel in one pass: rows above, own, below (one
-    # search), and on each row the nearest key before and the one after.
-    q = np.empty(6 * n)
+    # search), and on each row the nearest key before and the one after
+    # (take's mode="clip" keeps both inside the keys).
+    q = np.empty(3 * n)
     np.subtract(base, stride, out=q[:n])
     q[n:2 * n] = base
-    np.add(base, stride, out=q[2 * n:3 * n])
-    q[3 * n:] = q[:3 * n]
+    np.add(base, stride, out=q[2 * n:])
     idx = np.empty(6 * n, dtype=np.intp)
-    right = np.searchsorted(keys, q[:3 * n])
+    right = keys.searchsorted(q)
     np.subtract(right, 1, out=idx[:3 * n])
-    np.maximum(idx[:3 * n], 0, out=idx[:3 * n])
-    np.minimum(right, keys.size - 1, out=idx[3 * n:])
-    gap = keys.take(idx)
-    gap -= q
+    idx[3 * n:] = right
+    gap = keys.take(idx, mode="clip")
+    halves = gap.reshape(2, 3 * n)
+    halves -= q
     near = np.abs(gap, out=gap) <= reach
     # Missing votes are +inf, so they sort last.
-    votes = np.where(near, kd.take(idx), np.float32(np.inf)).reshape(6, n)
-    count = near.reshape(6, n).sum(axis=0)
+    votes = np.where(near, kd.take(idx, mode="clip"), np.float32(np.inf)).reshape(6, n)
+    count = np.add.reduce(near.view(np.uint8).reshape(6, n), axis=0, dtype=np.uint8)
     # The lower median, vote (count - 1) // 2 of the sorted ones: the three
     # smallest votes in order from an optimal 6-sorting network, without the
     # comparators that only order the three largest.
@@ -371,7 +372,6 @@ def _prediction(
             v[j] = np.maximum(v[i], v[j])
         v[i] = lo
     middle = np.where(count >= 3, np.where(count >= 5, v[2], v[1]), v[0])
-    middle[count == 0] = np.nan
     return middle, count > 0
 
 
