@@ -253,6 +253,9 @@ def match_pair(
 
     sparse = np.full((h, w), np.nan, dtype=np.float32)
     parts: list[tuple[np.ndarray, ...]] = []
+    # Each channel's matches as prediction keys (y * stride + x) and disparities.
+    known: list[tuple[np.ndarray, np.ndarray]] = []
+    stride = 4.0 * (w + reach + 4)
     diags: list[ChannelDiagnostics] = []
     work = 0.0
     t0 = time.perf_counter()
@@ -267,9 +270,9 @@ def match_pair(
         hi = np.full(n, search, dtype=np.float32)
         predicted = 0
         if parts and sum(p[0].size for p in parts):
-            pred, near = _prediction(_sorted_matches(parts), le, reach, 4.0 * (w + reach + 4))
+            pred, near = _prediction(*_sorted_matches(known), le, reach, stride)
             predicted = int(np.count_nonzero(near))
-            # (NaN where nothing is near: np.where keeps the initial window there.)
+            # (+inf where nothing is near: np.where keeps the initial window there.)
             lo = np.where(near, np.maximum(np.float32(min_disparity), pred - np.float32(refine)), lo)
             hi = np.where(near, np.minimum(np.float32(search), pred + np.float32(refine)), hi)
         d, status, pairs, resolved = _match_channel(
@@ -282,7 +285,12 @@ def match_pair(
         at *= w
         at += mcol
         sparse.ravel()[at] = md
-        parts.append((le.x.take(ok), my, mcol, md, np.full(ok.size, k, np.int16)))
+        mx = le.x.take(ok)
+        parts.append((mx, my, mcol, md, np.full(ok.size, k, np.int16)))
+        known_keys = my.astype(np.float64)
+        known_keys *= stride
+        known_keys += mx
+        known.append((known_keys, md))
         channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
                         + pairs * WORK_PER_PAIR)
         work += channel_work
@@ -304,9 +312,12 @@ def match_pair(
         cx, cy, ccol, cd = matches.x[:nc], matches.y[:nc], matches.col[:nc], matches.disparity[:nc]
         probe = Edgels(cx, cy, ccol, *([None] * 8), shape=(h, w))
         fine = parts[-1]
-        order = np.lexsort((fine[0], fine[1]))
-        pred, near = _prediction((fine[0].take(order), fine[1].take(order), fine[3].take(order)),
-                                 probe, CROSS_REACH, 4.0 * (w + CROSS_REACH + 4))
+        fine_stride = 4.0 * (w + CROSS_REACH + 4)
+        fine_keys = fine[1].astype(np.float64)
+        fine_keys *= fine_stride
+        fine_keys += fine[0]
+        pred, near = _prediction(*_sorted_matches([(fine_keys, fine[3])]), probe, CROSS_REACH,
+                                 fine_stride)
         pred -= cd
         near &= np.abs(pred, out=pred) > CROSS
         bad = near.nonzero()[0]
@@ -330,18 +341,17 @@ CROSS_REACH = 3.0
 
 
 def _prediction(
-    known: tuple[np.ndarray, np.ndarray, np.ndarray], le: Edgels, reach: float, stride: float,
+    keys: np.ndarray, kd: np.ndarray, le: Edgels, reach: float, stride: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted disparity at each left edgel from the coarser matches, and whether any is near.
 
-    ``known`` holds the coarser matches (x, y, disparity) sorted by (y, x).  On
+    ``keys`` (``y * stride + x``, ascending) and ``kd`` are the coarser matches'
+    positions and disparities, sorted by (y, x) (:func:`_sorted_matches`).  On
     the edgel's row and the rows above and below, the nearest match on either
     side within ``reach`` pixels votes; the prediction is the median vote, so
     one wrong coarse match does not steer its neighbours.  Where nothing is
     near, the prediction is +inf.
     """
-    kx, ky, kd = known
-    keys = ky.astype(np.float64) * stride + kx
     n = len(le)
     base = le.y.astype(np.float64) * stride + le.x
     # The six neighbours of every edgel in one pass: rows above, own, below (one
@@ -382,13 +392,18 @@ _SELECT3 = ((0, 5, True), (1, 3, True), (2, 4, True), (1, 2, True), (3, 4, False
             (0, 3, True), (2, 5, False), (0, 1, True), (2, 3, False), (1, 2, True))
 
 
-def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
-    """(x, y, disparity) of the matches so far, sorted by row then column."""
-    x = np.concatenate([p[0] for p in parts])
-    y = np.concatenate([p[1] for p in parts])
-    d = np.concatenate([p[3] for p in parts])
-    order = np.lexsort((x, y))
-    return x.take(order), y.take(order), d.take(order)
+def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+    """Keys ``y * stride + x`` and disparities of the matches so far, by row then column.
+
+    A stable sort of the keys orders exactly as ``lexsort((x, y))``: the stride
+    exceeds any column, and distinct float32 columns of one row stay distinct
+    in float64 keys.  Each channel's matches are almost sorted already, which
+    the stable sort (timsort) exploits.
+    """
+    keys = np.concatenate([k for k, _ in known])
+    d = np.concatenate([v for _, v in known])
+    order = keys.argsort(kind="stable")
+    return keys.take(order), d.take(order)
 
 
 def _candidate_pairs(
