@@ -289,22 +289,27 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             edges[r0 + min(y1, h):r0 + h, :w] = 0
             edges[r0:r0 + h, :max(x0, 0)] = 0
             edges[r0:r0 + h, min(x1, w):w] = 0
-    # Flat indices in raster order (a bool mask's flatnonzero beats findNonZero).
-    at = np.flatnonzero(np.not_equal(edges, 0, out=mask))
-    ys = (at // width).astype(np.int32)
-    xs = (at - ys * width).astype(np.int32)
-    # Points come band after band; per-band constants are spread over their edgels.
-    bounds = np.searchsorted(ys, [b[5] for b in bands] + [shape[0]])
-    counts = np.diff(bounds)
-    per_band = np.array([[b[5] for b in bands], [b[6] for b in bands],
-                         [b[0].shape[1] - 1 for b in bands],
-                         [int(np.ceil(b[1])) + 1 for b in bands]], np.int32)
-    r0s, c0s, last, reach = np.repeat(per_band, counts, axis=1)
+    # Flat indices in raster order (a bool mask's nonzero beats findNonZero).
+    np.not_equal(edges, 0, out=mask)
+    at = mask.ravel().nonzero()[0]
+    ys, xs = np.divmod(at, width)
+    # Points come band after band: per-band constants are applied to slices.
+    bounds = ys.searchsorted([b[5] for b in bands] + [shape[0]])
+    spans = [(int(bounds[k]), int(bounds[k + 1])) for k in range(len(bands))]
+    y = ys.astype(np.int32)
+    xs = xs.astype(np.int32)
+    local_x = xs.copy()  # column in the cropped image a job's edgels were found in
+    for (a, b), band in zip(spans, bands):
+        y[a:b] -= band[5]
+        if band[6]:
+            local_x[a:b] -= band[6]
     # One take() per gathered quantity: several times cheaper than (row, column) indexing.
     dxf, dyf = dx.ravel(), dy.ravel()
     gx = dxf.take(at).astype(np.float32)
     gy = dyf.take(at).astype(np.float32)
-    mag = np.sqrt(gx * gx + gy * gy)
+    mag = gx * gx
+    mag += gy * gy
+    np.sqrt(mag, out=mag)
     # The NMS axis of each edgel (code into _AXIS_*): 0 if horizontal, else 1 if
     # vertical, else 2 falling, 3 rising; as uint8 arithmetic on the three tests.
     ax, ay = np.abs(gx), np.abs(gy)
@@ -315,10 +320,14 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     code *= rising
     code += 1
     code *= np.greater(ay, ax * _TAN_22_5).view(np.uint8)  # not horizontal
+    code = code.astype(np.intp)
     sx, sy = _AXIS_SX.take(code), _AXIS_SY.take(code)
     step = np.array([1, width, width + 1, width - 1]).take(code)
     # The magnitudes before and after each edgel along its axis, in one gather.
-    around = _magnitude_at(dxf, dyf, np.concatenate([at - step, at + step]))
+    around = np.empty(2 * at.size, dtype=np.intp)
+    np.subtract(at, step, out=around[:at.size])
+    np.add(at, step, out=around[at.size:])
+    around = _magnitude_at(dxf, dyf, around)
     before, after = around[:at.size], around[at.size:]
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
@@ -328,24 +337,35 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     dxrow += sx
     dxrow *= s
     np.minimum(np.maximum(dxrow, -1.0, out=dxrow), 1.0, out=dxrow)
-    local_x = xs - c0s  # column in the cropped image a job's edgels were found in
-    y = ys - r0s
     flat_blur = blurred.ravel()
-    x = (local_x + dxrow).astype(np.float32) + c0s.astype(np.float32)
+    x = (local_x + dxrow).astype(np.float32)
+    for (a, b), band in zip(spans, bands):
+        if band[6]:
+            x[a:b] += np.float32(band[6])  # (right bands: c0 = 0, x + 0 is x)
     y_sub = (y + s * sy).astype(np.float32)
-    gx_out, gy_out, mag_out = gx / _FIXED, gy / _FIXED, mag / _FIXED
-    orientation = np.degrees(np.arctan2(gy, gx)).astype(np.float32)
-    chain = labels.ravel().take(at)
-    for k, band in enumerate(bands):
-        if not band[7]:
-            chain[bounds[k]:bounds[k + 1]] = -1
+    orientation = np.arctan2(gy, gx)
+    np.degrees(orientation, out=orientation)
+    gx /= _FIXED
+    gy /= _FIXED
+    mag /= _FIXED
+    chain = np.full(at.size, -1, dtype=np.int32)
+    flat_labels = labels.ravel()
+    for (a, b), band in zip(spans, bands):
+        if band[7]:
+            chain[a:b] = flat_labels.take(at[a:b])
     # Both sides in one gather, as (left, right) pairs: complex64 for the matcher.
+    counts = np.diff(bounds)
+    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
+    last = {b[0].shape[1] for b in bands}  # the last column of each band's image
+    last = last.pop() - 1 if len(last) == 1 else np.repeat(
+        np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
     around = np.empty((at.size, 2), dtype=np.intp)
     np.subtract(at, np.minimum(local_x, reach), out=around[:, 0])
     np.add(at, np.minimum(last - xs, reach), out=around[:, 1])
     sides = flat_blur.take(around)
     side_left, side_right = sides[:, 0], sides[:, 1]
     sides = sides.view(np.complex64).reshape(-1)
+    gx_out, gy_out, mag_out = gx, gy, mag
     out = []
     for k, band in enumerate(bands):
         a, b = bounds[k], bounds[k + 1]
