@@ -130,6 +130,29 @@ def test_rule6_does_not_repeat_a_transform_taken_from_c_ref(space):
     assert eng.candidate(100)["origin"] == "rule7_random_transform"
 
 
+def test_news_grows_the_pool_past_n_only_while_the_tests_left_allow(monkeypatch):
+    from rules import generation as gen
+    assert gen.news_room(size=9, n=10, tests=100, spent=99)  # below n: always room
+    assert not gen.news_room(size=10, n=10, tests=200, spent=0)  # NEWS_GROWTH = 1: n is n
+    monkeypatch.setattr(gen, "NEWS_GROWTH", 2.0)
+    assert gen.news_room(size=10, n=10, tests=200, spent=0)
+    assert not gen.news_room(size=10, n=10, tests=200, spent=160)  # 40 left < 4 * 11
+    assert not gen.news_room(size=20, n=10, tests=1000, spent=0)  # 2n reached
+
+
+def test_log_steps_move_thresholds_by_factors(space, monkeypatch):
+    from rules import generation as gen
+    values = (1.0, 2.0, 5.0)
+    linear = gen.channel_step(space, values, np.array([1.0, 1.0, -1.0]))
+    assert linear == (0.4, 1.5, -2.5)  # one parameter scale each
+    monkeypatch.setattr(gen, "LOG_STEPS", ("low", "high"))
+    logged = gen.channel_step(space, values, np.array([1.0, 1.0, -1.0]))
+    assert logged[0] == 0.4
+    assert math.isclose(logged[1], 2.0 * 1.5 - 2.0) and math.isclose(logged[2], 5.0 / 1.5 - 5.0)
+    # from 0 a relative step starts at the resolution
+    assert gen.channel_step(space, (1.0, 0.0, 5.0), np.array([0.0, 1.0, 0.0]))[1] > 0
+
+
 # ----------------------------------------------------------- rules 1 and 3
 
 def test_rule1_draws_only_among_candidates_still_alive(space):
@@ -226,6 +249,22 @@ def test_the_turn_meta_rule_starves_no_group(space):
     where = [k for k, t in enumerate(turns) if t == "domain"]
     assert where and where[0] <= STARVE + 1
     assert all(b - a <= STARVE + 1 for a, b in zip(where, where[1:])), where
+
+
+def test_a_pooled_prior_centres_a_group_without_evidence_on_the_pooled_share(space,
+                                                                          monkeypatch):
+    from rules import turns
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True)])
+    eng.rule_files = {"rule7_random_transform": "generation.py",
+                      "domain_blur_slow_channel": "domain.py"}
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=12,
+                          tested=10, better=2, gain=-0.1))
+    groups = turns.generating_groups(eng)
+    assert turns.prior(eng, groups) == (1.0, 1.0)  # the default: uniform
+    monkeypatch.setattr(turns, "PRIOR", "pooled")
+    a, b = turns.prior(eng, groups)
+    assert math.isclose(a / (a + b), (1 + 4 * 3 / 12) / 6)  # share (2 + 1) / (10 + 2)
+    assert math.isclose(a + b, 2 + turns.PRIOR_WEIGHT)
 
 
 def test_domain_rules_act_only_in_their_turn(space):
