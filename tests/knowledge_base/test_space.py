@@ -79,3 +79,65 @@ def test_categorical_choices_must_be_names():
     with pytest.raises(SpaceError):
         Parameter.log_scale("lr", 0.0, 1.0)
     assert math.isclose(Parameter.log_scale("lr", 1e-3, 1.0, default=0.01).default, -2.0)
+
+
+# ---------------------------------------------------------------- multi-channel spaces
+
+@pytest.fixture
+def stereo():
+    """A space shaped like the edgel matcher's: 1-3 channels of an ordered pair."""
+    return ParameterSpace("chan", channel=(
+        Parameter("sigma", 0.1, 5.0, resolution=0.1, scale=0.4),
+        Parameter("low", 0.0, 255.0, resolution=0.1, scale=1.5),
+        Parameter("high", 1.0, 255.0, resolution=0.1, scale=2.5),
+    ), min_channels=1, max_channels=3, ordered=(("low", "high"),),
+        named={"one": "1.3-2.0-5.0"})
+
+
+def test_channels_round_trip_and_count(stereo):
+    p = stereo.parse("2.4-2.0-5.0/1.0-2.0-5.0")
+    assert p.n_channels == 2 and p.channels[1] == (1.0, 2.0, 5.0)
+    assert stereo.format(p) == "2.4-2.0-5.0/1.0-2.0-5.0"
+    assert stereo.parse("one") == stereo.parse("1.3-2.0-5.0")
+
+
+@pytest.mark.parametrize("channels, words", [
+    (((2.4, 6.0, 5.0),), "low 6 is above high 5"),            # the ordered pair
+    (((9.0, 2.0, 5.0),), "sigma"),                             # out of its range
+    (((1.0, 2.0, 5.0),) * 4, "1..3 channels"),                 # too many channels
+    (((1.0, 2.0),), "expected 3"),                             # too few values
+])
+def test_check_refuses_with_one_line_naming_the_problem(stereo, channels, words):
+    with pytest.raises(SpaceError, match=words) as err:
+        stereo.check(Params(channels))
+    assert "\n" not in str(err.value)
+
+
+def test_repair_clips_quantises_and_restores_the_order(stereo):
+    p = stereo.repair(Params(((9.99, 7.04, 3.0),)))
+    assert p.channels[0][0] == 5.0
+    low, high = p.channels[0][1], p.channels[0][2]
+    assert low <= high and stereo.check(p) == p
+
+
+def test_distance_is_in_scales_and_infinite_across_channel_counts(stereo):
+    a = stereo.parse("1.0-2.0-5.0")
+    b = stereo.parse("1.4-2.0-7.5")          # one scale in sigma, one in high
+    assert stereo.distance(a, b) == pytest.approx(math.sqrt(2))
+    assert stereo.distance(a, stereo.parse("1.0-2.0-5.0/1.0-2.0-5.0")) == math.inf
+    assert stereo.neighbours(a, [a, b], 1.5) == [b]
+    assert not stereo.unexplored(a, [b], 1.5) and stereo.unexplored(a, [b], 1.0)
+
+
+def test_a_transform_carries_one_candidate_to_another(stereo):
+    a = stereo.parse("1.0-2.0-5.0/2.0-3.0-9.0")
+    b = stereo.parse("1.4-2.0-5.0/2.0-4.5-9.0")
+    t = stereo.transform(a, b)
+    assert stereo.apply(a, t) == b
+    assert stereo.apply(a, t.scaled(0.0)) is None          # nothing moved
+    assert stereo.magnitude(t) == pytest.approx(math.sqrt(2))
+    # b lies along t from a; a point off to the side does not.
+    side = stereo.parse("1.0-2.0-7.5/2.0-3.0-9.0")
+    assert stereo.in_direction(a, t, [b, side]) == [b]
+    with pytest.raises(SpaceError):
+        stereo.transform(a, stereo.parse("1.0-2.0-5.0"))

@@ -1,0 +1,94 @@
+"""The facts of working memory (knowledge_base/facts.py): one declaration per field,
+checked when a fact is built, refused with a line naming the fact, field and value."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+from knowledge_base import facts
+from knowledge_base.expert import MATCH, Field
+from knowledge_base.facts import (
+    FACT_CLASSES,
+    Action,
+    Candidate,
+    Deadline,
+    FactError,
+    Result,
+    Stage,
+    Survey,
+)
+from knowledge_base.space import Params
+
+P = Params(((1.0, 2.0, 5.0),))
+
+
+def test_each_field_is_declared_once_and_its_type_derived_from_the_declaration():
+    for cls in FACT_CLASSES:
+        declared = {n for n, f in cls.__fields__.items() if isinstance(f, Field)}
+        assert declared and set(cls._types) == declared, cls.__name__
+        for name, want in cls._types.items():
+            kinds = want if isinstance(want, tuple) else (want,)
+            assert all(isinstance(k, type) for k in kinds), f"{cls.__name__}.{name}"
+    assert Candidate._types["params"] is Params and Stage._types["last"] is bool
+
+
+@pytest.mark.parametrize("build, words", [
+    (lambda: Stage(index="0", name="p", guidance="g", tests=1, n=1), r"Stage\.index = '0'"),
+    (lambda: Stage(index=0, name="p", guidance="g", tests=-1, n=1), "must be >= 0"),
+    (lambda: Action(kind="dance"), "one of test, generate, advance, terminate"),
+    (lambda: Candidate(cid=1, params=P, text="t", origin="seed", n=True), "expected int"),
+    (lambda: Candidate(cid=1, params="1-2-5", text="t", origin="seed"), "expected Params"),
+    (lambda: Result(cid=1, image="a", seq=1, quality=math.nan), "a finite number"),
+    (lambda: Deadline(budget=10, used=0, unit="hours"), "'tests' or 'seconds'"),
+    (lambda: Stage(index=0, name="p", guidance="g", tests=1, n=1, colour="red"),
+     r"Stage has no field 'colour' \(fields: "),
+])
+def test_a_wrong_value_is_refused_naming_fact_field_and_value(build, words):
+    with pytest.raises(FactError, match=words) as err:
+        build()
+    assert "\n" not in str(err.value)
+
+
+def test_patterns_carry_constraints_unchecked():
+    # A rule's pattern binds variables where values would go: not a wrong type.
+    pattern = Stage(index=MATCH.index, tests=MATCH.tests)
+    assert set(pattern) == {"index", "tests"}
+
+
+def test_numbers_of_either_kind_and_defaults():
+    d = Deadline(budget=2.5, used=0, unit="seconds")
+    assert d["budget"] == 2.5 and d["used"] == 0
+    c = Candidate(cid=3, params=P, text="1-2-5", origin="seed")
+    assert "n" not in c  # defaults are experta's, filled when a rule reads them
+    assert Candidate.__fields__["n"].default == 0 and math.isnan(
+        Candidate.__fields__["var"].default)
+
+
+def test_a_result_carries_its_diagnostics_but_the_trace_leaves_them_out():
+    r = Result(cid=1, image="a", seq=4, quality=0.5, diagnostics={"edgels": 10.0})
+    assert dict(r["diagnostics"]) == {"edgels": 10.0}
+    assert Result._untraced == {"diagnostics"} and not Candidate._untraced
+
+
+def test_survey_members_are_tuples():
+    s = Survey(eid=1, ref=2, ref_mean=0.1, members=[[3, 0.2], [4, 0.05]], two_thirds=0.0,
+               incumbent=2)
+    assert s["members"] == ((3, 0.2), (4, 0.05))
+
+
+def test_docstrings_name_only_fields_that_exist():
+    """A fact's docstring names its fields as ``name``; each so named must exist
+    (the Neighbor docstring once named a ``delta`` it did not have)."""
+    words = re.compile(r"``([a-z][a-z_0-9]*)``")
+    # Values and other names the docstrings quote: Action kinds, Deadline units, the
+    # host's sync_deadline, diagnostics keys.
+    known_not_fields = {"test", "generate", "advance", "terminate", "tests", "seconds",
+                        "sync_deadline", "edgels", "ambiguous"}
+    for cls in FACT_CLASSES:
+        named = set(words.findall(cls.__doc__ or ""))
+        stray = named - set(cls._types) - known_not_fields
+        assert not stray, f"{cls.__name__} docstring names {sorted(stray)}"
+    assert facts.Neighbor._types.keys() == {"a", "b", "distance"}
