@@ -253,6 +253,9 @@ def match_pair(
 
     sparse = np.full((h, w), np.nan, dtype=np.float32)
     parts: list[tuple[np.ndarray, ...]] = []
+    # Each channel's matches as prediction keys (y * stride + x) and disparities.
+    known: list[tuple[np.ndarray, np.ndarray]] = []
+    stride = 4.0 * (w + reach + 4)
     diags: list[ChannelDiagnostics] = []
     work = 0.0
     t0 = time.perf_counter()
@@ -267,9 +270,9 @@ def match_pair(
         hi = np.full(n, search, dtype=np.float32)
         predicted = 0
         if parts and sum(p[0].size for p in parts):
-            pred, near = _prediction(_sorted_matches(parts), le, reach, 4.0 * (w + reach + 4))
+            pred, near = _prediction(*_sorted_matches(known), le, reach, stride)
             predicted = int(np.count_nonzero(near))
-            # (NaN where nothing is near: np.where keeps the initial window there.)
+            # (+inf where nothing is near: np.where keeps the initial window there.)
             lo = np.where(near, np.maximum(np.float32(min_disparity), pred - np.float32(refine)), lo)
             hi = np.where(near, np.minimum(np.float32(search), pred + np.float32(refine)), hi)
         d, status, pairs, resolved = _match_channel(
@@ -282,7 +285,12 @@ def match_pair(
         at *= w
         at += mcol
         sparse.ravel()[at] = md
-        parts.append((le.x.take(ok), my, mcol, md, np.full(ok.size, k, np.int16)))
+        mx = le.x.take(ok)
+        parts.append((mx, my, mcol, md, np.full(ok.size, k, np.int16)))
+        known_keys = my.astype(np.float64)
+        known_keys *= stride
+        known_keys += mx
+        known.append((known_keys, md))
         channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
                         + pairs * WORK_PER_PAIR)
         work += channel_work
@@ -304,9 +312,12 @@ def match_pair(
         cx, cy, ccol, cd = matches.x[:nc], matches.y[:nc], matches.col[:nc], matches.disparity[:nc]
         probe = Edgels(cx, cy, ccol, *([None] * 8), shape=(h, w))
         fine = parts[-1]
-        order = np.lexsort((fine[0], fine[1]))
-        pred, near = _prediction((fine[0].take(order), fine[1].take(order), fine[3].take(order)),
-                                 probe, CROSS_REACH, 4.0 * (w + CROSS_REACH + 4))
+        fine_stride = 4.0 * (w + CROSS_REACH + 4)
+        fine_keys = fine[1].astype(np.float64)
+        fine_keys *= fine_stride
+        fine_keys += fine[0]
+        pred, near = _prediction(*_sorted_matches([(fine_keys, fine[3])]), probe, CROSS_REACH,
+                                 fine_stride)
         pred -= cd
         near &= np.abs(pred, out=pred) > CROSS
         bad = near.nonzero()[0]
@@ -330,37 +341,37 @@ CROSS_REACH = 3.0
 
 
 def _prediction(
-    known: tuple[np.ndarray, np.ndarray, np.ndarray], le: Edgels, reach: float, stride: float,
+    keys: np.ndarray, kd: np.ndarray, le: Edgels, reach: float, stride: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted disparity at each left edgel from the coarser matches, and whether any is near.
 
-    ``known`` holds the coarser matches (x, y, disparity) sorted by (y, x).  On
+    ``keys`` (``y * stride + x``, ascending) and ``kd`` are the coarser matches'
+    positions and disparities, sorted by (y, x) (:func:`_sorted_matches`).  On
     the edgel's row and the rows above and below, the nearest match on either
     side within ``reach`` pixels votes; the prediction is the median vote, so
-    one wrong coarse match does not steer its neighbours.
+    one wrong coarse match does not steer its neighbours.  Where nothing is
+    near, the prediction is +inf.
     """
-    kx, ky, kd = known
-    keys = ky.astype(np.float64) * stride + kx
     n = len(le)
     base = le.y.astype(np.float64) * stride + le.x
     # The six neighbours of every edgel in one pass: rows above, own, below (one
-    # search), and on each row the nearest key before and the one after.
-    q = np.empty(6 * n)
+    # search), and on each row the nearest key before and the one after
+    # (take's mode="clip" keeps both inside the keys).
+    q = np.empty(3 * n)
     np.subtract(base, stride, out=q[:n])
     q[n:2 * n] = base
-    np.add(base, stride, out=q[2 * n:3 * n])
-    q[3 * n:] = q[:3 * n]
+    np.add(base, stride, out=q[2 * n:])
     idx = np.empty(6 * n, dtype=np.intp)
-    right = np.searchsorted(keys, q[:3 * n])
+    right = keys.searchsorted(q)
     np.subtract(right, 1, out=idx[:3 * n])
-    np.maximum(idx[:3 * n], 0, out=idx[:3 * n])
-    np.minimum(right, keys.size - 1, out=idx[3 * n:])
-    gap = keys.take(idx)
-    gap -= q
+    idx[3 * n:] = right
+    gap = keys.take(idx, mode="clip")
+    halves = gap.reshape(2, 3 * n)
+    halves -= q
     near = np.abs(gap, out=gap) <= reach
     # Missing votes are +inf, so they sort last.
-    votes = np.where(near, kd.take(idx), np.float32(np.inf)).reshape(6, n)
-    count = near.reshape(6, n).sum(axis=0)
+    votes = np.where(near, kd.take(idx, mode="clip"), np.float32(np.inf)).reshape(6, n)
+    count = np.add.reduce(near.view(np.uint8).reshape(6, n), axis=0, dtype=np.uint8)
     # The lower median, vote (count - 1) // 2 of the sorted ones: the three
     # smallest votes in order from an optimal 6-sorting network, without the
     # comparators that only order the three largest.
@@ -371,7 +382,6 @@ def _prediction(
             v[j] = np.maximum(v[i], v[j])
         v[i] = lo
     middle = np.where(count >= 3, np.where(count >= 5, v[2], v[1]), v[0])
-    middle[count == 0] = np.nan
     return middle, count > 0
 
 
@@ -382,13 +392,18 @@ _SELECT3 = ((0, 5, True), (1, 3, True), (2, 4, True), (1, 2, True), (3, 4, False
             (0, 3, True), (2, 5, False), (0, 1, True), (2, 3, False), (1, 2, True))
 
 
-def _sorted_matches(parts: list[tuple[np.ndarray, ...]]) -> tuple[np.ndarray, ...]:
-    """(x, y, disparity) of the matches so far, sorted by row then column."""
-    x = np.concatenate([p[0] for p in parts])
-    y = np.concatenate([p[1] for p in parts])
-    d = np.concatenate([p[3] for p in parts])
-    order = np.lexsort((x, y))
-    return x.take(order), y.take(order), d.take(order)
+def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+    """Keys ``y * stride + x`` and disparities of the matches so far, by row then column.
+
+    A stable sort of the keys orders exactly as ``lexsort((x, y))``: the stride
+    exceeds any column, and distinct float32 columns of one row stay distinct
+    in float64 keys.  Each channel's matches are almost sorted already, which
+    the stable sort (timsort) exploits.
+    """
+    keys = np.concatenate([k for k, _ in known])
+    d = np.concatenate([v for _, v in known])
+    order = keys.argsort(kind="stable")
+    return keys.take(order), d.take(order)
 
 
 def _candidate_pairs(
@@ -450,12 +465,20 @@ def _similar(
     # nonzero() rather than fancy and boolean indexing: several times faster on
     # random masks.
     if intensity > 0:
-        gap = le.side_left.take(li)
-        gap -= re.side_left.take(ri)
-        ok = np.abs(gap, out=gap) <= intensity
-        gap = le.side_right.take(li)
-        gap -= re.side_right.take(ri)
-        ok &= np.abs(gap, out=gap) <= intensity
+        if le.sides is not None and re.sides is not None:
+            # Both sides at once: (left, right) as complex64, compared as float pairs.
+            gap = le.sides.take(li)
+            gap -= re.sides.take(ri)
+            gap = gap.view(np.float32)
+            both = np.abs(gap, out=gap) <= intensity
+            ok = both.view(np.uint16) == 0x0101
+        else:
+            gap = le.side_left.take(li)
+            gap -= re.side_left.take(ri)
+            ok = np.abs(gap, out=gap) <= intensity
+            gap = le.side_right.take(li)
+            gap -= re.side_right.take(ri)
+            ok &= np.abs(gap, out=gap) <= intensity
         keep = ok.nonzero()[0]
         li, ri = li.take(keep), ri.take(keep)
         if dv is not None:
@@ -520,16 +543,6 @@ def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
     return sizes
 
 
-def _stable_order(a: np.ndarray, bound: int) -> np.ndarray:
-    """``argsort(a, kind="stable")`` of non-negative integers below ``bound``.
-
-    As uint16 when they fit: numpy radix-sorts 16-bit keys, several times faster.
-    """
-    if bound <= 65536:
-        a = a.astype(np.uint16)
-    return a.argsort(kind="stable")
-
-
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
     orientation: float, intensity: float, width: int, continuity: bool,
@@ -565,23 +578,13 @@ def _match_channel(
     if li.size == 0:
         return disp, status, total, 0
 
-    if vertical:
-        order = _stable_order(li, n)  # group the pairs by left edgel
-        li, ri, d, cost = li.take(order), ri.take(order), d.take(order), cost.take(order)
-    heads, best = _groups(li, cost)
-    owners = li.take(heads)
-    spread = np.maximum.reduceat(d, heads)
-    spread -= np.minimum.reduceat(d, heads)
-    unique = spread <= SAME_FEATURE_PX
+    # Per left edgel, by scatter (ufunc.at): the first cheapest pair and the
+    # spread of its partners' disparities.
+    owners, best = _cheapest(li, cost, n)
+    unique = _spread(li, d, n).take(owners) <= SAME_FEATURE_PX
     # Uniqueness from the right view too: a right edgel acceptable to left
     # edgels at different disparities cannot vouch for any of them.
-    r_order = _stable_order(ri, len(re))
-    rs, rd = ri.take(r_order), d.take(r_order)
-    rheads = _run_heads(rs)
-    rspread = np.maximum.reduceat(rd, rheads)
-    rspread -= np.minimum.reduceat(rd, rheads)
-    r_amb = np.zeros(len(re), dtype=bool)
-    r_amb[rs.take(rheads.compress(rspread > SAME_FEATURE_PX))] = True
+    r_amb = _spread(ri, d, len(re)) > SAME_FEATURE_PX
     partner = np.full(n, -1, dtype=np.int64)
     best_ri = ri.take(best)
     partner[owners] = best_ri
@@ -597,19 +600,35 @@ def _match_channel(
     return disp, status, total, resolved
 
 
-def _groups(owner: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start index and first cheapest member of each run of equal ``owner`` values.
+_NONE = np.iinfo(np.int64).max
+
+
+def _cheapest(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The owners (ascending) among 0..n-1 and each one's first cheapest member.
 
     Costs are non-negative floats, whose bit patterns order like the floats: one
-    minimum over (cost bits, index) packed into int64 finds the first cheapest.
+    scattered minimum over (cost bits, index) packed into int64 finds the first
+    cheapest member of every owner, whatever the order of the members.
     """
-    heads = _run_heads(owner)
     packed = cost.view(np.int32).astype(np.int64)
     packed <<= 32
     packed |= np.arange(cost.size)
-    best = np.minimum.reduceat(packed, heads)
+    first = np.full(n, _NONE, dtype=np.int64)
+    np.minimum.at(first, owner, packed)
+    owners = (first != _NONE).nonzero()[0]
+    best = first.take(owners)
     best &= 0xFFFFFFFF
-    return heads, best
+    return owners, best
+
+
+def _spread(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none)."""
+    top = np.full(n, -np.inf, dtype=values.dtype)
+    np.maximum.at(top, owner, values)
+    bottom = np.full(n, np.inf, dtype=values.dtype)
+    np.minimum.at(bottom, owner, values)
+    top -= bottom
+    return top
 
 
 def _continuity(
@@ -647,11 +666,10 @@ def _continuity(
     if near.size == 0:
         return 0
     pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
-    heads, best = _groups(pl, pc)  # still grouped by left edgel
-    spread = np.maximum.reduceat(pd, heads)
-    spread -= np.minimum.reduceat(pd, heads)
-    good = (spread <= SAME_FEATURE_PX).nonzero()[0]
-    owners = pl.take(heads.take(good))
+    n = len(le)
+    owners, best = _cheapest(pl, pc, n)
+    good = (_spread(pl, pd, n).take(owners) <= SAME_FEATURE_PX).nonzero()[0]
+    owners = owners.take(good)
     best = best.take(good)
     disp[owners] = pd.take(best)
     status[owners] = _MATCHED
