@@ -99,6 +99,7 @@ class RuleHost(Protocol):
     def candidates(self, *, alive: bool | None = None) -> list: """Candidate facts."""
     def known_points(self) -> Sequence: """Every point in the pool: a PointSet (space.py)."""
     def pool_statistics(self, pool) -> tuple: """Mean and spread of the pool's means."""
+    def alive_arrays(self) -> tuple: """(cid, n, mean, var) arrays of the alive candidates."""
 
     # -- acts
     def add_candidate(self, params, *, origin: str, parent: int = 0,

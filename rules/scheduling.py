@@ -196,28 +196,37 @@ class Scheduling:
         for a in self.all_facts(Action):
             if a["kind"] == "test":
                 pending[a["cid"]] = pending.get(a["cid"], 0) + 1
+        # The alive candidates' statistics as arrays (cid order), and their tests in flight.
+        cids, n_tested, raw_mean, raw_var = self.alive_arrays()
+        flight = np.zeros(len(cids), dtype=np.int64)
+        if pending:
+            at = np.searchsorted(cids, list(pending))
+            for k, cid in zip(at, pending):
+                if k < len(cids) and cids[k] == cid:
+                    flight[k] = pending[cid]
         issued_now = 0
         while issued_now < room:
             if issued_now and _generation_due(size, barren, n, start, spent + issued_now, tests):
                 break
-            alive = self.candidates(alive=True)
             # A candidate that has seen every image (tests in flight count as seen) is
             # not tested again: that would only repeat one.
-            pool = [c for c in alive if c["n"] + pending.get(c["cid"], 0) < images]
-            if not pool:
+            taken = n_tested + flight
+            pool = np.flatnonzero(taken < images)
+            if not len(pool):
                 if not issued_now:
                     self.note(f"every candidate of stage {index} with images left to see "
                               "has them in flight; waiting for results")
                 break
             # Tests in flight count as taken, so parallel decisions spread out.
-            counts = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
-            mean, var = self.pool_statistics(pool)
+            counts = taken[pool]
+            mean, var = self.scores.arrays(cids[pool], raw_mean[pool], raw_var[pool])
             i = int(strategy.choose(counts, mean, var, rng=self.rng,
                                     remaining=tests - spent - issued_now))
-            chosen = pool[i]
+            chosen = self.candidate(int(cids[pool[i]]))
             image = self.image_for(chosen)
             self.issue_test(chosen["cid"], image, reason=f"{guidance} in stage {index}")
             pending[chosen["cid"]] = pending.get(chosen["cid"], 0) + 1
+            flight[pool[i]] += 1
             issued_now += 1
         if issued_now and (issued_now < free or _generation_due(
                 size, barren, n, start, spent + issued_now, tests)):

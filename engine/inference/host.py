@@ -88,6 +88,51 @@ def _binding_summary(context: dict) -> dict:
     return out
 
 
+class _PoolRows:
+    """Each candidate's raw statistics in one row of numpy arrays (rows in the order
+    candidates first appear), for ``TeacherEngine.alive_arrays``."""
+
+    def __init__(self) -> None:
+        self.row: dict[int, int] = {}
+        self.size = 0
+        self.cid = np.zeros(16, dtype=np.int64)
+        self.n = np.zeros(16, dtype=np.int64)
+        self.mean = np.zeros(16)
+        self.var = np.zeros(16)
+        self.alive_mask = np.zeros(16, dtype=bool)
+        self.ordered = True
+
+    def put(self, f) -> None:
+        cid = f["cid"]
+        r = self.row.get(cid)
+        if r is None:
+            if self.size == len(self.cid):
+                for name in ("cid", "n", "mean", "var", "alive_mask"):
+                    a = getattr(self, name)
+                    setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+            r = self.row[cid] = self.size
+            if r and cid < self.cid[r - 1]:
+                self.ordered = False
+            self.size += 1
+            self.cid[r] = cid
+        n = f["n"]
+        self.n[r] = n
+        self.mean[r] = f["mean"]
+        self.var[r] = f["var"] if n >= 2 else math.nan
+        self.alive_mask[r] = bool(f["alive"])
+
+    def take(self, cid: int) -> None:
+        r = self.row.get(cid)
+        if r is not None:
+            self.alive_mask[r] = False
+
+    def alive(self) -> tuple:
+        rows = np.flatnonzero(self.alive_mask[: self.size])
+        if not self.ordered:
+            rows = rows[np.argsort(self.cid[rows], kind="stable")]
+        return self.cid[rows], self.n[rows], self.mean[rows], self.var[rows]
+
+
 class TeacherEngine(KnowledgeEngine):
     """Base of every composed engine.  Rule mixins come before it in the MRO."""
 
@@ -297,6 +342,7 @@ class TeacherEngine(KnowledgeEngine):
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
         self._known = None
+        self._pool_rows = None
         self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
@@ -320,6 +366,7 @@ class TeacherEngine(KnowledgeEngine):
         cid = f["cid"]
         self._by_cid[cid] = f
         self._points().put(cid, f["params"])
+        self._rows().put(f)
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -352,6 +399,7 @@ class TeacherEngine(KnowledgeEngine):
                     self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
+                    self._rows().take(cid)
         return out
 
     def all_facts(self, cls) -> Iterator:
@@ -429,6 +477,18 @@ class TeacherEngine(KnowledgeEngine):
         raw_mean = [c["mean"] for c in pool]
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
+
+    def alive_arrays(self) -> tuple:
+        """(cid, n, mean, var) of the alive candidates in cid order, as numpy arrays: the
+        raw statistics pool_statistics starts from (var nan below two tests), kept up to
+        date on every change of a candidate, so a decision needs no loop over the pool."""
+        return self._rows().alive()
+
+    def _rows(self) -> _PoolRows:
+        rows = self.__dict__.get("_pool_rows")
+        if rows is None:
+            rows = self._pool_rows = _PoolRows()
+        return rows
 
     def known_points(self) -> PointSet:
         """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):

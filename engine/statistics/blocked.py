@@ -164,6 +164,18 @@ class BlockedScores:
         common = sorted(set(qa) & set(qb))
         return np.array([qb[i] - qa[i] for i in common], dtype=float)
 
+    def _lookup(self) -> np.ndarray:
+        """cid -> model index (-1 if untested), rebuilt when a candidate is new."""
+        got = self.__dict__.get("_lookup_array")
+        if got is None or self.__dict__.get("_lookup_n") != len(self._cids):
+            n = len(self._cids)
+            got = np.full(max(self._cids, default=0) + 1, -1, dtype=np.int64)
+            if n:
+                got[np.fromiter(self._cids, dtype=np.int64, count=n)] = \
+                    np.fromiter(self._cids.values(), dtype=np.int64, count=n)
+            self._lookup_array, self._lookup_n = got, n
+        return got
+
     def score(self, cid: int, fallback: float) -> float:
         """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
         self._refit()
@@ -177,8 +189,14 @@ class BlockedScores:
         self._refit()
         mean = np.array(fallback_mean, dtype=float)
         var = np.array(fallback_var, dtype=float)
-        get = self._cids.get
-        idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
+        if isinstance(cids, np.ndarray):
+            # cid -> model index by one array lookup (-1: untested)
+            lookup = self._lookup()
+            inside = (cids >= 0) & (cids < len(lookup))
+            idx = np.where(inside, lookup[np.where(inside, cids, 0)], -1)
+        else:
+            get = self._cids.get
+            idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
         known = idx >= 0
         if known.any():
             at = idx[known]

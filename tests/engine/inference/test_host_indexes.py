@@ -38,3 +38,22 @@ def test_facts_where_and_known_points_follow_every_change():
     assert list(eng.known_points()) == [space.parse(t) for t in (texts[0], texts[1], texts[3])]
     assert [d for d, _ in eng.known_points().within(space.parse(texts[0]), 10.0)] == [
         0.0, space.distance(space.parse(texts[0]), space.parse(texts[1]))]
+
+
+def test_alive_arrays_are_the_alive_candidates_statistics_in_cid_order():
+    space = stereo_space()
+    eng = bare_engine(_Bare, space)
+    for cid, (t, n) in enumerate([("1.0-2.0-5.0", 1), ("1.5-2.0-5.0", 5), ("2.0-2.0-5.0", 3)], 1):
+        candidate_seen(eng, space, cid, t, 0.1 * cid, var=0.02, n=n)
+    eng.change(eng.candidate(2), alive=False)
+    eng.change(eng.candidate(3), n=4, mean=0.7)
+
+    def scan():
+        alive = eng.candidates(alive=True)
+        return ([c["cid"] for c in alive], [c["n"] for c in alive], [c["mean"] for c in alive],
+                [c["var"] if c["n"] >= 2 else None for c in alive])
+
+    cids, n, mean, var = eng.alive_arrays()
+    assert [cids.tolist(), n.tolist(), mean.tolist(),
+            [None if v != v else v for v in var.tolist()]] == list(scan())
+    assert cids.tolist() == [1, 3] and var[0] != var[0]   # one test: no variance yet
