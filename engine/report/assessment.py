@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.algorithms import builder
-from engine.statistics.blocked import fit_additive
+from engine.statistics.blocked import fit_results
 from engine.statistics.guidance import posterior_goodness
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
@@ -188,20 +188,11 @@ class CandidateTruth:
 def in_run_scores(store: Store, run: int) -> dict[int, tuple[int, float, float]]:
     """cid -> (tests, score on the average image, sample mean) from the run's results."""
     results = store.results(run)
-    if not results:
-        return {}
-    cids = sorted({r.cid for r in results})
-    images = sorted({r.image for r in results})
-    ci = {c: k for k, c in enumerate(cids)}
-    ii = {m: k for k, m in enumerate(images)}
-    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
-                         np.array([ii[r.image] for r in results]),
-                         np.array([r.quality for r in results]),
-                         n_cand=len(cids), n_image=len(images))
+    fit = fit_results(results)
     per: dict[int, list[float]] = {}
     for r in results:
         per.setdefault(r.cid, []).append(r.quality)
-    return {c: (len(per[c]), float(mu[ci[c]]), float(np.mean(per[c]))) for c in cids}
+    return {c: (len(q), fit.score(c), float(np.mean(q))) for c, q in sorted(per.items())}
 
 
 def resolve_run(store: Store, run: int | None) -> RunRecord:

@@ -43,6 +43,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import special
 
+from engine.statistics.blocked import result_scores
 from engine.statistics.planning import StageSpec, best_single_stage, best_two_stage
 from engine.statistics.simulation import SyntheticPool, simulate
 from knowledge_base.store import Store
@@ -74,13 +75,6 @@ def _stage_lines(ax, store: Store, run: int) -> None:
                     fontsize=7, va="top", color="0.35")
 
 
-def _scores(results, rounds: int = 60) -> dict[int, float]:
-    """Each candidate's score (quality on the average image) from ``results``."""
-    from engine.statistics.blocked import result_scores
-
-    return result_scores(results, rounds)
-
-
 def _sign(store: Store, run: int) -> tuple[float, str]:
     direction = (store.run(run).config or {}).get("direction") or "quality"
     return (-1.0, "cost") if direction == "minimize" else (1.0, "score")
@@ -92,7 +86,7 @@ def plot_progress(store: Store, run: int, path: str | Path, *, points: int = 200
     so the curve ends at the selected candidate's number in the report."""
     cands = {c.cid: c for c in store.candidates(run)}
     results = store.results(run)
-    final = _scores(results)
+    final = result_scores(results)
     sign, name = _sign(store, run)
     n: dict[int, int] = defaultdict(int)
     xs, inc = [], []
@@ -101,7 +95,7 @@ def plot_progress(store: Store, run: int, path: str | Path, *, points: int = 200
         n[r.cid] += 1
         if k not in steps:
             continue
-        now = _scores(results[:k], rounds=20)
+        now = result_scores(results[:k], rounds=20)
         eligible = [c for c in now if n[c] >= 2]
         if eligible:
             best = max(eligible, key=lambda c: (now[c], -c))
@@ -356,7 +350,7 @@ def parameter_importance(store: Store, run: int, bins: int = 6) -> dict[str, flo
     space, pts, _ = _points(store, run)
     if not pts:
         return {}
-    score = _scores(store.results(run))
+    score = result_scores(store.results(run))
     per: dict[int, tuple[dict, int]] = {}
     weight: dict[int, int] = defaultdict(int)
     for cid, values, _k, _q in pts:
@@ -408,7 +402,7 @@ def plot_channels(store: Store, run: int, path: str | Path) -> Path | None:
     space, pts, sign = _points(store, run)
     if not pts or space.max_channels <= 1:
         return None
-    score = _scores(store.results(run))
+    score = result_scores(store.results(run))
     k_of = {cid: k for cid, _v, k, _q in pts}
     fig, ax = plt.subplots(figsize=SIZE, dpi=DPI)
     ks = sorted(set(k_of.values()))

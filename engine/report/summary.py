@@ -16,6 +16,7 @@ from rich.table import Table
 from rich.tree import Tree
 
 from engine.report.layout import Col, candidate_table, wrap_params
+from engine.statistics.blocked import RESULT_ROUNDS, fit_results, score_half_width
 from engine.statistics.guidance import probability_best
 from knowledge_base.confidence import interval, is_well_tested
 from knowledge_base.store import Store
@@ -25,7 +26,7 @@ from stereo.objective import Objective
 COMPONENTS = ("density", "error", "accuracy", "time", "q")
 # The report fits the additive model to convergence (the engine refits warm, a
 # round or two after each result); what it prints is this one number per candidate.
-REPORT_ROUNDS = 60
+REPORT_ROUNDS = RESULT_ROUNDS
 
 
 def _stats(values: list[float]) -> tuple[int, float, float]:
@@ -37,27 +38,14 @@ def _stats(values: list[float]) -> tuple[int, float, float]:
 
 def _add_scores(results, rows) -> None:
     """Each row's score: quality on the average image, from the additive model."""
-    from engine.statistics.blocked import fit_additive, residual_variance, score_half_width
-
-    cids = sorted({r.cid for r in results})
-    images = sorted({r.image for r in results})
-    ci = {c: i for i, c in enumerate(cids)}
-    ii = {m: i for i, m in enumerate(images)}
-    mu = np.array([])
-    resid_var, df = math.nan, 0
-    if results:
-        cand = np.array([ci[r.cid] for r in results])
-        image = np.array([ii[r.image] for r in results])
-        q = np.array([r.quality for r in results])
-        mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
-                                rounds=REPORT_ROUNDS)
-        resid_var, df = residual_variance(cand, image, q, mu, beta)
+    fit = fit_results(results, REPORT_ROUNDS)
     for row in rows:
-        k = ci.get(row["cid"])
-        row["score"] = float(mu[k]) if k is not None and np.isfinite(mu[k]) else row["mean"]
+        score = fit.score(row["cid"])
+        row["score"] = score if math.isfinite(score) else row["mean"]
         # The interval of the score, from the pooled residual variance (so a candidate
         # with one test has one too); the sample mean's own interval where there is none.
-        half = score_half_width(resid_var, df, row["n"]) if k is not None else math.nan
+        half = (score_half_width(fit.resid_var, fit.df, row["n"])
+                if row["cid"] in fit.index else math.nan)
         if math.isfinite(half):
             row["ci95"] = half
 

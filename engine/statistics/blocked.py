@@ -55,23 +55,49 @@ def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: 
     return mu, beta
 
 
-def result_scores(results, rounds: int = 60) -> dict[int, float]:
+RESULT_ROUNDS = 60   # a stored run is fitted to convergence, not warm-started
+
+
+@dataclass
+class ResultsFit:
+    """The additive model fitted to stored results (reports, plots, ``--from RUN``)."""
+
+    index: dict[int, int]   # cid -> row of mu
+    mu: np.ndarray          # score of each candidate: quality on the average image
+    resid_var: float        # pooled residual variance (nan without residual dof)
+    df: int                 # its degrees of freedom
+
+    def score(self, cid: int) -> float:
+        """The candidate's score (nan if it has none)."""
+        k = self.index.get(cid)
+        return float(self.mu[k]) if k is not None else math.nan
+
+
+def fit_results(results, rounds: int = RESULT_ROUNDS) -> ResultsFit:
+    """Fit the additive model to records with ``cid``, ``image`` and ``quality``."""
+    cids = sorted({r.cid for r in results})
+    images = sorted({r.image for r in results})
+    ci = {c: i for i, c in enumerate(cids)}
+    if not results:
+        return ResultsFit(ci, np.array([]), math.nan, 0)
+    ii = {m: i for i, m in enumerate(images)}
+    cand = np.array([ci[r.cid] for r in results])
+    image = np.array([ii[r.image] for r in results])
+    q = np.array([r.quality for r in results], dtype=float)
+    mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
+                            rounds=rounds)
+    resid_var, df = residual_variance(cand, image, q, mu, beta)
+    return ResultsFit(ci, mu, resid_var, df)
+
+
+def result_scores(results, rounds: int = RESULT_ROUNDS) -> dict[int, float]:
     """cid -> score (quality on the average image) fitted to stored results.
 
     ``results`` are records with ``cid``, ``image`` and ``quality`` (a store's
     results); candidates without a finite score are left out.
     """
-    if not results:
-        return {}
-    cids = sorted({r.cid for r in results})
-    images = sorted({r.image for r in results})
-    ci = {c: i for i, c in enumerate(cids)}
-    ii = {m: i for i, m in enumerate(images)}
-    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
-                         np.array([ii[r.image] for r in results]),
-                         np.array([r.quality for r in results], dtype=float),
-                         n_cand=len(cids), n_image=len(images), rounds=rounds)
-    return {c: float(mu[i]) for c, i in ci.items() if np.isfinite(mu[i])}
+    fit = fit_results(results, rounds)
+    return {c: float(fit.mu[i]) for c, i in fit.index.items() if np.isfinite(fit.mu[i])}
 
 
 def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,

@@ -14,6 +14,7 @@ from engine.report import assessment
 from knowledge_base.store import Store
 from stereo import Objective
 from tests.stereo.test_database import write_scene
+from tests.system.support import refused
 
 TUNE = ["--budget", "60", "--tiles", "4", "--time", "work", "--workers", "0", "--quiet",
         "--seed", "1"]
@@ -29,19 +30,6 @@ def run_store(tmp_path_factory):
 def _json(capsys, argv) -> dict:
     assert main(argv) == 0
     return json.loads(capsys.readouterr().out)
-
-
-def _fails(capsys, argv, *words) -> str:
-    try:
-        status = main(argv)
-    except SystemExit as exc:  # argparse refuses before the command runs
-        status = exc.code
-    err = capsys.readouterr().err.strip()
-    assert status == 2, err
-    assert err and "\n" not in err and "Traceback" not in err
-    for w in words:
-        assert w in err, err
-    return err
 
 
 def test_assess_evaluates_every_candidate_on_every_tile(run_store, capsys):
@@ -146,19 +134,19 @@ def test_grid_runs_each_cell_once_and_prints_table_6_2(tmp_path, capsys):
 
 
 def test_unknown_run(run_store, capsys):
-    _fails(capsys, ["assess", "99", "--store", str(run_store)], "run 99", "teacher runs")
-    _fails(capsys, ["rescore", "99", "--store", str(run_store)], "run 99")
+    refused(capsys, ["assess", "99", "--store", str(run_store)], "run 99", "teacher runs")
+    refused(capsys, ["rescore", "99", "--store", str(run_store)], "run 99")
 
 
 def test_a_missing_store(tmp_path, capsys):
-    _fails(capsys, ["assess", "--store", str(tmp_path / "none.db")], "none.db")
+    refused(capsys, ["assess", "--store", str(tmp_path / "none.db")], "none.db")
 
 
 def test_a_database_with_no_tiles(run_store, tmp_path, capsys):
     write_scene(tmp_path / "small" / "s", shape=(40, 60))
-    _fails(capsys, ["assess", "--store", str(run_store), "--db", str(tmp_path / "small")],
+    refused(capsys, ["assess", "--store", str(run_store), "--db", str(tmp_path / "small")],
            "no tile")
-    _fails(capsys, ["assess", "--store", str(run_store), "--tile", "4000"], "no tile")
+    refused(capsys, ["assess", "--store", str(run_store), "--tile", "4000"], "no tile")
 
 
 def test_a_run_whose_algorithm_records_no_components(tmp_path, capsys):
@@ -170,7 +158,7 @@ def test_a_run_whose_algorithm_records_no_components(tmp_path, capsys):
     assert main(["tune", "--evaluator", f"{user}:", "--budget", "60", "--workers", "0",
                  "--quiet", "--store", str(store)]) == 0
     capsys.readouterr()
-    _fails(capsys, ["rescore", "--store", str(store), "--t0", "10ms"],
+    refused(capsys, ["rescore", "--store", str(store), "--t0", "10ms"],
            "density/error/time", "re-scoring needs")
 
 
@@ -189,4 +177,4 @@ def test_a_run_whose_algorithm_records_no_components(tmp_path, capsys):
 def test_bad_options_are_one_line(run_store, capsys, argv, words):
     if "--store" not in argv:
         argv = [*argv[:1], "--store", str(run_store), *argv[1:]]
-    _fails(capsys, argv, *words)
+    refused(capsys, argv, *words)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from knowledge_base.store import Store
+from tests.system.support import outcome
 
 REPO = Path(__file__).resolve().parents[2]
 ARGS = ["tune", "--budget", "90", "--tiles", "3", "--time", "work", "--seed", "7",
@@ -28,21 +28,11 @@ def _teacher(store: Path, *extra, env=None, check=True):
                           env={**os.environ, **(env or {})}, check=check)
 
 
-def _outcome(store_path: Path):
-    with Store.open(store_path, create=False) as store:
-        run = store.latest_run()
-        results = [(r.seq, r.cid, r.image, round(r.quality, 12), r.failure)
-                   for r in store.results(run.run)]
-        selected = store.candidate(run.run, run.selected).text if run.selected else None
-        firings = [(f.fire, f.rule) for f in store.firings(run.run)]
-        return run.status, selected, results, firings
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     path = tmp_path_factory.mktemp("ref") / "ref.db"
     _teacher(path)
-    return _outcome(path)
+    return outcome(path)
 
 
 def _points(firings):
@@ -70,13 +60,13 @@ def test_killed_run_resumes_to_the_same_answer(reference, tmp_path, point):
     store = tmp_path / "crash.db"
     killed = _teacher(store, env={"TEACHER_KILL_AT_FIRING": str(points[point])}, check=False)
     assert killed.returncode == -signal.SIGKILL
-    st, _, partial, _ = _outcome(store)
+    st, _, partial, _ = outcome(store)
     assert st == "running" and len(partial) < len(results)
     resumed = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume",
                               "--store", str(store), "--quiet"], cwd=REPO, capture_output=True,
                              text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    st2, selected2, results2, firings2 = _outcome(store)
+    st2, selected2, results2, firings2 = outcome(store)
     assert st2 == "finished"
     assert selected2 == selected
     assert results2 == results
@@ -96,7 +86,7 @@ def test_resume_says_what_it_replays_and_nothing_left_is_not_an_error(tmp_path):
     store = tmp_path / "crash.db"
     killed = _teacher(store, env={"TEACHER_KILL_AT_FIRING": "60"}, check=False)
     assert killed.returncode == -signal.SIGKILL
-    _, _, partial, _ = _outcome(store)
+    _, _, partial, _ = outcome(store)
     resumed = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "--plain",
                               "--store", str(store)], cwd=REPO, capture_output=True, text=True,
                              timeout=300)

@@ -10,6 +10,7 @@ from engine.cli import main as teacher
 from knowledge_base.store import Store
 from stereo import Database
 from tests.stereo.test_database import write_scene
+from tests.system.support import refused
 
 
 @pytest.fixture(scope="module")
@@ -26,19 +27,6 @@ def run(tmp_path_factory):
         rec = s.latest_run()
         cids = [c.cid for c in s.candidates(rec.run)]
     return store, str(other), str(small), rec.selected, cids
-
-
-def _fails(capsys, argv, *words) -> None:
-    capsys.readouterr()
-    try:
-        status = teacher(argv)
-    except SystemExit as exc:
-        status = exc.code
-    err = capsys.readouterr().err.strip()
-    assert status == 2, err
-    assert err and "\n" not in err and "Traceback" not in err
-    for w in words:
-        assert w in err, err
 
 
 def test_evaluate_the_selected_candidate_on_another_database(run, capsys):
@@ -64,17 +52,17 @@ def test_compare_and_picture_on_another_database(run, capsys, tmp_path):
 
 def test_unknown_run_and_unknown_candidate(run, capsys):
     store, other, _, _, _ = run
-    _fails(capsys, ["evaluate", "C1", "--store", store, "--run", "99", "--db", other], "run 99")
-    _fails(capsys, ["evaluate", "C999", "--store", store, "--db", other], "C999")
+    refused(capsys, ["evaluate", "C1", "--store", store, "--run", "99", "--db", other], "run 99")
+    refused(capsys, ["evaluate", "C999", "--store", store, "--db", other], "C999")
 
 
 def test_a_database_with_no_tiles(run, capsys):
     store, _, small, selected, _ = run
-    _fails(capsys, ["evaluate", f"C{selected}", "--store", store, "--db", small], "no tile")
+    refused(capsys, ["evaluate", f"C{selected}", "--store", store, "--db", small], "no tile")
 
 
 def test_a_candidate_that_does_not_fit_the_algorithm(run, capsys):
     store, other, _, _, _ = run
     # an SGBM-shaped candidate (eight numbers) for the run's edgel matcher
-    _fails(capsys, ["evaluate", "5-1-64-8-32-1-10-100", "--store", store, "--db", other],
+    refused(capsys, ["evaluate", "5-1-64-8-32-1-10-100", "--store", store, "--db", other],
            "channel 1")

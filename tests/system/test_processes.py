@@ -24,22 +24,12 @@ import pytest
 from engine.report.summary import run_report
 from engine.run.tuning import TuneConfig, Tuner
 from engine.runners.executors import capped_workers, process_runner, worker_cap
+from tests.system.support import results_count
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONWARNINGS": "ignore"}
 TUNE = [sys.executable, "-m", "engine.cli", "tune", "--budget", "150", "--tiles", "3",
         "--time", "work", "--seed", "3", "--workers", "2", "--plain"]
-
-
-def _results(store: Path) -> int:
-    try:
-        conn = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=1)
-        try:
-            return conn.execute("SELECT COUNT(*) FROM results").fetchone()[0]
-        finally:
-            conn.close()
-    except sqlite3.Error:
-        return 0
 
 
 def _status(store: Path) -> str:
@@ -87,7 +77,7 @@ def _pipeline(store: Path) -> subprocess.Popen:
     proc = subprocess.Popen(["sh", "-c", cmd], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True, text=True)
     end = time.monotonic() + 120
-    while _results(store) < 20:
+    while results_count(store) < 20:
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < end
         time.sleep(0.02)
@@ -123,12 +113,12 @@ def test_sigterm_of_a_piped_run_marks_it_interrupted_and_ends(tmp_path):
     while _alive_in_group(proc.pid) and time.monotonic() < end:
         time.sleep(0.1)
     assert _alive_in_group(proc.pid) == []
-    kept = _results(store)
+    kept = results_count(store)
     res = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "--quiet",
                           "--workers", "0", "--store", str(store)], cwd=REPO, env=ENV,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert _status(store) == "finished" and _results(store) == 150 > kept
+    assert _status(store) == "finished" and results_count(store) == 150 > kept
 
 
 def test_sighup_marks_the_run_interrupted(tmp_path):
@@ -136,7 +126,7 @@ def test_sighup_marks_the_run_interrupted(tmp_path):
     args = [*TUNE[:-3], "--workers", "0", "--quiet", "--store", str(store)]
     proc = subprocess.Popen(args, cwd=REPO, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    while _results(store) < 10:
+    while results_count(store) < 10:
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.02)
     proc.send_signal(signal.SIGHUP)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from knowledge_base.store import Store
+from tests.system.support import outcome, results_count
 
 REPO = Path(__file__).resolve().parents[2]
 ARGS = ["tune", "--budget", "90", "--tiles", "3", "--time", "work", "--seed", "7",
@@ -51,27 +51,6 @@ def _one_line(res, status: int, *words: str) -> str:
     return lines[0]
 
 
-def _outcome(path: Path):
-    with Store.open(path, create=False) as store:
-        run = store.latest_run()
-        results = [(r.seq, r.cid, r.image, round(r.quality, 12), r.failure)
-                   for r in store.results(run.run)]
-        selected = store.candidate(run.run, run.selected).text if run.selected else None
-        firings = [(f.fire, f.rule) for f in store.firings(run.run)]
-        return run.status, selected, results, firings
-
-
-def _results(path: Path) -> int:
-    try:
-        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=1)
-        try:
-            return conn.execute("SELECT COUNT(*) FROM results").fetchone()[0]
-        finally:
-            conn.close()
-    except sqlite3.Error:
-        return 0
-
-
 def _start(store: Path, *extra, env=None) -> subprocess.Popen:
     return subprocess.Popen(_cmd(*ARGS, "--store", str(store), *extra), cwd=REPO,
                             env={**ENV, **(env or {})}, stdout=subprocess.PIPE,
@@ -80,7 +59,7 @@ def _start(store: Path, *extra, env=None) -> subprocess.Popen:
 
 def _wait_for_results(store: Path, n: int, proc: subprocess.Popen) -> None:
     end = time.monotonic() + 120
-    while _results(store) < n:
+    while results_count(store) < n:
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < end
         time.sleep(0.01)
@@ -90,13 +69,13 @@ def _wait_for_results(store: Path, n: int, proc: subprocess.Popen) -> None:
 def reference(tmp_path_factory):
     path = tmp_path_factory.mktemp("ref") / "ref.db"
     _teacher(*ARGS, "--store", str(path), check=True)
-    return _outcome(path)
+    return outcome(path)
 
 
 def _resumes_to_reference(store: Path, reference, *names: str):
     res = _teacher("tune", "--resume", "--quiet", "--store", str(store))
     assert res.returncode == 0, res.stderr
-    got = _outcome(store)
+    got = outcome(store)
     assert got == reference
     assert not list(store.parent.glob("*.lock"))
     for name in names:
@@ -149,7 +128,7 @@ def test_full_disk_stops_with_one_line_and_resumes(reference, tmp_path):
         assert (out / "runs.rc").read_text().strip() == "0", (out / "runs.err").read_text()
         assert '"status": "running"' in (out / "runs.json").read_text()
         assert (out / "resume.rc").read_text().strip() == "0", (out / "resume.err").read_text()
-        assert _outcome(out / "full.db") == reference
+        assert outcome(out / "full.db") == reference
     else:
         # No mount here: SQLite's page limit stands in for the disk.
         store = tmp_path / "full.db"
@@ -198,7 +177,7 @@ def test_second_writer_through_a_symlink_is_refused(reference, tmp_path):
     _one_line(second, 1, "locked by a live run", f"pid {proc.pid}")
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
-    assert _outcome(store) == reference
+    assert outcome(store) == reference
     assert not list(tmp_path.glob("*.lock"))
 
 
@@ -216,7 +195,7 @@ def test_two_resumes_through_two_names_record_each_firing_once(reference, tmp_pa
     assert codes == [0, 1], outs
     refused = next(err for p, (_, err) in zip(procs, outs) if p.returncode == 1)
     assert "locked by a live run" in refused and "Traceback" not in refused
-    assert _outcome(store) == reference
+    assert outcome(store) == reference
     conn = sqlite3.connect(store)
     dup = conn.execute("SELECT COUNT(*) FROM (SELECT run, fire FROM firings "
                        "GROUP BY run, fire HAVING COUNT(*) > 1)").fetchone()[0]
