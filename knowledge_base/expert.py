@@ -50,7 +50,9 @@ from experta.matchers.rete import abstract as rete_abstract  # noqa: E402
 from experta.matchers.rete import check as rete_check  # noqa: E402
 from experta.matchers.rete import nodes as rete_nodes  # noqa: E402
 from experta.matchers.rete import token as rete_token  # noqa: E402
+from experta.matchers.rete import ReteMatcher  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
+from experta.utils import freeze  # noqa: E402
 
 # Undo experta's import-time logging.basicConfig().
 for _handler in list(_root.handlers):
@@ -62,5 +64,6 @@ VERSION = getattr(experta, "__version__", "1.9.4")
 __all__ = [
     "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
     "Activation", "ConditionalElement", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
-    "VERSION", "rete_abstract", "rete_check", "rete_nodes", "rete_token",
+    "ReteMatcher", "VERSION", "freeze", "rete_abstract", "rete_check", "rete_nodes",
+    "rete_token",
 ]

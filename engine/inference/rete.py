@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from knowledge_base.expert import VERSION, rete_token
+from knowledge_base.expert import VERSION, Fact, ReteMatcher, freeze, rete_token
 from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_nodes as nodes
@@ -380,6 +380,44 @@ def _not_right(self, token):
                     child.callback(newtoken)
 
 
+# ------------------------------------------------------- matcher, facts
+#
+# After each pass experta asks every conflict-set node (one per rule) for its news,
+# and each hands over two sets and makes two new ones, though one or two nodes have
+# any.  Here only a node with news is asked, in the same node order, so the same
+# activations come back in the same order.
+
+def _matcher_changes(self, adding=None, deleting=None):
+    if deleting is not None:
+        for deleted in deleting:
+            self.root_node.remove(deleted)
+    if adding is not None:
+        for added in adding:
+            self.root_node.add(added)
+    added: list = []
+    removed: list = []
+    for csn in self._get_conflict_set_nodes():
+        if csn.added or csn.removed:
+            c_added, c_removed = csn.get_activations()
+            added.extend(c_added)
+            removed.extend(c_removed)
+    return added, removed
+
+
+# experta freezes every value put in a fact (dicts, lists and sets become frozen ones)
+# through a singledispatch whose default asks ``isinstance(value, Hashable)``, an ABC
+# check; the values most fields hold are returned as they are, which is what freeze
+# returns for them too.
+_PLAIN = frozenset({int, float, str, bool, type(None), tuple})
+
+
+def _fact_setitem(self, key, value):
+    if dict.get(self, "__factid__") is None:
+        dict.__setitem__(self, key, value if type(value) in _PLAIN else freeze(value))
+    else:
+        raise RuntimeError("A fact can't be modified after declaration.")
+
+
 def install() -> None:
     """Put the fast paths in place (idempotent); refuse an experta they were not written for."""
     if _installed:
@@ -404,6 +442,8 @@ def install() -> None:
         (check.WhereCheck, "__call__", _where_call),
         (check.FactCapture, "__call__", _fact_capture_call),
         (Token, "copy", _copy),
+        (ReteMatcher, "changes", _matcher_changes),
+        (Fact, "__setitem__", _fact_setitem),
     ]
     for cls, name, fn in patches:
         _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
@@ -419,7 +459,8 @@ def uninstall() -> None:
                                        nodes.OrdinaryMatchNode, nodes.NotNode,
                                        check.TypeCheck,
                                        check.FeatureCheck, check.WhereCheck,
-                                       check.FactCapture, Token)}[cls_name]
+                                       check.FactCapture, Token, ReteMatcher,
+                                       Fact)}[cls_name]
         if fn is None:
             delattr(cls, name)
         else:
