@@ -151,10 +151,10 @@ class Candidate(Checked):
     failed subtests (quality 0 in the statistics).  ``diagnostics`` maps the
     evaluator's internal numbers (``edgels``, ``ambiguous``, ``ch1.matched``
     ...) to their running means over the candidate's successful tests; domain
-    rules read it.  ``score`` is the candidate's quality on the average image
-    (engine/statistics/blocked.py): what rules compare candidates by, because candidates
-    with different test counts have seen different images.  ``exhausted``: it has
-    been tested on every image of the database (another test would repeat one).
+    rules read it.  ``exhausted``: it has been tested on every image of the database
+    (another test would repeat one).  A candidate's score, its quality on the average
+    image (engine/statistics/blocked.py), is not kept here: it moves with every result
+    of every candidate, so rules read it from the model (the host's pool_statistics).
     """
 
     cid = Field(int, mandatory=True)
@@ -170,7 +170,6 @@ class Candidate(Checked):
     well_tested = Field(bool, default=False)
     alive = Field(bool, default=True)
     diagnostics = Field(object, default=None)
-    score = Field(_NUMBER, default=0.0)
     exhausted = Field(bool, default=False)
     _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
                "mean": (_finite, "finite")}

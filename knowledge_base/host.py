@@ -98,7 +98,9 @@ class RuleHost(Protocol):
     def candidate(self, cid: int) -> Any: """The Candidate fact ``cid``."""
     def candidates(self, *, alive: bool | None = None) -> list: """Candidate facts."""
     def known_points(self) -> Sequence: """Every point in the pool: a PointSet (space.py)."""
-    def pool_statistics(self, pool) -> tuple: """Mean and spread of the pool's means."""
+    def pool_statistics(self, pool) -> tuple:
+        """(scores, residual variances) of ``pool``'s candidates from the run's blocked
+        model now: the one score of a candidate (quality on the average image)."""
 
     # -- acts
     def add_candidate(self, params, *, origin: str, parent: int = 0,

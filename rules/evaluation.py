@@ -45,8 +45,9 @@ class Evaluation:
         salience=rank("fold_result"),
     )
     def fold_result(self, result, action, cid, image, q, seq, failure):
-        """Fold a committed result into its candidate's running mean, variance and score
-        (its quality on the average image, discounting which images it has seen).
+        """Fold a committed result into its candidate's running mean and variance, and into
+        the run's blocked score model (each candidate's quality on the average image,
+        discounting which images it has seen: rules read it with pool_statistics).
 
         One change of the candidate, one of the Deadline (its counters, which wake the
         deciding rules), and the Result and the test's Action leave working memory."""
@@ -67,7 +68,7 @@ class Evaluation:
                 old = values.get(key, v)
                 values[key] = old + (v - old) / k
         self.scores.add(cid, image, q)
-        self.change(cand, n=n, mean=mean, m2=m2, var=var, score=self.scores.score(cid, mean),
+        self.change(cand, n=n, mean=mean, m2=m2, var=var,
                     failures=cand["failures"] + (1 if failure else 0),
                     diagnostics=values or None, exhausted=n >= len(self.images))
 

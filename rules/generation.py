@@ -183,16 +183,28 @@ def judged_state(c) -> str:
     return f"{c['n']} tests" + ("" if c["alive"] else ", cut")
 
 
-def _ranked_well_tested(engine, *, alive_only: bool = True) -> list:
+def scores_now(engine, cands) -> dict[int, float]:
+    """cid -> score (quality on the average image) of ``cands``, from the run's blocked
+    model as it stands now (the numbers guidance, stage cuts and selection compare)."""
+    cands = list(cands)
+    if not cands:
+        return {}
+    mean, _ = engine.pool_statistics(cands)
+    return {c["cid"]: float(m) for c, m in zip(cands, mean)}
+
+
+def _ranked_well_tested(engine, *, alive_only: bool = True, score=None) -> list:
     wt = [c for c in engine.candidates() if c["well_tested"] and (c["alive"] or not alive_only)]
-    wt.sort(key=lambda c: (-c["score"], c["cid"]))
+    score = score if score is not None else scores_now(engine, wt)
+    wt.sort(key=lambda c: (-score[c["cid"]], c["cid"]))
     return wt
 
 
 def _survey(engine, eid: int, ref: int) -> Survey:
-    ranked = _ranked_well_tested(engine, alive_only=False)
+    score = scores_now(engine, engine.candidates())
+    ranked = _ranked_well_tested(engine, alive_only=False, score=score)
     alive = [c for c in ranked if c["alive"]]
-    means = {c["cid"]: c["score"] for c in ranked}
+    means = {c["cid"]: score[c["cid"]] for c in ranked}
     members = sorted(
         (f["b"], means[f["b"]]) for f in engine.facts_where(Neighbor, "a", ref)
         if f["b"] in means
@@ -210,15 +222,15 @@ def _survey(engine, eid: int, ref: int) -> Survey:
         o for _, o in within
         if o != ref and engine.candidate(o)["n"] > 0 and not engine.candidate(o)["well_tested"]}
     judged = tuple(
-        (c["cid"], float(c["score"]), judged_state(c))
+        (c["cid"], score[c["cid"]], judged_state(c))
         for c in (engine.candidate(o) for o in sorted(near_ref)))
     k = max(1, math.ceil(2 * len(alive) / 3))
-    two_thirds = alive[k - 1]["score"] if alive else -math.inf
+    two_thirds = score[alive[k - 1]["cid"]] if alive else -math.inf
     incumbent = alive[0]["cid"] if alive else ref
     near = {ref} | {m[0] for m in members}
     local = sorted(f["child"] for f in engine.all_facts(Transform)
                    if f["parent"] in near or f["child"] in near)
-    return Survey(eid=eid, ref=ref, ref_mean=float(me["score"]), members=tuple(members),
+    return Survey(eid=eid, ref=ref, ref_mean=score[ref], members=tuple(members),
                   judged=judged, two_thirds=float(two_thirds), incumbent=int(incumbent),
                   transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)))
 
@@ -393,8 +405,9 @@ class Generation:
         pool = self.candidates(alive=True) or self.candidates()
         tested = [c for c in pool if c["n"] > 0]
         if tested:
-            ref = max(tested, key=lambda c: (c["score"], -c["cid"]))
-            why = f"best score {ref['score']:.4g} over {ref['n']} tests"
+            score = scores_now(self, tested)
+            ref = max(tested, key=lambda c: (score[c["cid"]], -c["cid"]))
+            why = f"best score {score[ref['cid']]:.4g} over {ref['n']} tests"
         else:
             ref = pool[int(self.rng.integers(len(pool)))]
             why = "chosen at random, nothing is tested yet"

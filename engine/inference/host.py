@@ -425,9 +425,13 @@ class TeacherEngine(KnowledgeEngine):
 
     def pool_statistics(self, pool) -> tuple:
         """Scores (quality on the average image) and residual variances of ``pool``,
-        the numbers guidance, stage cuts and selection compare (engine/statistics/blocked.py)."""
+        the numbers guidance, stage cuts, generation and selection compare
+        (engine/statistics/blocked.py), as the model stands now.  Without a model (working
+        memory built by hand in a test): the sample means and variances."""
         raw_mean = [c["mean"] for c in pool]
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
+        if self.scores is None:
+            return np.array(raw_mean, dtype=float), np.array(raw_var, dtype=float)
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
 
     def known_points(self) -> PointSet:

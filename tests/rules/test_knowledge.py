@@ -46,7 +46,7 @@ def _engine(space, cands, *, seed=0):
                                   origin="seed" if not parent else "rule7_random_transform",
                                   parent=parent, n=6, mean=score, m2=5 * var(wt),
                                   var=var(wt),
-                                  well_tested=wt, score=score))
+                                  well_tested=wt))
     eng.next_cid = 100
     return eng
 
@@ -177,7 +177,7 @@ def _rule3(space, neighbours, *, ref_score=0.5):
         eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), parent=2,
                                   origin="rule7_random_transform", n=n, mean=score,
                                   m2=(n - 1) * var(wt), var=var(wt) if n > 1 else math.nan,
-                                  well_tested=wt, alive=alive, score=score))
+                                  well_tested=wt, alive=alive))
         if wt:  # link_neighbourhood links well-tested candidates
             eng.assert_fact(Neighbor(a=2, b=cid, distance=1.0))
     eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))

@@ -24,4 +24,4 @@ def candidate_seen(eng, space, cid: int, text: str, score: float, *, var: float,
     p = space.parse(text)
     return eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
                                      n=n, mean=score, m2=(n - 1) * var, var=var,
-                                     well_tested=well_tested, score=score))
+                                     well_tested=well_tested))

@@ -207,8 +207,10 @@ class ModelProposals:
         density over the top quarter by score and keep the unexplored draw with the
         greatest ratio to the density over the rest (TPE).  With too few tested
         candidates, or no unexplored draw, Table 5.2's rule 1 takes the episode."""
-        scored = [(float(c["score"]), c["cid"], c["params"]) for c in self.candidates()
-                  if c["n"] > 0 and math.isfinite(c["score"])]
+        tested = [c for c in self.candidates() if c["n"] > 0]
+        score = self.pool_statistics(tested)[0] if tested else []
+        scored = [(float(s), c["cid"], c["params"]) for s, c in zip(score, tested)
+                  if math.isfinite(s)]
         if len(scored) < MIN_SCORED:
             return  # too early for a model; said nowhere, it would repeat every episode
         good, others = split_good(scored)
