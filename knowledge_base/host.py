@@ -101,6 +101,7 @@ class RuleHost(Protocol):
     def pool_statistics(self, pool) -> tuple:
         """(scores, residual variances) of ``pool``'s candidates from the run's blocked
         model now: the one score of a candidate (quality on the average image)."""
+    def alive_arrays(self) -> tuple: """(cid, n, mean, var) arrays of the alive candidates."""
 
     # -- acts
     def add_candidate(self, params, *, origin: str, parent: int = 0,
