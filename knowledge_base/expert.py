@@ -44,13 +44,13 @@ from experta import (  # noqa: E402
 )
 from experta.activation import Activation  # noqa: E402
 from experta.conditionalelement import ConditionalElement  # noqa: E402
+from experta.matchers.rete import ReteMatcher  # noqa: E402
 
 # The Rete network's modules, for the host's fast paths (engine/inference/rete.py) only.
 from experta.matchers.rete import abstract as rete_abstract  # noqa: E402
 from experta.matchers.rete import check as rete_check  # noqa: E402
 from experta.matchers.rete import nodes as rete_nodes  # noqa: E402
 from experta.matchers.rete import token as rete_token  # noqa: E402
-from experta.matchers.rete import ReteMatcher  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
 from experta.utils import freeze  # noqa: E402
 
