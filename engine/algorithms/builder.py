@@ -72,6 +72,29 @@ def objective(settings: Mapping) -> Objective:
         raise UsageError(str(exc)) from None
 
 
+def reads_no_database(settings: Mapping) -> str | None:
+    """What tests its own images instead of a scene database (a user's algorithm, sleep), or None."""
+    if settings.get("evaluator"):
+        return f"the user algorithm {settings['evaluator']}"
+    algorithm = str(settings.get("algorithm") or "stereo")
+    if algorithm.startswith(SLEEP):
+        return f"--algorithm {algorithm}"
+    return None
+
+
+def check_database(settings: Mapping, db: str | None = None) -> None:
+    """UsageError if a database is given to an algorithm that tests its own images.
+
+    Such an algorithm would silently ignore it, and a held-out score would be its own
+    images' score under another name.
+    """
+    db = db if db is not None else settings.get("db")
+    what = reads_no_database(settings)
+    if db is not None and what is not None:
+        raise UsageError(f"--db {db}: {what} tests its own images, not a scene database; "
+                         "--db is for --algorithm stereo or sgbm")
+
+
 def build_evaluator(settings=None, db: str | None = None, *, open_now: bool = True):
     """The evaluator ``settings`` describe (a mapping as above, or a TuneConfig).
 
@@ -80,6 +103,7 @@ def build_evaluator(settings=None, db: str | None = None, *, open_now: bool = Tr
     """
     s = dict(getattr(settings, "evaluator", settings) or {})
     if db is not None:
+        check_database(s, db)
         s["db"] = db
     spec = s.get("evaluator")
     algorithm = s.get("algorithm") or "stereo"

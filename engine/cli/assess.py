@@ -301,7 +301,8 @@ def _same_run(rec, budget: int, cfg_evaluator: dict, ns) -> bool:
     return (rec.status == "finished" and c.get("budget") == budget
             and c.get("seed") == ns.seed and c.get("strategy") == ns.strategy
             and c.get("stages") == ns.stages and same_evaluator
-            and c.get("split") == ns.split and c.get("selection", "expected") == ns.selection)
+            and c.get("split") == ns.split and c.get("selection", "expected") == ns.selection
+            and c.get("plan_noise", "raw") == ns.plan_noise)
 
 
 def _tune_parser() -> argparse.ArgumentParser:

@@ -145,6 +145,7 @@ def evaluator_settings(args: argparse.Namespace) -> dict:
         # The run records the scale, so a resumed or repeated run charges the same
         # times as the first (stereo/clock.py).
         out["work_scale"] = machine_calibration().scale
+    builder.check_database(out)
     return out
 
 

@@ -63,6 +63,8 @@ RESCORE_COMPONENTS = ("density", "error", "time")
 def run_evaluator(run: RunRecord, overrides: Mapping[str, object] | None = None):
     """The evaluator that made ``run``'s results, rebuilt from its record (plus ``overrides``)."""
     options = dict(run.config.get("evaluator") or {})
+    if (overrides or {}).get("db") is not None:
+        builder.check_database(options, str(overrides["db"]))
     options.update(overrides or {})
     return builder.build_evaluator(options)
 

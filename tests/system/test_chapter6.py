@@ -140,6 +140,16 @@ def test_grid_runs_each_cell_once_and_prints_table_6_2(tmp_path, capsys):
     assert main([*head, *rest]) == 0
     text = capsys.readouterr().out
     assert "Table 6.2" in text and "60 tests" in text
+    # a cell planned with another noise is another run, not the stored one
+    from engine.cli.assess import _same_run, _tune_parser
+    from engine.cli.options import evaluator_settings
+
+    cell = ["tune", "--budget", "60", "--t0", "0.01", "--emax", "5.0", *rest[1:]]
+    with Store.open(store, create=False) as s:
+        rec = s.run(out["cells"][0]["run"])
+    for extra, same in (([], True), (["--plan-noise", "residual"], False)):
+        ns = _tune_parser().parse_args([*cell, *extra])
+        assert _same_run(rec, 60, evaluator_settings(ns), ns) is same
 
 
 # ------------------------------------------------------------- bad inputs
@@ -159,6 +169,10 @@ def test_a_database_with_no_tiles(run_store, tmp_path, capsys):
     _fails(capsys, ["assess", "--store", str(run_store), "--db", str(tmp_path / "small")],
            "no tile")
     _fails(capsys, ["assess", "--store", str(run_store), "--tile", "4000"], "no tile")
+    _fails(capsys, ["grid", "--t0", "10ms", "--emax", "5", "--budget", "60", "--store",
+                    str(tmp_path / "g.db"), "--", "--db", str(tmp_path / "small"),
+                    "--workers", "0"], "no tile")
+    assert not (tmp_path / "g.db").exists()
 
 
 def test_a_run_whose_algorithm_records_no_components(tmp_path, capsys):

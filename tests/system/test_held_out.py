@@ -62,19 +62,54 @@ def test_compare_and_picture_on_another_database(run, capsys, tmp_path):
     assert all(p.endswith(".png") for p in capsys.readouterr().out.split())
 
 
-def test_unknown_run_and_unknown_candidate(run, capsys):
-    store, other, _, _, _ = run
-    _fails(capsys, ["evaluate", "C1", "--store", store, "--run", "99", "--db", other], "run 99")
-    _fails(capsys, ["evaluate", "C999", "--store", store, "--db", other], "C999")
+# The three commands that score stored candidates on another database, with what each
+# needs besides the candidate (compare takes two, picture writes files).
+COMMANDS = ["evaluate", "compare", "picture"]
 
 
-def test_a_database_with_no_tiles(run, capsys):
+def _argv(command, cand, store, db, tmp_path, *, selected):
+    extra = {"compare": [f"C{selected}"], "picture": []}.get(command, [])
+    tail = ["--out", str(tmp_path)] if command == "picture" else []
+    return [command, cand, *extra, "--store", store, "--db", db, *tail]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_unknown_run_and_unknown_candidate(run, capsys, tmp_path, command):
+    store, other, _, selected, _ = run
+    _fails(capsys, [*_argv(command, "C1", store, other, tmp_path, selected=selected),
+                    "--run", "99"], "run 99")
+    _fails(capsys, _argv(command, "C999", store, other, tmp_path, selected=selected), "C999")
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_database_with_no_tiles(run, capsys, tmp_path, command):
     store, _, small, selected, _ = run
-    _fails(capsys, ["evaluate", f"C{selected}", "--store", store, "--db", small], "no tile")
+    _fails(capsys, _argv(command, f"C{selected}", store, small, tmp_path, selected=selected),
+           "no tile")
 
 
-def test_a_candidate_that_does_not_fit_the_algorithm(run, capsys):
-    store, other, _, _, _ = run
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_candidate_that_does_not_fit_the_algorithm(run, capsys, tmp_path, command):
+    store, other, _, selected, _ = run
     # an SGBM-shaped candidate (eight numbers) for the run's edgel matcher
-    _fails(capsys, ["evaluate", "5-1-64-8-32-1-10-100", "--store", store, "--db", other],
-           "channel 1")
+    _fails(capsys, _argv(command, "5-1-64-8-32-1-10-100", store, other, tmp_path,
+                         selected=selected), "channel 1")
+
+
+def test_a_database_for_an_algorithm_that_reads_none(tmp_path, capsys):
+    """A user's algorithm tests its own images: --db is refused, not silently ignored."""
+    from tests.engine.algorithms.test_algorithms import USER_ALGORITHM
+
+    user = tmp_path / "toy_algorithm.py"
+    user.write_text(USER_ALGORITHM)
+    other = tmp_path / "other"
+    write_scene(other / "plane")
+    store = str(tmp_path / "u.db")
+    _fails(capsys, ["tune", "--evaluator", f"{user}:", "--db", str(other), "--budget", "60",
+                    "--workers", "0", "--quiet", "--store", store], "--db", "its own images")
+    assert teacher(["tune", "--evaluator", f"{user}:", "--budget", "60", "--workers", "0",
+                    "--quiet", "--store", store]) == 0
+    for argv in (["evaluate", "C1"], ["compare", "C1", "C2"], ["assess"]):
+        _fails(capsys, [*argv, "--store", store, "--db", str(other)], "its own images")
+    _fails(capsys, ["tune", "--algorithm", "sleep:1ms", "--db", str(other), "--budget", "60",
+                    "--store", store], "sleep:1ms", "its own images")
