@@ -15,12 +15,14 @@ ledger are bench/_problem.py's: the work timer, every subtest charged):
 
     rr          --strategy round-robin (two-stage RR with the planned split)
     greedy      --strategy greedy
-    min-risk    the default: minimum-risk in the last stage
+    min-risk    minimum-risk in the last stage (the default strategy)
     screening   --strategy screening
     f=0.5       the planner off: stage 1 gets half the tests (thesis ch. 6), n1, n2 for it
-    rr/resid, min-risk/resid   rr and the default with --plan-noise residual: the stages
-                planned with the noise the blocked scores see, not each candidate's raw
-                sample variance (the image effects make the raw one ~3x larger here)
+    (these five with --plan-noise raw: the stages planned with each candidate's raw
+    sample variance, the thesis's and the default before session 3)
+    rr/resid, min-risk/resid   rr and min-risk with --plan-noise residual (the default
+                since session 3): the stages planned with the noise the blocked scores
+                see (the image effects make the raw one ~3x larger here)
 
 The selection rule acts only once, at the end, on the last stage's pool, so
 every run is also scored under each rule of ``engine.guidance.SELECTIONS``
@@ -65,14 +67,16 @@ TUNE_SCENES = ("tsukuba", "venus", "sawtooth", "map", "Art", "Books", "Dolls")
 TEST_SCENES = ("barn1", "bull", "poster", "barn2", "Laundry", "Moebius", "Reindeer")
 TILE = 64
 
+# Each arm names its plan noise: the arms of session 2's logs planned with the raw noise
+# (the default then), and their names keep that meaning now the default is residual.
 ARMS: dict[str, dict] = {
-    "rr": {"strategy": "round-robin"},
-    "greedy": {"strategy": "greedy"},
-    "min-risk": {},
-    "screening": {"strategy": "screening"},
-    "f=0.5": {"split": 0.5},
+    "rr": {"strategy": "round-robin", "plan_noise": "raw"},
+    "greedy": {"strategy": "greedy", "plan_noise": "raw"},
+    "min-risk": {"strategy": "minimum-risk", "plan_noise": "raw"},
+    "screening": {"strategy": "screening", "plan_noise": "raw"},
+    "f=0.5": {"split": 0.5, "plan_noise": "raw"},
     "rr/resid": {"strategy": "round-robin", "plan_noise": "residual"},
-    "min-risk/resid": {"plan_noise": "residual"},
+    "min-risk/resid": {"strategy": "minimum-risk", "plan_noise": "residual"},
 }
 STRATEGY_ARMS = tuple(ARMS)
 
@@ -271,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budgets", default="400,800,1600", help="comma-separated subtest budgets")
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0..S-1 (default 5)")
+    ap.add_argument("--first-seed", type=int, default=0, metavar="K",
+                    help="start at seed K (K..S-1): add seeds to a logged grid")
     ap.add_argument("--arms", default=",".join(ARMS), help=f"subset of {','.join(ARMS)}")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--data", default=None, metavar="DIR",
@@ -279,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", default=None, metavar="FILE",
                     help="append each run's outcome to FILE as a JSON line as it finishes")
     ap.add_argument("--from-log", default=None, metavar="FILE",
-                    help="print the tables from the outcomes logged in FILE (no runs)")
+                    help="print the tables from the outcomes logged in FILE (no runs); "
+                         "several files separated by commas")
     args = ap.parse_args(argv)
     budgets = [int(b) for b in args.budgets.split(",") if b]
     arms = [a for a in args.arms.split(",") if a]
@@ -289,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.data:
         os.environ["TEACHER_BENCH_DATA"] = str(Path(args.data).resolve())
     # Budget-major, then seed: if the grid is cut short, whole (budget, seed) blocks are done.
-    jobs = [(a, b, s) for b in budgets for s in range(args.seeds) for a in arms]
+    jobs = [(a, b, s) for b in budgets for s in range(args.first_seed, args.seeds) for a in arms]
     started = time.perf_counter()
     problem = _problem()
     print(f"tuning tiles: {len(problem.tune_tiles)} ({TILE} px, {', '.join(TUNE_SCENES)}); "
@@ -305,10 +312,13 @@ def main(argv: list[str] | None = None) -> int:
                 fh.write(json.dumps(asdict(o)) + "\n")
 
     if args.from_log:
-        rows = [Outcome(**json.loads(line)) for line in Path(args.from_log).read_text().splitlines()
-                if line.strip()]
-        rows = [o for o in rows if o.arm in arms and o.budget in budgets]
+        rows = [Outcome(**json.loads(line)) for log in args.from_log.split(",") if log
+                for line in Path(log).read_text().splitlines() if line.strip()]
+        # one outcome per (arm, budget, seed): a run logged twice (a grid restarted) once
+        rows = list({(o.arm, o.budget, o.seed): o for o in rows
+                     if o.arm in arms and o.budget in budgets}.values())
         args.seeds = max(o.seed for o in rows) + 1
+        args.first_seed = min(o.seed for o in rows)
     elif args.workers <= 1:
         for j in jobs:
             done(j, _job(j))
@@ -327,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     best_seed = max(seeds, key=lambda k: problem.test_score(seeds[k]))
     parts = [
         f"{len(problem.tune_tiles)} tuning tiles, {len(problem.test_tiles)} held-back tiles, "
-        f"seeds 0..{args.seeds - 1}, work timer; best table 6.1 seed on the held-back tiles: "
+        f"seeds {args.first_seed}..{args.seeds - 1}, work timer; best table 6.1 seed on the held-back tiles: "
         f"{best_seed} {base:.4f}; {time.perf_counter() - started:.0f} s wall",
         "",
         table(rows, [a for a in STRATEGY_ARMS if a in arms], "rr",
