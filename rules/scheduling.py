@@ -196,31 +196,37 @@ class Scheduling:
         for a in self.all_facts(Action):
             if a["kind"] == "test":
                 pending[a["cid"]] = pending.get(a["cid"], 0) + 1
+        # The alive candidates' statistics as arrays (cid order), and their tests in flight.
+        cids, n_tested, raw_mean, raw_var = self.alive_arrays()
+        flight = np.zeros(len(cids), dtype=np.int64)
+        if pending:
+            at = np.searchsorted(cids, list(pending))
+            for k, cid in zip(at, pending):
+                if k < len(cids) and cids[k] == cid:
+                    flight[k] = pending[cid]
         issued_now = 0
         while issued_now < room:
             if issued_now and _generation_due(size, barren, n, start, spent + issued_now, tests):
                 break
-            alive = self.candidates(alive=True)
             # A candidate that has seen every image (tests in flight count as seen) is
             # not tested again: that would only repeat one.
-            pool = [c for c in alive if c["n"] + pending.get(c["cid"], 0) < images]
-            if not pool:
+            taken = n_tested + flight
+            pool = np.flatnonzero(taken < images)
+            if not len(pool):
                 if not issued_now:
                     self.note(f"every candidate of stage {index} with images left to see "
                               "has them in flight; waiting for results")
                 break
             # Tests in flight count as taken, so parallel decisions spread out.
-            counts = np.array([c["n"] + pending.get(c["cid"], 0) for c in pool], dtype=int)
-            mean, var = self.pool_statistics(pool)
+            counts = taken[pool]
+            mean, var = self.scores.arrays(cids[pool], raw_mean[pool], raw_var[pool])
             i = int(strategy.choose(counts, mean, var, rng=self.rng,
                                     remaining=tests - spent - issued_now))
-            chosen = pool[i]
+            chosen = self.candidate(int(cids[pool[i]]))
             image = self.image_for(chosen)
-            self.tests_issued += 1
-            self.current.cids.add(chosen["cid"])
-            self.assert_fact(Action(kind="test", cid=chosen["cid"], image=image,
-                                    seq=self.tests_issued, reason=f"{guidance} in stage {index}"))
+            self.issue_test(chosen["cid"], image, reason=f"{guidance} in stage {index}")
             pending[chosen["cid"]] = pending.get(chosen["cid"], 0) + 1
+            flight[pool[i]] += 1
             issued_now += 1
         if issued_now and (issued_now < free or _generation_due(
                 size, barren, n, start, spent + issued_now, tests)):
@@ -236,8 +242,7 @@ class Scheduling:
     def carry_out_generate(self, action):
         """Open a generation episode: Table 5.2's rules take it from here."""
         self.retract(action)
-        eid = self.next_episode
-        self.next_episode += 1
+        eid = self.new_episode()
         self.assert_fact(Episode(eid=eid, step="select"))
         self.note(f"generation episode {eid}: {action['reason']}", episode=eid)
 
@@ -253,20 +258,17 @@ class Scheduling:
         After the presample, plan the remaining stages from its estimates.
         """
         self.retract(action)
-        nxt = self.next_stage(index)
         pool = self.candidates(alive=True)
+        nxt, planned = self.plan_stage(index, pool, self.tests_issued)
+        if planned:
+            self.note(planned)
         score = dict(zip((c["cid"] for c in pool), self.pool_statistics(pool)[0]))
         ranked = sorted(pool, key=lambda c: (-score[c["cid"]], c["cid"]))
         keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked
         for c in ranked[len(keep):]:
             self.retire(c, f"not in the top {nxt.n} by score at the end of stage {index}")
         self.retract(stage)
-        self.assert_fact(Stage(index=index + 1, name=nxt.name, guidance=nxt.guidance,
-                               tests=nxt.tests, n=nxt.n, start_pool=len(keep),
-                               last=nxt.last, opened=self.tests_issued))
-        if self.store is not None:
-            self.store.add_stage(self.run_id, index + 1, nxt.name, nxt.guidance, nxt.tests,
-                                 nxt.n, self.tests_issued)
+        self.open_stage(index + 1, nxt, start_pool=len(keep))
         self.note(f"{nxt.name}: kept {len(keep)} of {len(pool)}; {nxt.guidance}, "
                   f"{nxt.tests} tests, n={nxt.n}", cids=[c["cid"] for c in keep])
         self.on_event("stage", {"index": index + 1, "name": nxt.name, "kept": len(keep),
@@ -296,5 +298,7 @@ class Scheduling:
                   f"{mean[k]:.5g} on the average image (sample mean {best['mean']:.5g}) over "
                   f"{best['n']} tests")
         self.assert_fact(Selected(cid=best["cid"], reason=reason))
-        self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]])
+        self.event("selected", best["cid"], reason=reason)
+        self.note(f"selected C{best['cid']} ({best['text']}): {reason}", cids=[best["cid"]],
+                  event="selected")
         self.halt()

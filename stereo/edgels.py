@@ -53,6 +53,9 @@ class Edgels:
         the edgel along its row: what the edge separates.
     shape : tuple of int
         (rows, columns) of the image the edgels come from.
+    sides : ndarray of complex64, shape (n,), or None
+        ``side_left + 1j * side_right``, the two sides in one array (the
+        matcher compares both with one gather); None if not given.
     """
 
     x: np.ndarray
@@ -67,6 +70,7 @@ class Edgels:
     side_left: np.ndarray
     side_right: np.ndarray
     shape: tuple[int, int]
+    sides: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
@@ -201,24 +205,27 @@ def detect_channels(
 _Job = tuple[np.ndarray, float, float, float, "tuple[int, int, int, int] | None", bool]
 _CANVAS = threading.local()
 
+# The NMS axis of an edgel, by code 0 horizontal, 1 vertical, 2 falling diagonal,
+# 3 rising diagonal: the step (sx, sy) towards the neighbour after it.
+_AXIS_SX = np.array([1.0, 0.0, 1.0, -1.0])
+_AXIS_SY = np.array([0.0, 1.0, 1.0, 1.0])
+
 
 def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """blurred, dx, dy, edges, labels arrays of ``shape``, kept per thread and reused.
+    """blurred, dx, dy, edges, labels, mask arrays of ``shape``, kept per thread and reused.
 
     Fresh arrays of a tile canvas's size come from the kernel page by page; a
-    match spent about a tenth of its time in those page faults.  dx, dy are
-    and edges zeroed (separator rows and cropped columns must read as zero
-    gradient, and Canny leaves the rows between its runs alone); blurred and
-    labels are overwritten where they are read.
+    match spent about a tenth of its time in those page faults.  dx, dy and
+    edges are zeroed (separator rows and cropped columns must read as zero
+    gradient, and Canny leaves the rows between its runs alone); blurred,
+    labels and mask are overwritten where they are read.
     """
     got = getattr(_CANVAS, "arrays", None)
     if got is None or got[0].shape != shape:
         got = (np.empty(shape, np.float32), np.empty(shape, np.int16),
-               np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32))
+               np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32),
+               np.empty(shape, bool))
         _CANVAS.arrays = got
-    got[1].fill(0)
-    got[2].fill(0)
-    got[3].fill(0)
     return got
 
 
@@ -243,11 +250,17 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
         row += gray.shape[0] + 1
     width = max(b[0].shape[1] for b in bands)
     shape = (row - 1, width)
-    blurred, dx, dy, edges, labels = _canvas(shape)
+    blurred, dx, dy, edges, labels, mask = _canvas(shape)
     for gray, sigma, _, _, _, r0, c0, _ in bands:
         h, w = gray.shape
         box = (slice(r0, r0 + h), slice(c0, w))
         _filter_into(gray[:, c0:] if c0 else gray, sigma, blurred[box], dx[box], dy[box])
+        # Zero gradient where nothing is filtered: the cropped-off columns, the
+        # columns right of a narrower image, the separator row below.
+        for g in (dx, dy):
+            g[r0:r0 + h, :c0] = 0
+            g[r0:r0 + h, w:] = 0
+            g[r0 + h:r0 + h + 1] = 0
     # One Canny per run of bands with equal thresholds (the separators between
     # runs stay zero).
     start = 0
@@ -257,13 +270,15 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             rows = slice(bands[start][5], bands[k - 1][5] + bands[k - 1][0].shape[0])
             cv2.Canny(dx[rows], dy[rows], max(low, 1e-3) * _FIXED, high * _FIXED,
                       edges=edges[rows], L2gradient=True)
+            edges[rows.stop:rows.stop + 1] = 0  # the separator row after the run
             start = k
     for gray, _, _, _, _, r0, c0, chains in bands:
         h, w = gray.shape
         edges[r0, c0:w] = edges[r0 + h - 1, c0:w] = 0
         edges[r0:r0 + h, c0] = edges[r0:r0 + h, w - 1] = 0
         if chains:
-            cv2.connectedComponents(edges[r0:r0 + h], labels=labels[r0:r0 + h],
+            # Columns left of c0 hold no edges: label only the filtered part.
+            cv2.connectedComponents(edges[r0:r0 + h, c0:w], labels=labels[r0:r0 + h, c0:w],
                                     connectivity=8, ltype=cv2.CV_32S)
     for gray, _, _, _, roi, r0, _, _ in bands:
         if roi is not None:
@@ -274,49 +289,83 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             edges[r0 + min(y1, h):r0 + h, :w] = 0
             edges[r0:r0 + h, :max(x0, 0)] = 0
             edges[r0:r0 + h, min(x1, w):w] = 0
-    points = cv2.findNonZero(edges)  # (x, y) in raster order; much faster than np.nonzero
-    points = np.zeros((0, 2), np.int32) if points is None else points.reshape(-1, 2)
-    xs, ys = points[:, 0], points[:, 1]
-    # Points come band after band; per-band constants are spread over their edgels.
-    bounds = np.searchsorted(ys, [b[5] for b in bands] + [shape[0]])
-    counts = np.diff(bounds)
-    r0s = np.repeat(np.array([b[5] for b in bands], np.int32), counts)
-    c0s = np.repeat(np.array([b[6] for b in bands], np.int32), counts)
-    last = np.repeat(np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
-    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
-    # Flat indices: one take() per gathered quantity is several times cheaper than
-    # indexing with (row, column) pairs.
-    at = ys.astype(np.intp) * width + xs
+    # Flat indices in raster order (a bool mask's nonzero beats findNonZero).
+    np.not_equal(edges, 0, out=mask)
+    at = mask.ravel().nonzero()[0]
+    ys, xs = np.divmod(at, width)
+    # Points come band after band: per-band constants are applied to slices.
+    bounds = ys.searchsorted([b[5] for b in bands] + [shape[0]])
+    spans = [(int(bounds[k]), int(bounds[k + 1])) for k in range(len(bands))]
+    y = ys.astype(np.int32)
+    xs = xs.astype(np.int32)
+    local_x = xs.copy()  # column in the cropped image a job's edgels were found in
+    for (a, b), band in zip(spans, bands):
+        y[a:b] -= band[5]
+        if band[6]:
+            local_x[a:b] -= band[6]
+    # One take() per gathered quantity: several times cheaper than (row, column) indexing.
     dxf, dyf = dx.ravel(), dy.ravel()
     gx = dxf.take(at).astype(np.float32)
     gy = dyf.take(at).astype(np.float32)
-    mag = np.sqrt(gx * gx + gy * gy)
-    # The NMS axis of each edgel: step (sx, sy) towards the neighbour after it.
+    mag = gx * gx
+    mag += gy * gy
+    np.sqrt(mag, out=mag)
+    # The NMS axis of each edgel (code into _AXIS_*): 0 if horizontal, else 1 if
+    # vertical, else 2 falling, 3 rising; as uint8 arithmetic on the three tests.
     ax, ay = np.abs(gx), np.abs(gy)
-    horizontal = ay <= ax * _TAN_22_5
-    vertical = ax <= ay * _TAN_22_5
-    falling = (gx * gy) > 0
-    sx = np.where(horizontal, 1, np.where(vertical, 0, np.where(falling, 1, -1)))
-    sy = np.where(horizontal, 0, 1)
-    step = sy * width + sx
+    code = np.less_equal(ax, ay * _TAN_22_5).view(np.uint8)  # vertical
+    np.bitwise_xor(code, 1, out=code)
+    rising = np.less_equal(gx * gy, 0).view(np.uint8)
+    rising += 1
+    code *= rising
+    code += 1
+    code *= np.greater(ay, ax * _TAN_22_5).view(np.uint8)  # not horizontal
+    code = code.astype(np.intp)
+    sx, sy = _AXIS_SX.take(code), _AXIS_SY.take(code)
+    step = np.array([1, width, width + 1, width - 1]).take(code)
     # The magnitudes before and after each edgel along its axis, in one gather.
-    around = _magnitude_at(dxf, dyf, np.concatenate([at - step, at + step]))
+    around = np.empty(2 * at.size, dtype=np.intp)
+    np.subtract(at, step, out=around[:at.size])
+    np.add(at, step, out=around[at.size:])
+    around = _magnitude_at(dxf, dyf, around)
     before, after = around[:at.size], around[at.size:]
     s = _parabola_peak(before, mag, after)
     # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
-    slope = np.clip(gy / np.where(ax > 1e-3, gx, 1e-3), -2.0, 2.0)
-    dxrow = np.clip(s * (sx + sy * slope), -1.0, 1.0)
-    local_x = xs - c0s  # column in the cropped image a job's edgels were found in
-    y = ys - r0s
+    slope = gy / np.where(ax > 1e-3, gx, np.float32(1e-3))
+    np.minimum(np.maximum(slope, -2.0, out=slope), 2.0, out=slope)
+    dxrow = sy * slope
+    dxrow += sx
+    dxrow *= s
+    np.minimum(np.maximum(dxrow, -1.0, out=dxrow), 1.0, out=dxrow)
     flat_blur = blurred.ravel()
-    x = (local_x + dxrow).astype(np.float32) + c0s.astype(np.float32)
+    x = (local_x + dxrow).astype(np.float32)
+    for (a, b), band in zip(spans, bands):
+        if band[6]:
+            x[a:b] += np.float32(band[6])  # (right bands: c0 = 0, x + 0 is x)
     y_sub = (y + s * sy).astype(np.float32)
-    gx_out, gy_out, mag_out = gx / _FIXED, gy / _FIXED, mag / _FIXED
-    orientation = np.degrees(np.arctan2(gy, gx)).astype(np.float32)
-    chain = labels.ravel().take(at)
-    chain[~np.repeat(np.array([b[7] for b in bands], bool), counts)] = -1
-    side_left = flat_blur.take(at - np.minimum(local_x, reach))
-    side_right = flat_blur.take(at + np.minimum(last - xs, reach))
+    orientation = np.arctan2(gy, gx)
+    np.degrees(orientation, out=orientation)
+    gx /= _FIXED
+    gy /= _FIXED
+    mag /= _FIXED
+    chain = np.full(at.size, -1, dtype=np.int32)
+    flat_labels = labels.ravel()
+    for (a, b), band in zip(spans, bands):
+        if band[7]:
+            chain[a:b] = flat_labels.take(at[a:b])
+    # Both sides in one gather, as (left, right) pairs: complex64 for the matcher.
+    counts = np.diff(bounds)
+    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
+    last = {b[0].shape[1] for b in bands}  # the last column of each band's image
+    last = last.pop() - 1 if len(last) == 1 else np.repeat(
+        np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
+    around = np.empty((at.size, 2), dtype=np.intp)
+    np.subtract(at, np.minimum(local_x, reach), out=around[:, 0])
+    np.add(at, np.minimum(last - xs, reach), out=around[:, 1])
+    sides = flat_blur.take(around)
+    side_left, side_right = sides[:, 0], sides[:, 1]
+    sides = sides.view(np.complex64).reshape(-1)
+    gx_out, gy_out, mag_out = gx, gy, mag
     out = []
     for k, band in enumerate(bands):
         a, b = bounds[k], bounds[k + 1]
@@ -324,6 +373,7 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             x=x[a:b], y=y[a:b], col=xs[a:b], y_sub=y_sub[a:b], gx=gx_out[a:b], gy=gy_out[a:b],
             magnitude=mag_out[a:b], orientation=orientation[a:b], chain=chain[a:b],
             side_left=side_left[a:b], side_right=side_right[a:b], shape=band[0].shape,
+            sides=sides[a:b],
         ))
     return out
 
@@ -332,12 +382,18 @@ def _magnitude_at(dx: np.ndarray, dy: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Gradient magnitude (1/16 intensity/pixel) at flat indices ``at`` of raveled dx, dy."""
     gx = dx.take(at).astype(np.float32)
     gy = dy.take(at).astype(np.float32)
-    return np.sqrt(gx * gx + gy * gy)
+    gx *= gx
+    gy *= gy
+    gx += gy
+    return np.sqrt(gx, out=gx)
 
 
 def _parabola_peak(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Offset (pixels, within +-0.5) of the peak of the parabola through (-1,a), (0,b), (1,c)."""
     denom = a - 2.0 * b + c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
-    return np.clip(off, -0.5, 0.5)
+    num = a - c
+    num *= 0.5
+    off = np.zeros_like(denom)
+    np.divide(num, denom, out=off, where=denom < 0)
+    np.maximum(off, -0.5, out=off)
+    return np.minimum(off, 0.5, out=off)

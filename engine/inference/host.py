@@ -1,8 +1,10 @@
 """The inference host: the experta engine every rule file is composed into.
 
 It owns what rule actions use at run time and are given from outside —
-the evaluator's test runner, the guidance strategies, the store, the random
-source, the clock — and the defences against experta's defects:
+the evaluator's test runner, the guidance strategies, the stage planner, the
+run's journal (engine/run/journal.py: the only writer of the run to the
+store), the random source, the clock — and the defences against experta's
+defects:
 
 * a conflict-resolution strategy with a total order and exact removal
   (engine/inference/agenda.py);
@@ -28,8 +30,8 @@ from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import KnowledgeEngine
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
-from knowledge_base.host import Services
-from knowledge_base.space import ParameterSpace, Params
+from knowledge_base.host import Ledger, Services
+from knowledge_base.space import ParameterSpace, Params, PointSet
 
 # TEACHER_KILL_AT_FIRING=N kills the process with SIGKILL just before firing N
 # (tests/system/test_crash_resume.py); unset in normal use.
@@ -56,8 +58,9 @@ class Firing:
 
 def _fact_summary(f) -> dict:
     out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
-        if isinstance(k, str) and k.startswith("__"):
+        if isinstance(k, str) and k.startswith("__") or k in untraced:
             continue
         if isinstance(v, Params):
             continue
@@ -85,19 +88,63 @@ def _binding_summary(context: dict) -> dict:
     return out
 
 
+class _PoolRows:
+    """Each candidate's raw statistics in one row of numpy arrays (rows in the order
+    candidates first appear), for ``TeacherEngine.alive_arrays``."""
+
+    def __init__(self) -> None:
+        self.row: dict[int, int] = {}
+        self.size = 0
+        self.cid = np.zeros(16, dtype=np.int64)
+        self.n = np.zeros(16, dtype=np.int64)
+        self.mean = np.zeros(16)
+        self.var = np.zeros(16)
+        self.alive_mask = np.zeros(16, dtype=bool)
+        self.ordered = True
+
+    def put(self, f) -> None:
+        cid = f["cid"]
+        r = self.row.get(cid)
+        if r is None:
+            if self.size == len(self.cid):
+                for name in ("cid", "n", "mean", "var", "alive_mask"):
+                    a = getattr(self, name)
+                    setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+            r = self.row[cid] = self.size
+            if r and cid < self.cid[r - 1]:
+                self.ordered = False
+            self.size += 1
+            self.cid[r] = cid
+        n = f["n"]
+        self.n[r] = n
+        self.mean[r] = f["mean"]
+        self.var[r] = f["var"] if n >= 2 else math.nan
+        self.alive_mask[r] = bool(f["alive"])
+
+    def take(self, cid: int) -> None:
+        r = self.row.get(cid)
+        if r is not None:
+            self.alive_mask[r] = False
+
+    def alive(self) -> tuple:
+        rows = np.flatnonzero(self.alive_mask[: self.size])
+        if not self.ordered:
+            rows = rows[np.argsort(self.cid[rows], kind="stable")]
+        return self.cid[rows], self.n[rows], self.mean[rows], self.var[rows]
+
+
 class TeacherEngine(KnowledgeEngine):
     """Base of every composed engine.  Rule mixins come before it in the MRO."""
 
     __strategy__ = TotalOrderStrategy
 
-    # Services, injected by engine.tuning.Tuner before reset().
+    # Services (knowledge_base.host.Services), injected by the run before reset().
     space: ParameterSpace
-    store = None
-    run_id: int = 0
+    journal = None           # engine.run.journal.Journal; None: nothing is recorded
     rng: np.random.Generator
     guidance_for: Callable   # strategy name -> Guidance (engine/statistics/guidance.py)
     goodness: Callable       # (n, mean, var) -> index selected at the end
-    next_stage: Callable     # stage index -> the planned stage after it
+    plan_stage: Callable     # (index, alive pool, tests issued) -> (stage after it, sentence)
     scores = None            # engine.blocked.BlockedScores
     tests = None             # the test runner: submit(cid=, params=, image=, seq=)
     clock: Callable[[], float]
@@ -117,6 +164,8 @@ class TeacherEngine(KnowledgeEngine):
         self.next_episode = 1
         self.tests_issued = 0
         self.rule_files: dict[str, str] = {}
+        self.ledger = Ledger()
+        self._said: set = set()
         self._by_class = {}
         self._by_cid = {}
 
@@ -193,9 +242,9 @@ class TeacherEngine(KnowledgeEngine):
         self.firings.append(firing)
         if len(self.firings) > 200:
             del self.firings[:100]
-        if self.store is not None:
-            self.store.add_firing(
-                self.run_id, fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
+        if self.journal is not None:
+            self.journal.firing(
+                fire=firing.fire, tests=self.tests_issued, rule=firing.rule,
                 cids=firing.cids, episode=firing.episode, facts=firing.facts,
                 bindings=firing.bindings, note=" ".join(firing.notes),
             )
@@ -221,11 +270,29 @@ class TeacherEngine(KnowledgeEngine):
             data["event"] = event
         self.on_event("note", data)
 
+    def note_once(self, key, text: str, *, cids=(), episode: int = 0) -> bool:
+        """:meth:`note`, the first time ``key`` is given in the run; later, nothing (False)."""
+        if key in self._said:
+            return False
+        self._said.add(key)
+        self.note(text, cids=cids, episode=episode)
+        return True
+
+    def mark(self, *, cids=(), episode: int = 0) -> None:
+        """Tie the firing under way to candidates and a generation episode (for
+        ``teacher why`` and the store's firing record), without a sentence."""
+        if self.current is not None:
+            self.current.cids.update(int(c) for c in cids if c)
+            if episode:
+                self.current.episode = episode
+
     def event(self, kind: str, cid: int = 0, *, stage: int | None = None,
               reason: str = "") -> None:
         """Record a decision as data: reports, the live view and plots read these fields.
 
-        Kinds: ``dropped`` (a candidate leaves the pool).  ``stage`` defaults to
+        Kinds: ``dropped`` (a candidate leaves the pool), ``chosen`` (a test of the
+        candidate was decided: issue_test), ``proposed`` (a generating rule's proposal
+        became the candidate), ``selected`` (the run's answer).  ``stage`` defaults to
         the current stage's index.
         """
         if stage is None:
@@ -233,11 +300,11 @@ class TeacherEngine(KnowledgeEngine):
             stage = int(st["index"]) if st is not None else 0
         self.event_count += 1
         rule = self.current.rule if self.current else ""
-        if self.store is not None:
-            self.store.add_event(self.run_id, seq=self.event_count,
-                                 fire=self.current.fire if self.current else 0,
-                                 tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
-                                 stage=stage, reason=reason)
+        if self.journal is not None:
+            self.journal.event(seq=self.event_count,
+                               fire=self.current.fire if self.current else 0,
+                               tests=self.tests_issued, rule=rule, kind=kind, cid=cid,
+                               stage=stage, reason=reason)
         self.on_event("event", {"kind": kind, "cid": int(cid), "stage": stage,
                                 "reason": reason, "rule": rule})
 
@@ -274,22 +341,32 @@ class TeacherEngine(KnowledgeEngine):
         self._by_cid: dict[int, object] = {}
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
+        self._known = None
+        self._pool_rows = None
+        self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
     def declare(self, *facts):
         out = super().declare(*facts)
         index = self.__dict__.setdefault("_by_class", {})
+        by_field = self.__dict__.setdefault("_by_field", {})
         for f in facts:
             fid = f.get("__factid__")
             if fid is not None and self.facts.get(fid) is f:
                 index.setdefault(type(f), {})[fid] = f
                 if type(f) is Candidate:
                     self._index_candidate(f)
+                fields = by_field.get(type(f))
+                if fields:
+                    for name, values in fields.items():
+                        values.setdefault(f.get(name), {})[fid] = f
         return out
 
     def _index_candidate(self, f) -> None:
         cid = f["cid"]
         self._by_cid[cid] = f
+        self._points().put(cid, f["params"])
+        self._rows().put(f)
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -304,18 +381,43 @@ class TeacherEngine(KnowledgeEngine):
             f = self.facts.get(f)
         out = super().retract(idx_or_declared_fact)
         if f is not None:
-            self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
+            fid = f.get("__factid__")
+            self._by_class.get(type(f), {}).pop(fid, None)
+            fields = self._by_field.get(type(f))
+            if fields:
+                for name, values in fields.items():
+                    bucket = values.get(f.get(name))
+                    if bucket is not None:
+                        bucket.pop(fid, None)
+                        if not bucket:
+                            del values[f.get(name)]
             if type(f) is Candidate:
                 cid = f["cid"]
                 # A placeholder keeps the candidate's place for the declare of a change.
                 if self._by_cid.get(cid) is f:
                     self._by_cid[cid] = None
+                    self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
+                    self._rows().take(cid)
         return out
 
     def all_facts(self, cls) -> Iterator:
         yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
+
+    def facts_where(self, cls, field: str, value) -> list:
+        """Every fact of ``cls`` whose ``field`` equals ``value``, in ``all_facts`` order.
+
+        The first question about a (class, field) builds an index of that field's
+        values (which must be hashable), kept up to date on every declare and retract
+        from then on, so asking costs the answer's length, not the class's."""
+        fields = self.__dict__.setdefault("_by_field", {}).setdefault(cls, {})
+        values = fields.get(field)
+        if values is None:
+            values = fields[field] = {}
+            for fid, f in self.__dict__.get("_by_class", {}).get(cls, {}).items():
+                values.setdefault(f.get(field), {})[fid] = f
+        return list(values.get(value, {}).values())
 
     def one_fact(self, cls):
         for f in self.__dict__.get("_by_class", {}).get(cls, {}).values():
@@ -346,9 +448,9 @@ class TeacherEngine(KnowledgeEngine):
         cid = self.next_cid
         self.next_cid += 1
         text = self.space.format(params)
-        if self.store is not None:
-            self.store.add_candidate(self.run_id, cid, text, params.n_channels, origin,
-                                     parent, episode, self.tests_issued)
+        if self.journal is not None:
+            self.journal.candidate(cid, text, params.n_channels, origin, parent, episode,
+                                   self.tests_issued)
         self.assert_fact(Candidate(cid=cid, params=params, text=text, origin=origin,
                                    parent=parent))
         self._resize_pool(+1)
@@ -376,8 +478,30 @@ class TeacherEngine(KnowledgeEngine):
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
 
-    def known_points(self) -> list[Params]:
-        return [c["params"] for c in self.candidates()]
+    def alive_arrays(self) -> tuple:
+        """(cid, n, mean, var) of the alive candidates in cid order, as numpy arrays: the
+        raw statistics pool_statistics starts from (var nan below two tests), kept up to
+        date on every change of a candidate, so a decision needs no loop over the pool."""
+        return self._rows().alive()
+
+    def _rows(self) -> _PoolRows:
+        rows = self.__dict__.get("_pool_rows")
+        if rows is None:
+            rows = self._pool_rows = _PoolRows()
+        return rows
+
+    def known_points(self) -> PointSet:
+        """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):
+        a sequence of Params whose geometry (``within``, ``unexplored``, ``in_direction``)
+        is one array pass over all of them."""
+        return self._points()
+
+    def _points(self) -> PointSet:
+        # Kept in step with the candidates on every declare and retract.
+        known = self.__dict__.get("_known")
+        if known is None:
+            known = self._known = PointSet(self.space)
+        return known
 
     def image_for(self, cand) -> str:
         """The image of a candidate's next test: the run's common image order.
@@ -389,6 +513,34 @@ class TeacherEngine(KnowledgeEngine):
         """
         k = cand["n"] + self.pending_for(cand["cid"])
         return self.images[k % len(self.images)]
+
+    def issue_test(self, cid: int, image: str, *, reason: str):
+        """Decide a test of ``cid`` on ``image``: the run's next test number, the firing
+        under way concerns ``cid``, its Action(kind="test") is asserted (returned), and a
+        ``chosen`` event records the decision (``reason``: the guidance and stage)."""
+        self.tests_issued += 1
+        self.mark(cids=[cid])
+        action = self.assert_fact(Action(kind="test", cid=cid, image=image,
+                                         seq=self.tests_issued, reason=reason))
+        self.event("chosen", cid, reason=reason)
+        return action
+
+    def open_stage(self, index: int, plan, *, start_pool: int):
+        """Stage ``index`` begins now, as ``plan`` (a planned stage: name, guidance, tests,
+        n, last) says: its Stage fact is asserted (returned) and the journal records it."""
+        stage = self.assert_fact(Stage(index=index, name=plan.name, guidance=plan.guidance,
+                                       tests=plan.tests, n=plan.n, start_pool=start_pool,
+                                       last=plan.last, opened=self.tests_issued))
+        if self.journal is not None:
+            self.journal.stage(index, plan.name, plan.guidance, plan.tests, plan.n,
+                               self.tests_issued)
+        return stage
+
+    def new_episode(self) -> int:
+        """A fresh generation episode number, 1, 2, ... in the order asked."""
+        eid = self.next_episode
+        self.next_episode += 1
+        return eid
 
     def pending_for(self, cid: int) -> int:
         """Tests of ``cid`` in flight: its Action(kind="test") facts."""

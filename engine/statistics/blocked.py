@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 ROUNDS = 6
 
@@ -55,23 +55,49 @@ def fit_additive(cand: np.ndarray, image: np.ndarray, q: np.ndarray, *, n_cand: 
     return mu, beta
 
 
-def result_scores(results, rounds: int = 60) -> dict[int, float]:
+RESULT_ROUNDS = 60   # a stored run is fitted to convergence, not warm-started
+
+
+@dataclass
+class ResultsFit:
+    """The additive model fitted to stored results (reports, plots, ``--from RUN``)."""
+
+    index: dict[int, int]   # cid -> row of mu
+    mu: np.ndarray          # score of each candidate: quality on the average image
+    resid_var: float        # pooled residual variance (nan without residual dof)
+    df: int                 # its degrees of freedom
+
+    def score(self, cid: int) -> float:
+        """The candidate's score (nan if it has none)."""
+        k = self.index.get(cid)
+        return float(self.mu[k]) if k is not None else math.nan
+
+
+def fit_results(results, rounds: int = RESULT_ROUNDS) -> ResultsFit:
+    """Fit the additive model to records with ``cid``, ``image`` and ``quality``."""
+    cids = sorted({r.cid for r in results})
+    images = sorted({r.image for r in results})
+    ci = {c: i for i, c in enumerate(cids)}
+    if not results:
+        return ResultsFit(ci, np.array([]), math.nan, 0)
+    ii = {m: i for i, m in enumerate(images)}
+    cand = np.array([ci[r.cid] for r in results])
+    image = np.array([ii[r.image] for r in results])
+    q = np.array([r.quality for r in results], dtype=float)
+    mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
+                            rounds=rounds)
+    resid_var, df = residual_variance(cand, image, q, mu, beta)
+    return ResultsFit(ci, mu, resid_var, df)
+
+
+def result_scores(results, rounds: int = RESULT_ROUNDS) -> dict[int, float]:
     """cid -> score (quality on the average image) fitted to stored results.
 
     ``results`` are records with ``cid``, ``image`` and ``quality`` (a store's
     results); candidates without a finite score are left out.
     """
-    if not results:
-        return {}
-    cids = sorted({r.cid for r in results})
-    images = sorted({r.image for r in results})
-    ci = {c: i for i, c in enumerate(cids)}
-    ii = {m: i for i, m in enumerate(images)}
-    mu, _ = fit_additive(np.array([ci[r.cid] for r in results]),
-                         np.array([ii[r.image] for r in results]),
-                         np.array([r.quality for r in results], dtype=float),
-                         n_cand=len(cids), n_image=len(images), rounds=rounds)
-    return {c: float(mu[i]) for c, i in ci.items() if np.isfinite(mu[i])}
+    fit = fit_results(results, rounds)
+    return {c: float(fit.mu[i]) for c, i in fit.index.items() if np.isfinite(fit.mu[i])}
 
 
 def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
@@ -92,7 +118,7 @@ def score_half_width(resid_var: float, df: int, n: int, level: float = 0.95) -> 
     """Half-width of the interval of a score mu_c from n tests (nan when unknown)."""
     if n < 1 or df < 1 or not math.isfinite(resid_var):
         return math.nan
-    return float(stats.t.ppf(0.5 + level / 2, df) * math.sqrt(max(resid_var, 0.0) / n))
+    return float(special.stdtrit(df, 0.5 + level / 2) * math.sqrt(max(resid_var, 0.0) / n))
 
 
 # A refit warm-started from the last one needs few rounds.
@@ -164,6 +190,18 @@ class BlockedScores:
         common = sorted(set(qa) & set(qb))
         return np.array([qb[i] - qa[i] for i in common], dtype=float)
 
+    def _lookup(self) -> np.ndarray:
+        """cid -> model index (-1 if untested), rebuilt when a candidate is new."""
+        got = self.__dict__.get("_lookup_array")
+        if got is None or self.__dict__.get("_lookup_n") != len(self._cids):
+            n = len(self._cids)
+            got = np.full(max(self._cids, default=0) + 1, -1, dtype=np.int64)
+            if n:
+                got[np.fromiter(self._cids, dtype=np.int64, count=n)] = \
+                    np.fromiter(self._cids.values(), dtype=np.int64, count=n)
+            self._lookup_array, self._lookup_n = got, n
+        return got
+
     def score(self, cid: int, fallback: float) -> float:
         """mu_c: the candidate's quality on the average image (``fallback`` if untested)."""
         self._refit()
@@ -177,8 +215,14 @@ class BlockedScores:
         self._refit()
         mean = np.array(fallback_mean, dtype=float)
         var = np.array(fallback_var, dtype=float)
-        get = self._cids.get
-        idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
+        if isinstance(cids, np.ndarray):
+            # cid -> model index by one array lookup (-1: untested)
+            lookup = self._lookup()
+            inside = (cids >= 0) & (cids < len(lookup))
+            idx = np.where(inside, lookup[np.where(inside, cids, 0)], -1)
+        else:
+            get = self._cids.get
+            idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
         known = idx >= 0
         if known.any():
             at = idx[known]

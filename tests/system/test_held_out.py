@@ -10,6 +10,7 @@ from engine.cli import main as teacher
 from knowledge_base.store import Store
 from stereo import Database
 from tests.stereo.test_database import write_scene
+from tests.system.support import refused
 
 
 @pytest.fixture(scope="module")
@@ -26,19 +27,6 @@ def run(tmp_path_factory):
         rec = s.latest_run()
         cids = [c.cid for c in s.candidates(rec.run)]
     return store, str(other), str(small), rec.selected, cids
-
-
-def _fails(capsys, argv, *words) -> None:
-    capsys.readouterr()
-    try:
-        status = teacher(argv)
-    except SystemExit as exc:
-        status = exc.code
-    err = capsys.readouterr().err.strip()
-    assert status == 2, err
-    assert err and "\n" not in err and "Traceback" not in err
-    for w in words:
-        assert w in err, err
 
 
 def test_evaluate_the_selected_candidate_on_another_database(run, capsys):
@@ -76,23 +64,23 @@ def _argv(command, cand, store, db, tmp_path, *, selected):
 @pytest.mark.parametrize("command", COMMANDS)
 def test_unknown_run_and_unknown_candidate(run, capsys, tmp_path, command):
     store, other, _, selected, _ = run
-    _fails(capsys, [*_argv(command, "C1", store, other, tmp_path, selected=selected),
+    refused(capsys, [*_argv(command, "C1", store, other, tmp_path, selected=selected),
                     "--run", "99"], "run 99")
-    _fails(capsys, _argv(command, "C999", store, other, tmp_path, selected=selected), "C999")
+    refused(capsys, _argv(command, "C999", store, other, tmp_path, selected=selected), "C999")
 
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_a_database_with_no_tiles(run, capsys, tmp_path, command):
     store, _, small, selected, _ = run
-    _fails(capsys, _argv(command, f"C{selected}", store, small, tmp_path, selected=selected),
-           "no tile")
+    refused(capsys, _argv(command, f"C{selected}", store, small, tmp_path, selected=selected),
+            "no tile")
 
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_a_candidate_that_does_not_fit_the_algorithm(run, capsys, tmp_path, command):
     store, other, _, selected, _ = run
     # an SGBM-shaped candidate (eight numbers) for the run's edgel matcher
-    _fails(capsys, _argv(command, "5-1-64-8-32-1-10-100", store, other, tmp_path,
+    refused(capsys, _argv(command, "5-1-64-8-32-1-10-100", store, other, tmp_path,
                          selected=selected), "channel 1")
 
 
@@ -105,11 +93,11 @@ def test_a_database_for_an_algorithm_that_reads_none(tmp_path, capsys):
     other = tmp_path / "other"
     write_scene(other / "plane")
     store = str(tmp_path / "u.db")
-    _fails(capsys, ["tune", "--evaluator", f"{user}:", "--db", str(other), "--budget", "60",
+    refused(capsys, ["tune", "--evaluator", f"{user}:", "--db", str(other), "--budget", "60",
                     "--workers", "0", "--quiet", "--store", store], "--db", "its own images")
     assert teacher(["tune", "--evaluator", f"{user}:", "--budget", "60", "--workers", "0",
                     "--quiet", "--store", store]) == 0
     for argv in (["evaluate", "C1"], ["compare", "C1", "C2"], ["assess"]):
-        _fails(capsys, [*argv, "--store", store, "--db", str(other)], "its own images")
-    _fails(capsys, ["tune", "--algorithm", "sleep:1ms", "--db", str(other), "--budget", "60",
+        refused(capsys, [*argv, "--store", store, "--db", str(other)], "its own images")
+    refused(capsys, ["tune", "--algorithm", "sleep:1ms", "--db", str(other), "--budget", "60",
                     "--store", store], "sleep:1ms", "its own images")
