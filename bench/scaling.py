@@ -28,7 +28,8 @@ seeded tuning run of max(min-tests, per-worker x N) tests at width
 
 Columns: tests/s (tests over the run's wall time; starting the pool or cluster
 is not counted); ideal = workers / mean test time; eff = tests/s / ideal;
-CPU/test = the driver process's CPU seconds per test; core = the share of one
+CPU/test = the driver process's CPU seconds per test (split by thread at the
+end: the engine's thread, and the runner's threads); core = the share of one
 core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
 from a result's arrival in the driver to the next submission; same = the run
 recorded the same tests as the threads run of that width.  From CPU/test, the
@@ -159,9 +160,9 @@ class VirtualRunner:
 def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict:
     tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
                   runner=runner)
-    cpu0 = time.process_time()
+    cpu0, main0 = time.process_time(), time.thread_time()
     out = tuner.run()
-    cpu = time.process_time() - cpu0
+    cpu, main = time.process_time() - cpu0, time.thread_time() - main0
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
     gaps = sorted(runner.gaps) or [float("nan")]
@@ -169,6 +170,9 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
     return {
         "tests": out.tests, "wall": wall, "rate": out.tests / wall,
         "ideal": runner.width / mean_t, "cpu_per_test": cpu / out.tests,
+        # the engine's thread; the rest of the process is the runner's threads (for Dask:
+        # the client's IO loop, and a LocalCluster's scheduler, which runs in this process)
+        "main_per_test": main / out.tests,
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
@@ -238,7 +242,8 @@ def main(argv=None) -> int:
                         rows.append((name, w, t, r))
                         print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
                               f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
-                              f"{r['cpu_per_test'] * 1e3:.2f} ms, driver got "
+                              f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
+                              f"{r['main_per_test'] * 1e3:.2f}), driver got "
                               f"{r['cpu_per_test'] * r['rate']:.0%} of a core, load "
                               f"{os.getloadavg()[0]:.1f}", flush=True)
                 finally:
@@ -267,6 +272,16 @@ def main(argv=None) -> int:
                 c = statistics.median(costs)
                 print(f"  {name:9} {t * 1e3:5g} ms tests: {c * 1e3:6.2f} ms CPU per test -> "
                       f"saturates at about {t / c:6.0f} workers")
+    print()
+    print("driver CPU per test by thread: the engine's thread (rules, store, submitting) and "
+          "the rest of the process (runner threads; for dask the client's IO loop and the "
+          "LocalCluster's scheduler)")
+    for name in runners:
+        mine = [r for n, _, _, r in rows if n == name]
+        if mine:
+            main = statistics.median(r["main_per_test"] for r in mine) * 1e3
+            rest = statistics.median(r["cpu_per_test"] - r["main_per_test"] for r in mine) * 1e3
+            print(f"  {name:9} engine thread {main:6.2f} ms, other threads {rest:6.2f} ms")
     fails = sum(r["failures"] for *_, r in rows)
     print(f"failed tests in all runs: {fails}; load average after {os.getloadavg()[0]:.2f}")
     return 0

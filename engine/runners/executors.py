@@ -442,6 +442,7 @@ class DaskBackend:
                 f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None
         self.width = max(1, sum(self.client.nthreads().values()))
         self.tag = uuid.uuid4().hex[:8]
+        self._submitted = 0
         self.plugin = EvaluatorInstaller(self.ref.key, blob, _install, self.tag)
         self.client.register_plugin(self.plugin)
         self.executor = self.client.get_executor(pure=False)
@@ -453,7 +454,10 @@ class DaskBackend:
 
     def submit(self, params: Params, image: str, seq: int, timeout: float | None) -> cf.Future:
         self.check()
-        key = f"teacher-subtest-{self.tag}-{seq}-{uuid.uuid4().hex[:6]}"
+        # Unique per submission (a test run again after a restart gets a new key); a
+        # counter, not uuid4, which reads the system's random source twice per test.
+        self._submitted += 1
+        key = f"teacher-subtest-{self.tag}-{seq}-{self._submitted}"
         fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
         self.keys[fut] = key
         fut.add_done_callback(lambda f: self.keys.pop(f, None))
