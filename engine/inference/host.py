@@ -215,7 +215,16 @@ class TeacherEngine(KnowledgeEngine):
         rule = activation.rule
         name = rule._wrapped.__name__ if rule._wrapped else "?"
         facts = sorted(activation.facts, key=lambda f: f["__factid__"])
-        self.current = Firing(self.fire_count, name, [_fact_summary(f) for f in facts],
+        # A declared fact never changes, so its summary is made once (dropped at retract).
+        summaries = self.__dict__.setdefault("_summaries", {})
+        traced = []
+        for f in facts:
+            fid = f["__factid__"]
+            got = summaries.get(fid)
+            if got is None:
+                got = summaries[fid] = _fact_summary(f)
+            traced.append(got)
+        self.current = Firing(self.fire_count, name, traced,
                               _binding_summary(activation.context))
         for f in facts:
             if isinstance(f, Candidate):
@@ -343,6 +352,7 @@ class TeacherEngine(KnowledgeEngine):
         self._alive_sorted = True
         self._known = None
         self._pool_rows = None
+        self._summaries: dict[int, dict] = {}
         self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
@@ -383,6 +393,7 @@ class TeacherEngine(KnowledgeEngine):
         if f is not None:
             fid = f.get("__factid__")
             self._by_class.get(type(f), {}).pop(fid, None)
+            self.__dict__.get("_summaries", {}).pop(fid, None)
             fields = self._by_field.get(type(f))
             if fields:
                 for name, values in fields.items():
