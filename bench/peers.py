@@ -486,6 +486,8 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-noturns": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("turns",)),
     # variants of this session (issue 12), each one change against the default
+    "teacher-nocut": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                   without=("judge_cut_child",)),
     "teacher-grow": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"generation.NEWS_GROWTH": 2.0}),
     "teacher-log": lambda pb, lg, s: run_teacher(

@@ -379,7 +379,8 @@ class Yield(Checked):
 
     ``rule`` is the rule (a Candidate's origin), ``group`` the rule file it
     belongs to (the unit that gets generation turns); ``made`` its children,
-    ``tested`` those whose outcome became known (a Transform fact),
+    ``tested`` those whose outcome became known (a Transform fact, or a
+    CutChild: cut before it was well-tested),
     ``better`` those better than their parent paired on common tiles, and
     ``gain`` the sum of their paired gains (mean = gain / tested).
     """
@@ -392,7 +393,19 @@ class Yield(Checked):
     gain = Field(_NUMBER, default=0.0)
 
 
+class CutChild(Checked):
+    """A generated candidate cut (a stage boundary, or failing tests) before it was
+    well-tested: its outcome is known all the same.  ``gain`` is its paired quality
+    change over its parent on their ``common`` tiles (0 with none); its rule's Yield
+    counts it as known, and as better when ``gain`` > 0."""
+
+    cid = Field(int, mandatory=True)
+    rule = Field(str, mandatory=True)
+    gain = Field(_NUMBER, default=0.0)
+    common = Field(int, default=0)
+
+
 FACT_CLASSES = (
     Deadline, Stage, Candidate, Action, Pending, Result, Neighbor, Episode,
-    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey, Transform, Yield,
+    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey, Transform, Yield, CutChild,
 )

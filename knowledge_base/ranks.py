@@ -25,6 +25,7 @@ RANK: dict[str, int] = {
     "drop_failing_candidate": 96,
     "lower_well_tested": 92,
     "raise_well_tested": 91,
+    "judge_cut_child": 87,
     "record_transform": 86,
     "link_neighbourhood": 85,
     # step "select": whose turn (rules/turns.py), the opt-in model rule

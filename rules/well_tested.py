@@ -18,8 +18,16 @@ from __future__ import annotations
 
 from knowledge_base import transforms as tf
 from knowledge_base.confidence import is_well_tested, mean_confidence
-from knowledge_base.expert import AS, MATCH, TEST, Rule
-from knowledge_base.facts import Candidate, NewlyWellTested, Policy, Pool, Transform, Yield
+from knowledge_base.expert import AS, MATCH, NOT, TEST, Rule
+from knowledge_base.facts import (
+    Candidate,
+    CutChild,
+    NewlyWellTested,
+    Policy,
+    Pool,
+    Transform,
+    Yield,
+)
 from knowledge_base.ranks import rank
 
 # The flag comes down only when the confidence falls this far below gamma, so
@@ -97,6 +105,27 @@ class KnownTransforms:
                       f"{change.text()}, Δ = {gain:+.4g} ± {half:.2g} paired on {common} tiles",
                       cids=[parent, child])
         self._bound_transforms()
+
+    @Rule(
+        Candidate(cid=MATCH.cid, alive=False, well_tested=False, parent=MATCH.parent,
+                  origin=MATCH.origin, n=MATCH.n),
+        TEST(lambda parent, n: parent > 0 and n > 0),
+        NOT(CutChild(cid=MATCH.cid)),
+        salience=rank("judge_cut_child"),
+    )
+    def judge_cut_child(self, cid, parent, origin):
+        """A child cut before it was well-tested has an outcome all the same: its paired
+        gain over its parent on their common tiles counts in its rule's yield (known,
+        and better when positive), so rules whose children are cut early lose turns."""
+        diffs = self.scores.paired(parent, cid) if self.scores is not None else []
+        gain, half, common = tf.paired_gain(diffs) if len(diffs) else (0.0, float("nan"), 0)
+        self.assert_fact(CutChild(cid=cid, rule=origin, gain=float(gain), common=int(common)))
+        y = next((f for f in self.all_facts(Yield) if f["rule"] == origin), None)
+        if y is not None:
+            self.change(y, tested=y["tested"] + 1, better=y["better"] + (gain > 0),
+                        gain=y["gain"] + gain)
+        self.note(f"C{cid} ({origin}) was cut before it was well-tested: "
+                  f"Δ = {gain:+.4g} over C{parent} paired on {common} tiles", cids=[cid, parent])
 
     def _bound_transforms(self) -> None:
         """Keep at most MAX_TRANSFORMS Transform facts: drop the least informative

@@ -130,6 +130,25 @@ def test_rule6_does_not_repeat_a_transform_taken_from_c_ref(space):
     assert eng.candidate(100)["origin"] == "rule7_random_transform"
 
 
+def test_a_child_cut_before_it_was_well_tested_counts_in_its_rules_yield(space):
+    # C2 (a child of C1) is cut after 3 tests, worse than C1 on them; C3 (a child too) is
+    # alive and untested enough: only C2 is judged, and only once
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True), (2, "1.4-2.0-5.0", 0.3, False, 1),
+                          (3, "0.6-2.0-5.0", 0.6, False, 1), (4, "2.0-2.0-5.0", 0.2, False)])
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=2))
+    _results(eng, 1, [0.5, 0.4, 0.6, 0.5, 0.5, 0.4])
+    _results(eng, 2, [0.3, 0.3, 0.4])
+    eng.change(eng.candidate(2), alive=False)
+    eng.change(eng.candidate(4), alive=False)  # a seed: no parent, nothing to judge
+    eng.run(steps=3)
+    assert _fired(eng) == ["judge_cut_child"]
+    y = eng.one_fact(Yield)
+    assert (y["made"], y["tested"], y["better"]) == (2, 1, 0)
+    assert math.isclose(y["gain"], np.mean([-0.2, -0.1, -0.2]))
+    assert "cut before it was well-tested" in eng.firings[0].notes[0]
+    assert list(eng.all_facts(Transform)) == []  # a Transform still needs both well-tested
+
+
 def test_news_grows_the_pool_past_n_only_while_the_tests_left_allow(monkeypatch):
     from rules import generation as gen
     assert gen.news_room(size=9, n=10, tests=100, spent=99)  # below n: always room
@@ -181,7 +200,10 @@ def _rule3(space, neighbours, *, ref_score=0.5):
         if wt:  # link_neighbourhood links well-tested candidates
             eng.assert_fact(Neighbor(a=2, b=cid, distance=1.0))
     eng.assert_fact(Episode(eid=1, step="fallback", ref=2, turn="generation"))
-    eng.run(steps=2)
+    cut = sum(1 for *_, alive in neighbours if not alive)
+    eng.run(steps=2 + cut)  # a cut child is judged first (judge_cut_child)
+    assert _fired(eng)[:cut] == ["judge_cut_child"] * cut
+    eng.firings[:cut] = []
     return eng
 
 
