@@ -292,12 +292,15 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     # Flat indices in raster order (a bool mask's nonzero beats findNonZero).
     np.not_equal(edges, 0, out=mask)
     at = mask.ravel().nonzero()[0]
-    ys, xs = np.divmod(at, width)
+    # Row and column: floor((at + 0.5) / width) in float64 is exact (the error of
+    # the product is far below 0.5 / width) and much cheaper than int64 division.
+    y = at + 0.5
+    y *= 1.0 / width
+    y = y.astype(np.int32)
+    xs = (at - y * width).astype(np.int32)
     # Points come band after band: per-band constants are applied to slices.
-    bounds = ys.searchsorted([b[5] for b in bands] + [shape[0]])
+    bounds = y.searchsorted([b[5] for b in bands] + [shape[0]])
     spans = [(int(bounds[k]), int(bounds[k + 1])) for k in range(len(bands))]
-    y = ys.astype(np.int32)
-    xs = xs.astype(np.int32)
     local_x = xs.copy()  # column in the cropped image a job's edgels were found in
     for (a, b), band in zip(spans, bands):
         y[a:b] -= band[5]
@@ -342,7 +345,9 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     for (a, b), band in zip(spans, bands):
         if band[6]:
             x[a:b] += np.float32(band[6])  # (right bands: c0 = 0, x + 0 is x)
-    y_sub = (y + s * sy).astype(np.float32)
+    y_sub = s * sy
+    y_sub += y
+    y_sub = y_sub.astype(np.float32)
     orientation = np.arctan2(gy, gx)
     np.degrees(orientation, out=orientation)
     gx /= _FIXED

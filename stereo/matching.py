@@ -653,16 +653,24 @@ def _continuity(
     sizes += heads
     medians = ds.take(sizes)
     chain_ids = cs.take(heads)
-    # Median disparity of each ambiguous pair's chain (NaN if the chain has none).
+    # Median disparity of each ambiguous pair's chain (NaN if the chain has none),
+    # from a table indexed by chain id (ids are contour labels, small and >= 0).
     pl, pr, pd, pc = li.take(amb_pair), ri.take(amb_pair), d.take(amb_pair), cost.take(amb_pair)
     pchain = le.chain.take(pl)
-    pos = chain_ids.searchsorted(pchain)
-    np.minimum(pos, chain_ids.size - 1, out=pos)
-    has = chain_ids.take(pos) == pchain
-    gap = medians.take(pos)
-    gap -= pd
-    has &= np.abs(gap, out=gap) <= SAME_FEATURE_PX
-    near = has.nonzero()[0]
+    if pchain.size and int(pchain.min()) >= 0 and int(chain_ids[0]) >= 0:
+        table = np.full(max(int(pchain.max()), int(chain_ids[-1])) + 1, np.nan, np.float32)
+        table[chain_ids] = medians
+        gap = table.take(pchain)
+        gap -= pd
+        near = (np.abs(gap, out=gap) <= SAME_FEATURE_PX).nonzero()[0]
+    else:
+        pos = chain_ids.searchsorted(pchain)
+        np.minimum(pos, chain_ids.size - 1, out=pos)
+        has = chain_ids.take(pos) == pchain
+        gap = medians.take(pos)
+        gap -= pd
+        has &= np.abs(gap, out=gap) <= SAME_FEATURE_PX
+        near = has.nonzero()[0]
     if near.size == 0:
         return 0
     pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
