@@ -91,12 +91,15 @@ class RuleHost(Protocol):
     def assert_fact(self, fact) -> Any: """Declare a fact; refuses a duplicate."""
     def change(self, fact, **values) -> Any: """Modify a fact; returns the new one."""
     def retract(self, fact) -> None: """Remove a fact."""
+    def facts_where(self, cls, field: str, value) -> list:
+        """Every fact of ``cls`` whose ``field`` equals ``value`` (indexed)."""
     def one_fact(self, cls) -> Any: """The single fact of ``cls`` (None if none)."""
     def all_facts(self, cls) -> Iterator: """Every fact of ``cls``."""
     def candidate(self, cid: int) -> Any: """The Candidate fact ``cid``."""
     def candidates(self, *, alive: bool | None = None) -> list: """Candidate facts."""
     def known_points(self) -> Sequence: """Every point in the pool: a PointSet (space.py)."""
     def pool_statistics(self, pool) -> tuple: """Mean and spread of the pool's means."""
+    def alive_arrays(self) -> tuple: """(cid, n, mean, var) arrays of the alive candidates."""
 
     # -- acts
     def add_candidate(self, params, *, origin: str, parent: int = 0,

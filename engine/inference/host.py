@@ -88,6 +88,51 @@ def _binding_summary(context: dict) -> dict:
     return out
 
 
+class _PoolRows:
+    """Each candidate's raw statistics in one row of numpy arrays (rows in the order
+    candidates first appear), for ``TeacherEngine.alive_arrays``."""
+
+    def __init__(self) -> None:
+        self.row: dict[int, int] = {}
+        self.size = 0
+        self.cid = np.zeros(16, dtype=np.int64)
+        self.n = np.zeros(16, dtype=np.int64)
+        self.mean = np.zeros(16)
+        self.var = np.zeros(16)
+        self.alive_mask = np.zeros(16, dtype=bool)
+        self.ordered = True
+
+    def put(self, f) -> None:
+        cid = f["cid"]
+        r = self.row.get(cid)
+        if r is None:
+            if self.size == len(self.cid):
+                for name in ("cid", "n", "mean", "var", "alive_mask"):
+                    a = getattr(self, name)
+                    setattr(self, name, np.concatenate([a, np.zeros_like(a)]))
+            r = self.row[cid] = self.size
+            if r and cid < self.cid[r - 1]:
+                self.ordered = False
+            self.size += 1
+            self.cid[r] = cid
+        n = f["n"]
+        self.n[r] = n
+        self.mean[r] = f["mean"]
+        self.var[r] = f["var"] if n >= 2 else math.nan
+        self.alive_mask[r] = bool(f["alive"])
+
+    def take(self, cid: int) -> None:
+        r = self.row.get(cid)
+        if r is not None:
+            self.alive_mask[r] = False
+
+    def alive(self) -> tuple:
+        rows = np.flatnonzero(self.alive_mask[: self.size])
+        if not self.ordered:
+            rows = rows[np.argsort(self.cid[rows], kind="stable")]
+        return self.cid[rows], self.n[rows], self.mean[rows], self.var[rows]
+
+
 class TeacherEngine(KnowledgeEngine):
     """Base of every composed engine.  Rule mixins come before it in the MRO."""
 
@@ -297,23 +342,31 @@ class TeacherEngine(KnowledgeEngine):
         self._alive: dict[int, object] = {}
         self._alive_sorted = True
         self._known = None
+        self._pool_rows = None
+        self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
     def declare(self, *facts):
         out = super().declare(*facts)
         index = self.__dict__.setdefault("_by_class", {})
+        by_field = self.__dict__.setdefault("_by_field", {})
         for f in facts:
             fid = f.get("__factid__")
             if fid is not None and self.facts.get(fid) is f:
                 index.setdefault(type(f), {})[fid] = f
                 if type(f) is Candidate:
                     self._index_candidate(f)
+                fields = by_field.get(type(f))
+                if fields:
+                    for name, values in fields.items():
+                        values.setdefault(f.get(name), {})[fid] = f
         return out
 
     def _index_candidate(self, f) -> None:
         cid = f["cid"]
         self._by_cid[cid] = f
         self._points().put(cid, f["params"])
+        self._rows().put(f)
         alive = self.__dict__.setdefault("_alive", {})
         if f["alive"]:
             if cid not in alive and alive and cid < next(reversed(alive)):
@@ -328,7 +381,16 @@ class TeacherEngine(KnowledgeEngine):
             f = self.facts.get(f)
         out = super().retract(idx_or_declared_fact)
         if f is not None:
-            self._by_class.get(type(f), {}).pop(f.get("__factid__"), None)
+            fid = f.get("__factid__")
+            self._by_class.get(type(f), {}).pop(fid, None)
+            fields = self._by_field.get(type(f))
+            if fields:
+                for name, values in fields.items():
+                    bucket = values.get(f.get(name))
+                    if bucket is not None:
+                        bucket.pop(fid, None)
+                        if not bucket:
+                            del values[f.get(name)]
             if type(f) is Candidate:
                 cid = f["cid"]
                 # A placeholder keeps the candidate's place for the declare of a change.
@@ -337,10 +399,25 @@ class TeacherEngine(KnowledgeEngine):
                     self._points().take(cid)
                 if self._alive.get(cid) is f:
                     self._alive[cid] = None
+                    self._rows().take(cid)
         return out
 
     def all_facts(self, cls) -> Iterator:
         yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
+
+    def facts_where(self, cls, field: str, value) -> list:
+        """Every fact of ``cls`` whose ``field`` equals ``value``, in ``all_facts`` order.
+
+        The first question about a (class, field) builds an index of that field's
+        values (which must be hashable), kept up to date on every declare and retract
+        from then on, so asking costs the answer's length, not the class's."""
+        fields = self.__dict__.setdefault("_by_field", {}).setdefault(cls, {})
+        values = fields.get(field)
+        if values is None:
+            values = fields[field] = {}
+            for fid, f in self.__dict__.get("_by_class", {}).get(cls, {}).items():
+                values.setdefault(f.get(field), {})[fid] = f
+        return list(values.get(value, {}).values())
 
     def one_fact(self, cls):
         for f in self.__dict__.get("_by_class", {}).get(cls, {}).values():
@@ -400,6 +477,18 @@ class TeacherEngine(KnowledgeEngine):
         raw_mean = [c["mean"] for c in pool]
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
+
+    def alive_arrays(self) -> tuple:
+        """(cid, n, mean, var) of the alive candidates in cid order, as numpy arrays: the
+        raw statistics pool_statistics starts from (var nan below two tests), kept up to
+        date on every change of a candidate, so a decision needs no loop over the pool."""
+        return self._rows().alive()
+
+    def _rows(self) -> _PoolRows:
+        rows = self.__dict__.get("_pool_rows")
+        if rows is None:
+            rows = self._pool_rows = _PoolRows()
+        return rows
 
     def known_points(self) -> PointSet:
         """Every candidate's point, in cid order, as a PointSet (knowledge_base/space.py):
