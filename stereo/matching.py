@@ -266,8 +266,8 @@ def match_pair(
         sigma, low, high = (float(v) for v in channel)
         t0 = time.perf_counter() - detect_share
         n = len(le)
-        lo = np.full(n, min_disparity, dtype=np.float32)
-        hi = np.full(n, search, dtype=np.float32)
+        lo = _filled(n, min_disparity, np.float32)
+        hi = _filled(n, search, np.float32)
         predicted = 0
         if parts and sum(p[0].size for p in parts):
             pred, near = _prediction(*_sorted_matches(known), le, reach, stride)
@@ -287,8 +287,7 @@ def match_pair(
         sparse.ravel()[at] = md
         mx = le.x.take(ok)
         parts.append((mx, my, mcol, md, np.full(ok.size, k, np.int16)))
-        known_keys = my.astype(np.float64)
-        known_keys *= stride
+        known_keys = my * stride
         known_keys += mx
         known.append((known_keys, md))
         channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
@@ -313,8 +312,7 @@ def match_pair(
         probe = Edgels(cx, cy, ccol, *([None] * 8), shape=(h, w))
         fine = parts[-1]
         fine_stride = 4.0 * (w + CROSS_REACH + 4)
-        fine_keys = fine[1].astype(np.float64)
-        fine_keys *= fine_stride
+        fine_keys = fine[1] * fine_stride
         fine_keys += fine[0]
         pred, near = _prediction(*_sorted_matches([(fine_keys, fine[3])]), probe, CROSS_REACH,
                                  fine_stride)
@@ -353,7 +351,8 @@ def _prediction(
     near, the prediction is +inf.
     """
     n = len(le)
-    base = le.y.astype(np.float64) * stride + le.x
+    base = le.y * stride  # (int32 times a Python float: float64)
+    base += le.x
     # The six neighbours of every edgel in one pass: rows above, own, below (one
     # search), and on each row the nearest key before and the one after
     # (take's mode="clip" keeps both inside the keys).
@@ -406,30 +405,35 @@ def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndar
     return keys.take(order), d.take(order)
 
 
+def _own_row_pairs(
+    keys: np.ndarray, le: Edgels, lo: np.ndarray, hi: np.ndarray, stride: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(left index, right index) of every right edgel in each left edgel's window on its row."""
+    row = le.y * stride
+    row += le.x
+    s = keys.searchsorted(row - hi, side="left")
+    count = keys.searchsorted(row - lo, side="right")
+    count -= s
+    np.maximum(count, 0, out=count)
+    li = np.arange(len(le)).repeat(count)
+    # Pair k of window j is right edgel s[j] + (k - first pair of window j).
+    first = count.cumsum()
+    first -= count
+    s -= first
+    ri = np.arange(li.size)
+    ri += s.repeat(count)
+    return li, ri
+
+
 def _candidate_pairs(
     keys: np.ndarray, lx: np.ndarray, ly: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     stride: float, rows: Sequence[int], subset: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """(left index, right index, row offset) of every right edgel in the windows of ``subset``.
 
-    The row offset is None when ``rows`` holds only the edgel's own row.
+    The row offset is None when ``rows`` holds only the edgel's own row
+    (:func:`_own_row_pairs` is the fast path for all edgels on their own row).
     """
-    if tuple(rows) == (0,) and subset.size == lx.size:
-        # The edgel's own row for every edgel (the common case): no subsets to gather.
-        row = ly * stride
-        row += lx
-        s = keys.searchsorted(row - hi, side="left")
-        c_all = keys.searchsorted(row - lo, side="right")
-        c_all -= s
-        np.maximum(c_all, 0, out=c_all)
-        li = subset.repeat(c_all)
-        # Pair k of window j is right edgel s[j] + (k - first pair of window j).
-        first = c_all.cumsum()
-        first -= c_all
-        s -= first
-        ri = np.arange(li.size)
-        ri += s.repeat(c_all)
-        return li, ri, None
     starts, counts, lefts, offsets = [], [], [], []
     x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
     for dv in rows:
@@ -483,15 +487,14 @@ def _similar(
         li, ri = li.take(keep), ri.take(keep)
         if dv is not None:
             dv = dv.take(keep)
+    # Orientation and magnitude together on the few pairs left.
     dang = _angle_difference(le.orientation.take(li), re.orientation.take(ri))
-    keep = (dang <= orientation).nonzero()[0]
-    li, ri, dang = li.take(keep), ri.take(keep), dang.take(keep)
-    if dv is not None:
-        dv = dv.take(keep)
     dmag = le.magnitude.take(li)
     dmag -= re.magnitude.take(ri)
     np.abs(dmag, out=dmag)
-    keep = (dmag <= gradient).nonzero()[0]
+    ok = dang <= orientation
+    ok &= dmag <= gradient
+    keep = ok.nonzero()[0]
     li, ri = li.take(keep), ri.take(keep)
     d = le.x.take(li)
     d -= re.x.take(ri)
@@ -543,26 +546,31 @@ def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
     return sizes
 
 
+def _filled(n: int, value, dtype) -> np.ndarray:
+    """``np.full(n, value, dtype)`` without its Python-level wrapper."""
+    a = np.empty(n, dtype=dtype)
+    a.fill(value)
+    return a
+
+
 def _match_channel(
     le: Edgels, re: Edgels, lo: np.ndarray, hi: np.ndarray, *, vertical: int, gradient: float,
     orientation: float, intensity: float, width: int, continuity: bool,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Disparity and status of every left edgel; number of pairs compared and resolved."""
     n = len(le)
-    disp = np.full(n, np.nan, dtype=np.float32)
+    disp = _filled(n, np.nan, np.float32)
     status = np.zeros(n, dtype=np.int8)  # _DISSIMILAR
     if n == 0 or len(re) == 0:
         return disp, status, 0, 0
     # Right edgels are sorted by (row, x): one key orders them along the rows.
     stride = 4.0 * (width + 2.0 * float(hi.max()) + 4.0)
-    keys = re.y.astype(np.float64)
-    keys *= stride
+    keys = re.y * stride
     keys += re.x
-    lx = le.x.astype(np.float64)
-    ly = le.y.astype(np.float64)
     # The edgel's own row first; the vertical tolerance is spent only on edgels
     # that find no similar partner there.
-    li, ri, dv = _candidate_pairs(keys, lx, ly, lo, hi, stride, (0,), np.arange(n))
+    li, ri = _own_row_pairs(keys, le, lo, hi, stride)
+    dv = None
     total = li.size
     li, ri, d, cost = _similar(le, re, li, ri, dv, gradient, orientation, intensity)
     if vertical:
@@ -570,6 +578,8 @@ def _match_channel(
         found[li] = True
         rest = (~found).nonzero()[0]
         rows = [v for v in range(-vertical, vertical + 1) if v]
+        lx = le.x.astype(np.float64)
+        ly = le.y.astype(np.float64)
         li2, ri2, dv2 = _candidate_pairs(keys, lx, ly, lo, hi, stride, rows, rest)
         total += li2.size
         li2, ri2, d2, cost2 = _similar(le, re, li2, ri2, dv2, gradient, orientation, intensity)
@@ -585,7 +595,7 @@ def _match_channel(
     # Uniqueness from the right view too: a right edgel acceptable to left
     # edgels at different disparities cannot vouch for any of them.
     r_amb = _spread(ri, d, len(re)) > SAME_FEATURE_PX
-    partner = np.full(n, -1, dtype=np.int64)
+    partner = _filled(n, -1, np.int64)
     best_ri = ri.take(best)
     partner[owners] = best_ri
     unique &= ~r_amb.take(best_ri)
@@ -610,10 +620,9 @@ def _cheapest(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, 
     scattered minimum over (cost bits, index) packed into int64 finds the first
     cheapest member of every owner, whatever the order of the members.
     """
-    packed = cost.view(np.int32).astype(np.int64)
-    packed <<= 32
+    packed = np.left_shift(cost.view(np.int32), 32, dtype=np.int64)
     packed |= np.arange(cost.size)
-    first = np.full(n, _NONE, dtype=np.int64)
+    first = _filled(n, _NONE, np.int64)
     np.minimum.at(first, owner, packed)
     owners = (first != _NONE).nonzero()[0]
     best = first.take(owners)
@@ -623,9 +632,9 @@ def _cheapest(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, 
 
 def _spread(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none)."""
-    top = np.full(n, -np.inf, dtype=values.dtype)
+    top = _filled(n, -np.inf, values.dtype)
     np.maximum.at(top, owner, values)
-    bottom = np.full(n, np.inf, dtype=values.dtype)
+    bottom = _filled(n, np.inf, values.dtype)
     np.minimum.at(bottom, owner, values)
     top -= bottom
     return top
