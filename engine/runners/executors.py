@@ -40,8 +40,9 @@ from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator, Measurement
 from knowledge_base.space import Params
 
-# Seconds to wait for a Dask scheduler to answer before giving up.
-DASK_CONNECT_TIMEOUT = 3.0
+# Seconds to wait for a Dask scheduler to answer before giving up (Dask retries a
+# refused connection until then; a busy scheduler can take seconds to answer).
+DASK_CONNECT_TIMEOUT = 10.0
 CANCELLED_AT_DEADLINE = "cancelled at the deadline"
 # A worker that does not answer HARD_LIMIT_FACTOR * timeout + HARD_LIMIT_GRACE
 # seconds after a test was submitted is stopped, even if it should have

@@ -292,8 +292,11 @@ def test_a_straggler_past_the_timeout_fails_and_its_worker_is_restarted(
     assert len(set(before.values()) - set(after.values())) == 1
 
 
-def test_dask_at_an_address_where_nothing_listens_fails_fast(space):
+def test_dask_at_an_address_where_nothing_listens_fails_fast(space, monkeypatch):
+    from engine.runners import executors
     from knowledge_base.errors import UsageError
+
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", 3.0)
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
