@@ -330,6 +330,31 @@ class Policy(Checked):
                "radius": (lambda v: v > 0, "positive")}
 
 
+class Shape(Checked):
+    """What the run's parameter space offers, for rules whose advice needs it.
+
+    ``stereo``: every channel has the edgel matcher's blur and two hysteresis
+    thresholds (sigma, low, high); ``similarity``: the shared parameters include
+    the matcher's gradient and orientation similarity thresholds (teacher tune
+    --tune-matcher); ``min_channels`` and ``max_channels``: how many channels a
+    candidate may have.
+    """
+
+    stereo = Field(bool, mandatory=True)
+    similarity = Field(bool, mandatory=True)
+    min_channels = Field(int, mandatory=True)
+    max_channels = Field(int, mandatory=True)
+
+    @classmethod
+    def of(cls, space) -> Shape:
+        """The shape of a ParameterSpace."""
+        channel = {p.name for p in space.channel}
+        shared = {p.name for p in space.shared}
+        return cls(stereo={"sigma", "low", "high"} <= channel,
+                   similarity={"gradient", "orientation"} <= shared,
+                   min_channels=int(space.min_channels), max_channels=int(space.max_channels))
+
+
 class Pool(Checked):
     """How many candidates the current stage holds (alive), how many
     generation episodes in a row ended without a new candidate (barren), and
@@ -406,5 +431,5 @@ class CutChild(Checked):
 
 FACT_CLASSES = (
     Deadline, Stage, Candidate, Action, Pending, Result, Neighbor, Episode,
-    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey, Transform, Yield, CutChild,
+    Proposal, Selected, Policy, Shape, Pool, NewlyWellTested, Survey, Transform, Yield, CutChild,
 )

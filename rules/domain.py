@@ -28,7 +28,7 @@ silent for an algorithm whose space has no ``sigma``/``low``/``high``.
 from __future__ import annotations
 
 from knowledge_base.expert import AS, MATCH, TEST, P, Rule
-from knowledge_base.facts import Candidate, Episode, Policy, Proposal
+from knowledge_base.facts import Candidate, Episode, Policy, Proposal, Shape
 from knowledge_base.ranks import rank
 from knowledge_base.space import Params
 
@@ -126,10 +126,6 @@ def _stereo(space) -> dict[str, int] | None:
     return index
 
 
-def _has_similarity(space) -> bool:
-    return {"gradient", "orientation"} <= {p.name for p in space.shared}
-
-
 # ---------------------------------------------------------------- rules
 
 def _episode():
@@ -142,6 +138,16 @@ def _episode():
 def _ref():
     """C_ref, well-tested, with its parameters and diagnostics."""
     return Candidate(cid=MATCH.ref, well_tested=True, params=MATCH.params, diagnostics=MATCH.diag)
+
+
+def _stereo_space():
+    """The edgel matcher's channels (sigma, low, high), with the channel-count limits."""
+    return Shape(stereo=True, min_channels=MATCH.fewest, max_channels=MATCH.most)
+
+
+def _similarity_space():
+    """The matcher's similarity thresholds are in the space (``--tune-matcher``)."""
+    return Shape(similarity=True)
 
 
 class DomainKnowledge:
@@ -192,41 +198,39 @@ class DomainKnowledge:
 
     # -- structure: drop or add channels ------------------------------------
 
-    @Rule(_episode(), _ref(),
+    @Rule(_episode(), _ref(), _stereo_space(),
+          TEST(lambda params, fewest: params.n_channels > fewest),
           TEST(lambda diag: _channels(diag) >= 2 and time_share(diag) >= OVER_LIMIT),
           salience=rank("domain_drop_finest_over_limit"))
     def domain_drop_finest_over_limit(self, ep, eid, ref, params, diag):
         """A candidate of several channels that runs past the time limit t0: drop its finest
         channel, the most expensive one, so the penalty of Eq 5.1 stops eating its density."""
-        if _stereo(self.space) is None or params.n_channels <= self.space.min_channels:
-            return
         point = Params(params.channels[:-1], params.shared)
         self._domain_propose(ep, eid, ref, params, point, "domain_drop_finest_over_limit",
                              f"C{ref} takes {time_share(diag):.2f} t0 with "
                              f"{params.n_channels} channels; drop the finest")
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: idle_finest(diag)),
+    @Rule(_episode(), _ref(), _stereo_space(),
+          TEST(lambda params, fewest: params.n_channels > fewest),
+          TEST(lambda diag: idle_finest(diag)),
           salience=rank("domain_drop_idle_finest"))
     def domain_drop_idle_finest(self, ep, eid, ref, params, diag):
         """A finest channel that adds almost nothing (its matches are under 15% of the matched
         pixels) costs time for no density: propose the candidate without it."""
-        if _stereo(self.space) is None or params.n_channels <= self.space.min_channels:
-            return
         n = params.n_channels
         share = _share(diag, f"ch{n}.matched", "matched_pixels")
         point = Params(params.channels[:-1], params.shared)
         self._domain_propose(ep, eid, ref, params, point, "domain_drop_idle_finest",
                              f"C{ref}'s finest channel matches only {share:.0%} of its pixels")
 
-    @Rule(_episode(), _ref(),
+    @Rule(_episode(), _ref(), _stereo_space(),
+          TEST(lambda params, most: params.n_channels < most),
           TEST(lambda diag: ambiguous_in_front(diag) and time_share(diag) < NEAR_LIMIT),
           salience=rank("domain_coarser_channel_in_front"))
     def domain_coarser_channel_in_front(self, ep, eid, ref, params, diag):
         """Many ambiguous matches in the coarsest channel, with time to spare: put a coarser
         channel in front, whose few strong edgels narrow the search windows behind it."""
         index = _stereo(self.space)
-        if index is None or params.n_channels >= self.space.max_channels:
-            return
         first = params.channels[0]
         sigma = first[index["sigma"]]
         front = list(first)
@@ -238,26 +242,22 @@ class DomainKnowledge:
 
     # -- one channel: thresholds and blur ------------------------------------
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: time_share(diag) >= NEAR_LIMIT),
+    @Rule(_episode(), _ref(), _stereo_space(), TEST(lambda diag: time_share(diag) >= NEAR_LIMIT),
           salience=rank("domain_blur_slow_channel"))
     def domain_blur_slow_channel(self, ep, eid, ref, params, diag):
         """A test near the time limit: blur its slowest channel more, which finds fewer,
         stronger edgels and compares fewer pairs."""
-        if _stereo(self.space) is None:
-            return
         k = slowest_channel(diag)
         step = self._domain_scale("sigma")
         point = self._domain_channel(params, k, sigma=lambda s: s + step)
         self._domain_propose(ep, eid, ref, params, point, "domain_blur_slow_channel",
                              f"C{ref} takes {time_share(diag):.2f} t0; channel {k} is slowest")
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: busy_channel(diag) is not None),
+    @Rule(_episode(), _ref(), _stereo_space(), TEST(lambda diag: busy_channel(diag) is not None),
           salience=rank("domain_raise_busy_thresholds"))
     def domain_raise_busy_thresholds(self, ep, eid, ref, params, diag):
         """A channel whose edgels cover a large share of the tile (18% or more) finds texture
         and noise: raise its hysteresis thresholds by half."""
-        if _stereo(self.space) is None:
-            return
         k = busy_channel(diag)
         share = _share(diag, f"ch{k}.edgels", "pixels")
         point = self._domain_channel(params, k, low=lambda v: max(v * THRESHOLD_FACTOR, v + 0.5),
@@ -265,14 +265,11 @@ class DomainKnowledge:
         self._domain_propose(ep, eid, ref, params, point, "domain_raise_busy_thresholds",
                              f"C{ref}'s channel {k} puts edgels on {share:.0%} of the tile")
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: dissimilar_finest(diag)),
+    @Rule(_episode(), _ref(), _stereo_space(), TEST(lambda diag: dissimilar_finest(diag)),
           salience=rank("domain_less_blur_dissimilar"))
     def domain_less_blur_dissimilar(self, ep, eid, ref, params, diag):
         """Half or more of the finest channel's edgels find no similar partner: blur it less,
         so gradients are sharper and both views' edgels agree in place and strength."""
-        index = _stereo(self.space)
-        if index is None:
-            return
         n = params.n_channels
         step = self._domain_scale("sigma")
         point = self._domain_channel(params, n, sigma=lambda s: s - step)
@@ -282,26 +279,22 @@ class DomainKnowledge:
 
     # -- the matcher's similarity thresholds (--tune-matcher) ------------------
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: ambiguous_overall(diag)),
+    @Rule(_episode(), _ref(), _similarity_space(), TEST(lambda diag: ambiguous_overall(diag)),
           salience=rank("domain_tighter_similarity"))
     def domain_tighter_similarity(self, ep, eid, ref, params, diag):
         """Many ambiguous matches overall: tighten the gradient and orientation similarity
         thresholds, so fewer partners pass and more edgels have exactly one."""
-        if not _has_similarity(self.space):
-            return
         point = self._domain_shared(params, gradient=lambda v: v / SIMILARITY_FACTOR,
                                     orientation=lambda v: v / SIMILARITY_FACTOR)
         share = _share(diag, "ambiguous", "edgels")
         self._domain_propose(ep, eid, ref, params, point, "domain_tighter_similarity",
                              f"{share:.0%} of C{ref}'s edgels are ambiguous")
 
-    @Rule(_episode(), _ref(), TEST(lambda diag: dissimilar_overall(diag)),
+    @Rule(_episode(), _ref(), _similarity_space(), TEST(lambda diag: dissimilar_overall(diag)),
           salience=rank("domain_looser_similarity"))
     def domain_looser_similarity(self, ep, eid, ref, params, diag):
         """Half or more of the edgels find no similar partner: loosen the gradient and
         orientation similarity thresholds."""
-        if not _has_similarity(self.space):
-            return
         point = self._domain_shared(params, gradient=lambda v: v * SIMILARITY_FACTOR,
                                     orientation=lambda v: v * SIMILARITY_FACTOR)
         share = _share(diag, "dissimilar", "edgels")

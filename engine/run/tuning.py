@@ -32,7 +32,7 @@ from engine.statistics.blocked import ROUNDS, BlockedScores, result_scores
 from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_selection
 from knowledge_base.errors import TeacherError, UsageError
 from knowledge_base.evaluator import Evaluator
-from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Stage
+from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Shape, Stage
 from knowledge_base.host import Services
 from knowledge_base.space import Params
 from knowledge_base.store import Store
@@ -310,6 +310,7 @@ class Tuner:
         eng.assert_fact(Deadline(budget=budget, used=0, unit=unit, issued=0, free=width,
                                  width=width))
         eng.assert_fact(Policy(delta=cfg.delta, gamma=cfg.gamma, radius=cfg.radius))
+        eng.assert_fact(Shape.of(self.space))
         eng.assert_fact(Pool(size=0, barren=0))
         for params, origin in self.seed_params:
             eng.add_candidate(params, origin=origin)

@@ -124,10 +124,18 @@ def test_less_blur_for_a_dissimilar_finest_channel(engine_cls):
     assert made_by(engine_cls, d) == ("domain_less_blur_dissimilar", "2.4-2.0-5.0/0.6-2.0-5.0")
 
 
+def _fired(eng) -> set[str]:
+    return {f.rule for f in eng.firings}
+
+
 def test_similarity_rules_need_the_matcher_space(engine_cls):
+    # Their precondition is a pattern (Shape(similarity=True)): without the thresholds
+    # in the space they do not fire at all, rather than fire and do nothing.
     d = benign() | {"ambiguous": 800.0, "dissimilar": 1400.0}
-    origin, _ = made_by(engine_cls, d)
-    assert origin not in ("domain_tighter_similarity", "domain_looser_similarity")
+    eng, c = episode(engine_cls, d)
+    assert c is not None and c["origin"] not in ("domain_tighter_similarity",
+                                                 "domain_looser_similarity")
+    assert not _fired(eng) & {"domain_tighter_similarity", "domain_looser_similarity"}
 
 
 def test_tighter_similarity(engine_cls):
@@ -158,8 +166,21 @@ def test_domain_rules_are_silent_for_another_algorithm(engine_cls):
     from engine.algorithms.sgbm import sgbm_space
 
     d = benign() | {"channels": 1.0, "time": 0.02, "ch1.edgels": 9000.0}
-    origin, _ = made_by(engine_cls, d, space=sgbm_space(), text="bench")
-    assert not origin.startswith("domain_")
+    eng, c = episode(engine_cls, d, space=sgbm_space(), text="bench")
+    assert c is not None and not c["origin"].startswith("domain_")
+    assert not {r for r in _fired(eng) if r.startswith("domain_")}
+
+
+def test_channel_limits_are_patterns_too(engine_cls):
+    # Two channels past t0 in a space whose candidates have at least two: the drop
+    # rule's limit is in its pattern, so it does not fire (and then do nothing).
+    import dataclasses
+
+    space = dataclasses.replace(stereo_space(), min_channels=2)
+    d = benign() | {"time": 0.012}
+    eng, c = episode(engine_cls, d, space=space)
+    assert not _fired(eng) & {"domain_drop_finest_over_limit", "domain_drop_idle_finest"}
+    assert made_by(engine_cls, d)[0] == "domain_drop_finest_over_limit"
 
 
 def test_table_5_2_alone_leaves_the_domain_rules_out():

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from knowledge_base.facts import Candidate, Policy, Pool
+from knowledge_base.facts import Candidate, Policy, Pool, Shape
 from knowledge_base.host import Services
 
 
 def bare_engine(cls, space, *, seed: int = 0, radius: float = 1.5, pool: int = 0):
-    """A reset engine of rule class ``cls`` with a Policy and a Pool, and no store."""
+    """A reset engine of rule class ``cls`` with a Policy, the space's Shape and a Pool, and no store."""
     eng = cls()
     eng.use(Services(space=space, rng=np.random.default_rng(seed), images=["a"]))
     eng.reset()
     eng.assert_fact(Policy(delta=0.25, gamma=0.8, radius=radius))
+    eng.assert_fact(Shape.of(space))
     eng.assert_fact(Pool(size=pool, barren=0))
     return eng
 
