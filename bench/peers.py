@@ -3,6 +3,9 @@
     /work/venv/bin/python bench/peers.py --budget 400 --seeds 5
     /work/venv/bin/python bench/peers.py --budgets 200,400,800 --seeds 5
     /work/venv/bin/python bench/peers.py --budget 200 --seeds 2 --only teacher,optuna-wilcoxon
+    /work/venv/bin/python bench/peers.py --budgets 400,800 --first-seed 5 --seeds 5 \
+        --only teacher,teacher-grow --answers more.tsv
+    /work/venv/bin/python bench/peers.py --pair first.tsv more.tsv   # paired over seeds 0-9
 
 Every contender gets the problem of ``bench/_problem.py``: table 5.1's space
 (1-5 channels of σ, low, high; low <= high), the tuning scenes' tiles, Eq 5.1-5.3
@@ -121,8 +124,35 @@ def paired_table(answers: list[Answer], budget: int, against: str = "teacher") -
             continue
         m, h = mean_ci(d)
         wins = sum(x > 0 for x in d)
-        rows.append(f"  {name:<17} {m:+.4f} ± {h:.4f}  (better in {wins} of {len(d)} seeds)")
+        rows.append(f"  {name:<19} {m:+.4f} ± {h:.4f}  (better in {wins} of {len(d)} seeds)")
     return "\n".join(rows)
+
+
+def pair_answers(paths: list[Path], against: str) -> int:
+    """``--pair``: the paired tables of answers read back from ``--answers`` TSV files (an
+    answer seen twice, same contender, budget and seed, is the same deterministic run)."""
+    answers: dict[tuple[str, int, int], Answer] = {}
+    for path in paths:
+        if not path.is_file():
+            print(f"bench/peers.py: no answers file {path}; write one with --answers",
+                  file=sys.stderr)
+            return 2
+        lines = path.read_text().splitlines()
+        head = lines[0].split("\t")
+        for line in lines[1:]:
+            r = dict(zip(head, line.split("\t")))
+            a = Answer(r["contender"], int(r["budget"]), int(r["seed"]), r["text"],
+                       int(r["used"]), 0.0, 0.0, 0.0, int(r["cands"]), float(r["tune"]),
+                       float(r["test"]))
+            answers[(a.contender, a.budget, a.seed)] = a
+    found = list(answers.values())
+    for budget in sorted({a.budget for a in found}):
+        seeds = sorted({a.seed for a in found if a.budget == budget and a.contender == against})
+        print(f"{paths[0].parent}: {len(paths)} answer file(s), budget {budget}, "
+              f"{against} on seeds {', '.join(map(str, seeds)) or 'none'}")
+        print(paired_table(found, budget, against) or f"  no {against} answers at {budget}")
+        print()
+    return 0
 
 
 class TimedLedger(Ledger):
@@ -624,7 +654,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--teacher-rules", action="append", default=[], metavar="PATH",
                     help="also load this rule file or folder into the TEACHER contenders "
                          "(as teacher tune --rules), e.g. docs/examples/rules/model_proposals.py")
+    ap.add_argument("--pair", nargs="+", type=Path, default=None, metavar="TSV",
+                    help="run nothing: pair the answers of earlier --answers files by "
+                         "(budget, seed) against --against and print the paired tables "
+                         "(seeds from several runs combine, e.g. 0-4 and 5-9)")
+    ap.add_argument("--against", default="teacher", help="the arm --pair compares with")
     args = ap.parse_args(argv)
+    if args.pair:
+        return pair_answers(args.pair, args.against)
     TEACHER_RULES[:] = [str(Path(r).resolve()) for r in args.teacher_rules]
     budgets = ([int(b) for b in args.budgets.split(",")] if args.budgets
                else [args.budget or 400])
