@@ -330,6 +330,31 @@ class Policy(Checked):
                "radius": (lambda v: v > 0, "positive")}
 
 
+class Shape(Checked):
+    """What the run's parameter space offers, for rules whose advice needs it.
+
+    ``stereo``: every channel has the edgel matcher's blur and two hysteresis
+    thresholds (sigma, low, high); ``similarity``: the shared parameters include
+    the matcher's gradient and orientation similarity thresholds (teacher tune
+    --tune-matcher); ``min_channels`` and ``max_channels``: how many channels a
+    candidate may have.
+    """
+
+    stereo = Field(bool, mandatory=True)
+    similarity = Field(bool, mandatory=True)
+    min_channels = Field(int, mandatory=True)
+    max_channels = Field(int, mandatory=True)
+
+    @classmethod
+    def of(cls, space) -> Shape:
+        """The shape of a ParameterSpace."""
+        channel = {p.name for p in space.channel}
+        shared = {p.name for p in space.shared}
+        return cls(stereo={"sigma", "low", "high"} <= channel,
+                   similarity={"gradient", "orientation"} <= shared,
+                   min_channels=int(space.min_channels), max_channels=int(space.max_channels))
+
+
 class Pool(Checked):
     """How many candidates the current stage holds (alive), how many
     generation episodes in a row ended without a new candidate (barren), and
@@ -378,7 +403,8 @@ class Yield(Checked):
 
     ``rule`` is the rule (a Candidate's origin), ``group`` the rule file it
     belongs to (the unit that gets generation turns); ``made`` its children,
-    ``tested`` those whose outcome became known (a Transform fact),
+    ``tested`` those whose outcome became known (a Transform fact, or a
+    CutChild: cut before it was well-tested),
     ``better`` those better than their parent paired on common tiles, and
     ``gain`` the sum of their paired gains (mean = gain / tested).
     """
@@ -391,7 +417,19 @@ class Yield(Checked):
     gain = Field(_NUMBER, default=0.0)
 
 
+class CutChild(Checked):
+    """A generated candidate cut (a stage boundary, or failing tests) before it was
+    well-tested: its outcome is known all the same.  ``gain`` is its paired quality
+    change over its parent on their ``common`` tiles (0 with none); its rule's Yield
+    counts it as known, and as better when ``gain`` > 0."""
+
+    cid = Field(int, mandatory=True)
+    rule = Field(str, mandatory=True)
+    gain = Field(_NUMBER, default=0.0)
+    common = Field(int, default=0)
+
+
 FACT_CLASSES = (
     Deadline, Stage, Candidate, Action, Pending, Result, Neighbor, Episode,
-    Proposal, Selected, Policy, Pool, NewlyWellTested, Survey, Transform, Yield,
+    Proposal, Selected, Policy, Shape, Pool, NewlyWellTested, Survey, Transform, Yield, CutChild,
 )
