@@ -395,6 +395,13 @@ def run_smac(problem: Problem, ledger: Ledger, seed: int) -> str:
     return to_params(incumbent)[1]
 
 
+class ContenderFailed(RuntimeError):
+    """A peer that gave no answer (it hung or printed none): reported, the bench goes on."""
+
+
+# A crace run taking longer than this per subtest of its budget (plus a minute) is hung.
+CRACE_SECONDS_PER_SUBTEST = 2.0
+
 # crace launches a target-runner command per experiment.  Ours is a stdlib-only
 # script that asks this process for the subtest over a Unix socket, so crace is
 # charged through the same Ledger (and cache) as everyone else and pays only a
@@ -488,14 +495,21 @@ def run_crace(problem: Problem, ledger: Ledger, seed: int) -> str:
 
         thread = threading.Thread(target=serve, daemon=True)
         thread.start()
+        limit = CRACE_SECONDS_PER_SUBTEST * ledger.budget + 60
         try:
             out = subprocess.run([sys.executable, str(main), "--scenario", str(scenario)],
-                                 capture_output=True, text=True, cwd=work, check=False).stdout
+                                 capture_output=True, text=True, cwd=work, check=False,
+                                 timeout=limit).stdout
+        except subprocess.TimeoutExpired:
+            # crace 1.4.0 was seen to stop launching experiments and spin (session 3:
+            # 16 of 36 submitted experiments finished, then none for minutes)
+            raise ContenderFailed(f"crace gave no answer within {limit:g} s "
+                                  f"({ledger.used} subtests used); it hung") from None
         finally:
             server.close()
     found = re.findall(r"# Description of the final best configuration \d+:\s*\n(.*)", out)
     if not found:
-        raise RuntimeError("crace printed no final configuration:\n" + out[-2000:])
+        raise ContenderFailed("crace printed no final configuration:\n" + out[-2000:])
     kv = dict(zip(found[-1].split()[0::2], found[-1].split()[1::2]))
     k = int(kv["--channels"])
     chans = tuple((float(kv[f"--sigma_{i}"]), float(kv[f"--low_{i}"]), float(kv[f"--high_{i}"]))
@@ -710,7 +724,12 @@ def main(argv: list[str] | None = None) -> int:
                       f"{args.smac_max}", flush=True)
                 continue
             for seed in range(args.first_seed, args.first_seed + args.seeds):
-                a = run_one(problem, name, budget, seed, why=args.why)
+                try:
+                    a = run_one(problem, name, budget, seed, why=args.why)
+                except ContenderFailed as exc:
+                    print(f"  {name:<17} B={budget:<4} seed {seed}: no answer: "
+                          f"{str(exc).splitlines()[0]}", flush=True)
+                    continue
                 answers.append(a)
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
                       f"tune {a.tune_mean:.4f} used {a.used} new {a.distinct} cands {a.candidates} "
