@@ -25,8 +25,10 @@ from engine.run.journal import Journal
 from engine.run.tuning import (
     DEFAULT_DELTA,
     DEFAULT_GAMMA,
+    DEFAULT_PLAN_NOISE,
     DEFAULT_RADIUS,
     DEFAULT_STRATEGY,
+    PLAN_NOISES,
     TuneConfig,
     Tuner,
 )
@@ -104,10 +106,10 @@ def register(sub) -> None:
     p.add_argument("--split", type=float, default=None, metavar="F",
                    help="give stage 1 of 2 a fixed share F of the tests, as the thesis's "
                         "chapter 6 did with 0.5 (default: planned from the presample)")
-    p.add_argument("--plan-noise", choices=("raw", "residual"), default="raw",
-                   help="the test noise the stage plan assumes: each candidate's raw sample "
-                        "variance (default, the thesis's) or the residual left after the "
-                        "blocked design's image effects")
+    p.add_argument("--plan-noise", choices=PLAN_NOISES, default=DEFAULT_PLAN_NOISE,
+                   help="the test noise the stage plan assumes: the residual left after the "
+                        "blocked design's image effects (default; the noise the scores "
+                        "compare) or each candidate's raw sample variance (the thesis's)")
     p.add_argument("--selection", default=DEFAULT_SELECTION, metavar="RULE",
                    help=f"how the last stage selects: {', '.join(SELECTIONS)} "
                         f"(default {DEFAULT_SELECTION}: Eq 4.10's shrunk means)")

@@ -44,6 +44,9 @@ DEFAULT_GAMMA = 0.8
 DEFAULT_RADIUS = 1.5
 DEFAULT_STRATEGY = "minimum-risk"
 PLAN_NOISES = ("raw", "residual")
+DEFAULT_PLAN_NOISE = "residual"
+# What a run stored before it recorded its plan noise planned with.
+STORED_PLAN_NOISE = "raw"
 # Bounds of the options, far beyond any sensible run, so that absurd values are refused
 # with one line instead of failing deep inside (SQLite integers, plans, memory).
 MAX_BUDGET = 10**8
@@ -90,9 +93,10 @@ class TuneConfig:
     split: float | None = None
     # The rule that selects at the end (engine.guidance.SELECTIONS).
     selection: str = DEFAULT_SELECTION
-    # The noise the stage plan assumes: "raw" (each candidate's sample variance, the
-    # thesis's) or "residual" (what is left after the blocked design's image effects).
-    plan_noise: str = "raw"
+    # The noise the stage plan assumes: "residual" (what is left after the blocked
+    # design's image effects: the noise the scores compare) or "raw" (each candidate's
+    # sample variance, the thesis's; issue 13 measured it starves generation).
+    plan_noise: str = DEFAULT_PLAN_NOISE
     delta: float = DEFAULT_DELTA
     gamma: float = DEFAULT_GAMMA
     radius: float = DEFAULT_RADIUS
@@ -114,7 +118,11 @@ class TuneConfig:
     def from_stored(cls, stored: dict) -> TuneConfig:
         """The configuration a run stored (unknown keys of other versions ignored)."""
         known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in stored.items() if k in known})
+        config = {k: v for k, v in stored.items() if k in known}
+        # A run stored before --plan-noise existed planned with the raw noise; resuming it
+        # under today's default would plan its remaining stages differently.
+        config.setdefault("plan_noise", STORED_PLAN_NOISE)
+        return cls(**config)
 
     def check(self) -> None:
         for name, flag in (("delta", "--delta"), ("gamma", "--gamma"), ("radius", "--radius")):

@@ -131,11 +131,13 @@ def test_grid_runs_each_cell_once_and_prints_table_6_2(tmp_path, capsys):
     # a cell planned with another noise is another run, not the stored one
     from engine.cli.assess import _same_run, _tune_parser
     from engine.cli.options import evaluator_settings
+    from engine.run.tuning import DEFAULT_PLAN_NOISE, PLAN_NOISES
 
     cell = ["tune", "--budget", "60", "--t0", "0.01", "--emax", "5.0", *rest[1:]]
     with Store.open(store, create=False) as s:
         rec = s.run(out["cells"][0]["run"])
-    for extra, same in (([], True), (["--plan-noise", "residual"], False)):
+    other = next(p for p in PLAN_NOISES if p != DEFAULT_PLAN_NOISE)
+    for extra, same in (([], True), (["--plan-noise", other], False)):
         ns = _tune_parser().parse_args([*cell, *extra])
         assert _same_run(rec, 60, evaluator_settings(ns), ns) is same
 

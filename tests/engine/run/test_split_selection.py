@@ -58,12 +58,20 @@ def test_a_run_selects_by_its_rule(analytic, store, name):
 
 
 def test_plan_noise_residual_plans_with_the_blocked_scores_noise(analytic, store):
-    raw = Tuner(TuneConfig(budget=200, seed=4), analytic, store)
+    raw = Tuner(TuneConfig(budget=200, seed=4, plan_noise="raw"), analytic, store)
     raw.run()
-    res = Tuner(TuneConfig(budget=200, seed=4, plan_noise="residual"), analytic, store)
+    res = Tuner(TuneConfig(budget=200, seed=4), analytic, store)  # the default
     out = res.run()
     assert store.run(out.run).config["plan_noise"] == "residual"
     # the same presample, planned with a smaller noise: at least as many stage-1 candidates
     assert res.plan[0].n >= raw.plan[0].n
     with pytest.raises(UsageError, match="--plan-noise 'loud'"):
         TuneConfig(plan_noise="loud").check()
+
+
+def test_a_run_stored_before_plan_noise_resumes_with_the_raw_noise():
+    """Runs stored before --plan-noise planned with the raw noise; a resume keeps that."""
+    assert TuneConfig.from_stored({"budget": 60, "seed": 1}).plan_noise == "raw"
+    assert TuneConfig.from_stored({"budget": 60, "plan_noise": "residual"}).plan_noise == \
+        "residual"
+    assert TuneConfig().plan_noise == "residual"

@@ -265,7 +265,8 @@ def test_no_candidate_repeats_an_image_it_has_seen(space, store):
     from engine.algorithms.analytic import AnalyticEvaluator
 
     ev = AnalyticEvaluator(space, n_images=6)
-    out = Tuner(TuneConfig(budget=160, seed=1), ev, store).run()
+    # the raw plan noise: few candidates with many tests each, so some reach all 6 images
+    out = Tuner(TuneConfig(budget=160, seed=1, plan_noise="raw"), ev, store).run()
     pairs = Counter((r.cid, r.image) for r in store.results(out.run))
     assert max(pairs.values()) == 1
     assert len(store.results(out.run)) <= 160
