@@ -104,9 +104,20 @@ def test_rescore_prints_the_grid_of_table_6_3(run_store, capsys):
     out = _json(capsys, ["rescore", "--store", str(run_store), "--t0", "15ms", "--emax", "5",
                          "--json"])
     cell = out["cells"][0]
-    # the run's own objective: the re-scored selection is the run's own selection
+    # The run's own objective: re-scoring gives back every recorded quality, and the cell's
+    # answer is Eq 4.10 over those values (the sample means of every tested candidate; the
+    # run itself selects among its last stage's survivors by their blocked scores, so the
+    # two answers need not agree).
     with Store.open(run_store, create=False) as s:
-        assert cell["selected"] == s.latest_run().selected
+        rec = s.latest_run()
+        results = s.results(rec.run)
+        own = assessment.rescore_run(s, rec.run, [(0.015, 200.0, 5.0)], use_assessment=False)
+    values = own["cells"][0]["values"]
+    k = {cid: 0 for cid in values}
+    for r in results:
+        assert values[r.cid][k[r.cid]] == pytest.approx(r.quality, abs=1e-12)
+        k[r.cid] += 1
+    assert cell["selected"] == own["cells"][0]["selected"]
     assert "true_best" in cell  # the earlier test assessed the run
 
 
