@@ -111,6 +111,9 @@ class KnownTransforms:
                   origin=MATCH.origin, n=MATCH.n),
         TEST(lambda parent, n: parent > 0 and n > 0),
         NOT(CutChild(cid=MATCH.cid)),
+        # counted already if its transform is known (it was well-tested, then its flag
+        # came down before the cut)
+        NOT(Transform(child=MATCH.cid)),
         salience=rank("judge_cut_child"),
     )
     def judge_cut_child(self, cid, parent, origin):

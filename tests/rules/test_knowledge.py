@@ -149,6 +149,20 @@ def test_a_child_cut_before_it_was_well_tested_counts_in_its_rules_yield(space):
     assert list(eng.all_facts(Transform)) == []  # a Transform still needs both well-tested
 
 
+def test_a_cut_child_whose_transform_is_known_is_not_counted_twice(space):
+    # C2 was well-tested (its Transform counted), its flag came down, then it was cut
+    eng = _engine(space, [(1, "1.0-2.0-5.0", 0.5, True), (2, "1.4-2.0-5.0", 0.6, False, 1)])
+    eng.assert_fact(Yield(rule="rule7_random_transform", group="generation", made=1,
+                          tested=1, better=1, gain=0.1))
+    change = tf.move(space, space.parse("1.0-2.0-5.0"), space.parse("1.4-2.0-5.0"))
+    eng.assert_fact(Transform(parent=1, child=2, rule="rule7_random_transform", change=change,
+                              kind="move", size=1.0, gain=0.1, half=0.05, common=6))
+    eng.change(eng.candidate(2), alive=False)
+    eng.run(steps=3)
+    assert "judge_cut_child" not in _fired(eng)
+    assert eng.one_fact(Yield)["tested"] == 1
+
+
 def test_news_grows_the_pool_past_n_only_while_the_tests_left_allow(monkeypatch):
     from rules import generation as gen
     assert gen.news_room(size=9, n=10, tests=100, spent=99)  # below n: always room
