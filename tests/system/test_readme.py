@@ -56,12 +56,43 @@ def _cost(cmd: str) -> int:
     return int(m.group(1)) if m else (200 if " tune " in f" {cmd} " else 20)
 
 
+# Commands that neither read nor write a store when they name none.
+STORELESS = {"db", "rules"}
+
+
+def _store(cmd: str) -> str | None:
+    """The store a command names (``--store FILE``, or a positional ``*.db``), if any."""
+    argv = shlex.split(cmd, comments=True)
+    for k, arg in enumerate(argv):
+        if arg == "--store" and k + 1 < len(argv):
+            return argv[k + 1]
+        if arg.endswith(".db"):
+            return arg
+    return None
+
+
+def _uses_default_store(cmd: str) -> bool:
+    """Whether a command reads or writes teacher.db, the store of a command that names none."""
+    store = _store(cmd)
+    if store is not None:
+        return store == "teacher.db"
+    sub = shlex.split(cmd, comments=True)[1]
+    if sub in STORELESS or (sub == "simulate" and "--replay" not in cmd):
+        return False
+    if sub == "evaluate":  # a seed by name needs no run; a candidate id does
+        return not re.match(r"seed\d", shlex.split(cmd)[2])
+    return True
+
+
 def lanes(cmds: list[str]) -> list[list[str]]:
     """The examples split into three lanes that can run side by side.
 
     Each lane runs in a folder of its own, in README order.  The examples that
-    read runs.db go with the run that writes it; the main job leads the lane
-    of the examples that read teacher.db; the rest are independent and go to
+    use runs.db go with the run that writes it.  Every example that uses
+    teacher.db -- by name, or as the store of a command that names none (a
+    `teacher tune` writes it, `teacher assess` reads its latest run) -- goes in
+    the main job's lane, in README order, so that "the latest run" is the one a
+    reader following the README would have.  The rest are independent and go to
     whichever lane has the least work so far.
     """
     out: list[list[str]] = [[], [], []]
@@ -70,12 +101,12 @@ def lanes(cmds: list[str]) -> list[list[str]]:
     out[1].append(main)
     cost[1] += _cost(main)
     for cmd in rest:
-        if "runs.db" in cmd:
+        if _store(cmd) == "runs.db":
             k = 0
-        elif "teacher.db" in cmd:
+        elif _uses_default_store(cmd):
             k = 1
         else:
-            k = min(range(3), key=lambda i: (cost[i], i))
+            k = min((0, 2), key=lambda i: (cost[i], i))
         out[k].append(cmd)
         cost[k] += _cost(cmd)
     return out
