@@ -23,6 +23,7 @@ moves the file.  Nothing here imports the rest of TEACHER.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -34,6 +35,20 @@ from pathlib import Path
 # Bump when the work model (the WORK_PER_* weights or what they count) changes:
 # a stored calibration of another model is measured again.
 WORK_MODEL = "2"
+# The matcher's code the scale was measured with: a faster (or slower) matcher
+# does the same work in other seconds, so a calibration of other code is measured
+# again too.  A digest of the modules a match runs, read as bytes.
+_MATCHER_FILES = ("edgels.py", "matching.py")
+
+
+def _matcher_digest() -> str:
+    h = hashlib.sha1()
+    for name in _MATCHER_FILES:
+        h.update((Path(__file__).with_name(name)).read_bytes())
+    return h.hexdigest()[:12]
+
+
+MODEL = f"{WORK_MODEL}/{_matcher_digest()}"
 
 # The calibration workload: seeds of table 6.1 (1 to 3 channels) on tiles of the
 # built-in scene.
@@ -48,7 +63,7 @@ class Calibration:
 
     scale     seconds of this machine per nominal second of work
     host      machine name it was measured on
-    model     work model version (WORK_MODEL)
+    model     work model version and matcher code digest (MODEL)
     measured  when (UTC, ISO 8601)
     repeats   timed repetitions per (candidate, tile); the least one counts
     samples   (candidate, tile) pairs measured
@@ -110,7 +125,7 @@ def calibrate(*, repeats: int = 5, tiles: int = _TILES) -> Calibration:
             work.append(result.work)
     scale = sum(cpu) / sum(work)
     spread = max(abs(c / (w * scale) - 1.0) for c, w in zip(cpu, work))
-    return Calibration(scale=scale, host=platform.node(), model=WORK_MODEL,
+    return Calibration(scale=scale, host=platform.node(), model=MODEL,
                        measured=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                        repeats=repeats, samples=len(cpu), spread=spread)
 
@@ -118,8 +133,8 @@ def calibrate(*, repeats: int = 5, tiles: int = _TILES) -> Calibration:
 def machine_calibration(*, measure: bool = True) -> Calibration:
     """This machine's calibration: pinned by the environment, read from the file, or measured.
 
-    A missing file, a file of another host or work model, or one that cannot be
-    read is measured again (if ``measure``) and written back.
+    A missing file, a file of another host, work model or matcher code, or one
+    that cannot be read is measured again (if ``measure``) and written back.
     """
     pinned = os.environ.get("TEACHER_WORK_SCALE")
     if pinned:
@@ -131,13 +146,13 @@ def machine_calibration(*, measure: bool = True) -> Calibration:
             from stereo.errors import StereoInputError
 
             raise StereoInputError(f"TEACHER_WORK_SCALE={pinned!r}: give a positive number")
-        return Calibration(scale=scale, host=platform.node(), model=WORK_MODEL, measured="",
+        return Calibration(scale=scale, host=platform.node(), model=MODEL, measured="",
                            repeats=0, samples=0, spread=math.nan, source="environment")
     path = clock_file()
     try:
         data = json.loads(path.read_text())
         cal = Calibration(**{**data, "source": "file"})
-        if cal.host == platform.node() and cal.model == WORK_MODEL and cal.scale > 0:
+        if cal.host == platform.node() and cal.model == MODEL and cal.scale > 0:
             return cal
     except (OSError, ValueError, TypeError):
         pass

@@ -9,7 +9,7 @@ import pytest
 
 from engine.algorithms.stereo import StereoEvaluator
 from stereo import Database, Objective
-from stereo.clock import WORK_MODEL, calibrate, machine_calibration
+from stereo.clock import MODEL, calibrate, machine_calibration
 from stereo.errors import StereoInputError
 
 
@@ -31,11 +31,15 @@ def test_calibration_is_measured_once_and_kept(tmp_path, monkeypatch):
     first = machine_calibration()
     assert first.source == "file" and first.scale > 0 and path.exists()
     stored = json.loads(path.read_text())
-    assert stored["scale"] == first.scale and stored["model"] == WORK_MODEL
+    assert stored["scale"] == first.scale and stored["model"] == MODEL
     again = machine_calibration()  # read back, not measured again
     assert again.scale == first.scale and again.measured == first.measured
-    # Another work model's calibration is measured again.
+    # Another work model's calibration is measured again, and so is one of other
+    # matcher code (same weights, a digest of other edgels.py/matching.py).
     path.write_text(json.dumps({**stored, "model": "old", "scale": 123.0}))
+    assert machine_calibration().scale != 123.0
+    weights = MODEL.split("/")[0]
+    path.write_text(json.dumps({**stored, "model": f"{weights}/0123456789ab", "scale": 123.0}))
     assert machine_calibration().scale != 123.0
 
 
