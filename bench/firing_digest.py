@@ -22,7 +22,10 @@ that everything else it writes is the same.
 
 Every clock reading (time.perf_counter, time.process_time) is replaced by a
 counter while a run goes (see _TickClock), so the digest does not depend on
-the machine's load.  It imports only ``engine.cli.main`` (the console script's entry point), so the
+the machine's load.  The work clock's scale is pinned (TEACHER_WORK_SCALE=1,
+unless set), so the digest does not depend on this machine's calibration file
+either: a recalibration (another machine, a changed matcher) used to change it.
+It imports only ``engine.cli.main`` (the console script's entry point), so the
 same file measures the code before and after files move.
 """
 
@@ -33,6 +36,7 @@ import contextlib
 import hashlib
 import io
 import json
+import os
 import re
 import sqlite3
 import sys
@@ -41,6 +45,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("TEACHER_WORK_SCALE", "1")
 
 from engine.cli import main as teacher  # noqa: E402
 
