@@ -287,7 +287,11 @@ def test_bad_input_is_one_clear_line(world, case):
     res = subprocess.run([sys.executable, "-m", "engine.cli", *args], capture_output=True,
                          text=True, cwd=world["root"], timeout=600,
                          env={**os.environ, "PYTHONWARNINGS": "ignore",
-                              "PYTHONPATH": str(REPO), "TEACHER_IMPORT_TIMEOUT": "5"})
+                              "PYTHONPATH": str(REPO),
+                              # a short limit only where it must be reached: a normal
+                              # rule file's probe can take over 5 s on a loaded machine
+                              "TEACHER_IMPORT_TIMEOUT": "5" if case[0] == "rules-loop-at-import"
+                              else "60"})
     err = res.stderr.strip()
     assert res.returncode == status, (res.returncode, err, res.stdout[-500:])
     assert "Traceback" not in err and "Traceback" not in res.stdout
