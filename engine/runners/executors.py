@@ -104,16 +104,19 @@ def _watch_driver(pid: int, interval: float = 0.5) -> None:
     """
     import select
 
-    try:
-        fd = os.pidfd_open(pid)
-    except (AttributeError, OSError):
-        fd = None
+    def end_if_gone() -> None:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
             os._exit(1)
         except PermissionError:
-            pass
+            pass  # alive, owned by someone else
+
+    try:
+        fd = os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        fd = None
+        end_if_gone()
 
     def watch() -> None:
         while True:
@@ -124,12 +127,7 @@ def _watch_driver(pid: int, interval: float = 0.5) -> None:
                     os._exit(1)
             else:
                 time.sleep(interval)
-                try:
-                    os.kill(pid, 0)
-                except ProcessLookupError:
-                    os._exit(1)
-                except PermissionError:
-                    pass
+                end_if_gone()
 
     threading.Thread(target=watch, name="teacher-driver-watchdog", daemon=True).start()
 

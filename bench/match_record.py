@@ -1,15 +1,16 @@
 """What the matcher finds on a fixed set of candidates x tiles, to check that speed-ups keep it.
 
-    PYTHONPATH=. python tests/stereo/match_record.py record FILE.npz [--full]
-    PYTHONPATH=. python tests/stereo/match_record.py compare FILE.npz [--full]
-    PYTHONPATH=. python tests/stereo/match_record.py digest tests/stereo/match_record.json
+    python bench/match_record.py record FILE.npz [--full]
+    python bench/match_record.py compare FILE.npz [--full]
+    python bench/match_record.py digest tests/stereo/match_record.json
 
 ``record`` stores, per (candidate, options, tile), every channel's diagnostic
 counts and the sparse disparity map; ``compare`` re-runs the same cases and
 reports every difference (counts exactly, disparities bit for bit).  The
 default set is small; ``--full`` adds the shared Middlebury scenes when they
 exist.  ``digest`` writes the default set's counts and a SHA-1 of each
-disparity map to the JSON file the fast test ``test_match_record.py`` reads.
+disparity map to the JSON file the fast test ``tests/stereo/test_match_record.py``
+reads (it imports this file).
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from stereo import Database, match_pair
-from stereo.parameters import SEEDS
-from stereo.synthetic import layered, slanted_plane
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from stereo import Database, match_pair  # noqa: E402
+from stereo.parameters import SEEDS  # noqa: E402
+from stereo.synthetic import layered, slanted_plane  # noqa: E402
 
 CANDIDATES = (
     list(SEEDS.values())
