@@ -123,7 +123,11 @@ def test_sigterm_of_a_piped_run_marks_it_interrupted_and_ends(tmp_path):
 
 def test_sighup_marks_the_run_interrupted(tmp_path):
     store = tmp_path / "hup.db"
+    # A budget far beyond the 10 results we wait for: the signal must reach a run still
+    # testing. (At 150 tests an in-process run could finish first under load, and a
+    # SIGHUP after main() restored the default handler ended it with no message.)
     args = [*TUNE[:-3], "--workers", "0", "--quiet", "--store", str(store)]
+    args[args.index("--budget") + 1] = "5000"
     proc = subprocess.Popen(args, cwd=REPO, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     while results_count(store) < 10:
