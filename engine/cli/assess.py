@@ -272,18 +272,24 @@ def cmd_rescore(args) -> int:
         row = [f"{1e3 * t0:g}ms"]
         for e in emaxs:
             c = by[(t0, e)]
-            text = f"C{c['selected']} {c['selected_mean']:.4f}"
+            text = f"C{c['selected']} {c['selected_score']:.4f}"
             if "true_best" in c:
                 text += (f" (truth {c['selected_truth']:.4f}, rank {c['true_rank']}; "
                          f"best C{c['true_best']} {c['true_best_value']:.4f})")
             row.append(text + f"\n{c['selected_text']}")
         table.add_row(*row)
     console.print(table)
-    console.print("Each cell: the candidate with the highest expected quality (Eq 4.10) over "
-                  "the run's re-scored tests, its re-scored mean"
+    rule = _RULES.get(out["selection"], out["selection"])
+    console.print(f"Each cell: the run's pick under that objective -- {rule} among the "
+                  f"{out['pool']} candidates of its last stage, by their blocked scores "
+                  "(quality on the average image) of the re-scored tests -- and that score"
                   + ("; truth = over every assessed tile." if full else
                      "; `teacher assess` first adds the truth."))
     return 0
+
+
+_RULES = {"expected": "the highest expected quality (Eq 4.10)",
+          "mean": "the best score", "p-best": "the highest P(best) (Eq 4.18)"}
 
 
 # -------------------------------------------------------------------- grid

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.algorithms import builder
-from engine.statistics.blocked import fit_results
-from engine.statistics.guidance import posterior_goodness
+from engine.statistics.blocked import fit_results, pool_scores
+from engine.statistics.guidance import get_selection
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.store import RunRecord, Store
@@ -288,15 +288,49 @@ def can_rescore(components: Mapping[str, float]) -> bool:
     return all(k in components for k in RESCORE_COMPONENTS)
 
 
+def last_stage_pool(store: Store, run: int) -> list[int]:
+    """The candidates a run's terminate rule chose among, in cid order.
+
+    carry_out_terminate selects among the tested candidates still in the pool at the
+    deadline (every tested one, if none is): a candidate leaves the pool once, with a
+    ``dropped`` event (a stage cut or failing), and never comes back.
+    """
+    tested = sorted({r.cid for r in store.results(run)})
+    dropped = {ev.cid for ev in store.events(run, "dropped")}
+    return [c for c in tested if c not in dropped] or tested
+
+
+@dataclass(frozen=True)
+class _Rescored:
+    cid: int
+    image: str
+    quality: float
+
+
+def select_as_the_run(results, pool: Sequence[int], rule: str) -> tuple[int, float, float]:
+    """The run's own selection over ``results``: ``rule`` (its ``--selection``) applied to
+    the blocked model's scores and residual variances of the ``pool`` candidates, as
+    carry_out_terminate does.  Returns (cid, score, residual variance)."""
+    counts: dict[int, int] = {}
+    for r in results:
+        counts[r.cid] = counts.get(r.cid, 0) + 1
+    n = np.array([counts.get(c, 0) for c in pool], dtype=int)
+    mean, var = pool_scores(results, pool)
+    k = int(get_selection(rule)(n, mean, var))
+    return pool[k], float(mean[k]), float(var[k])
+
+
 def rescore_run(store: Store, run: int | None, objectives: Sequence[tuple[float, float, float]],
                 *, time: str | None = None, use_assessment: bool = True) -> dict:
     """The run's results (and its full assessment, where cached) under other objectives.
 
-    ``objectives`` are (t0, q, e_max) triples.  For each, every candidate's mean of
-    the re-scored values is computed over (a) the run's own tests and (b) every tile,
-    if the run has been assessed with the same evaluator; the answer of each cell is
-    the candidate with the highest Eq 4.10 expected quality from the run's tests, and
-    the true best where the assessment allows.
+    ``objectives`` are (t0, q, e_max) triples.  For each, every recorded result is
+    re-scored, and the cell's answer is picked the way the run picked: among its last
+    stage's pool, by its selection rule (Eq 4.10 unless it ran with another
+    ``--selection``) over the blocked model's scores of the re-scored values.  Under
+    the run's own objective that is the run's own answer.  Where the run has been
+    assessed with the same evaluator, the cell also has the truth: every candidate's
+    mean over every tile, re-scored, and the answer's rank by it.
     """
     rec = resolve_run(store, run)
     results = store.results(rec.run)
@@ -316,6 +350,8 @@ def rescore_run(store: Store, run: int | None, objectives: Sequence[tuple[float,
             raise UsageError(f"test {missing.seq} of run {rec.run} recorded no {time} seconds; "
                              "re-score with the run's own clock (leave out --time)")
     cands = {c.cid: c for c in store.candidates(rec.run)}
+    rule = rec.config.get("selection", "expected")
+    pool = last_stage_pool(store, rec.run)
     full: dict[tuple[str, str], Measurement] = {}
     if use_assessment:
         cache = AssessmentCache(store, signature(rec))
@@ -326,19 +362,17 @@ def rescore_run(store: Store, run: int | None, objectives: Sequence[tuple[float,
     cells = []
     for t0, qq, e_max in objectives:
         per: dict[int, list[float]] = {}
+        again = []
         for r in results:
             v = 0.0 if r.failure else rescore_result(r.components, r.diagnostics, t0=t0, q=qq,
                                                       e_max=e_max, time=time)
             per.setdefault(r.cid, []).append(v)
-        cids = sorted(per)
-        n = np.array([len(per[c]) for c in cids])
-        mean = np.array([float(np.mean(per[c])) for c in cids])
-        var = np.array([float(np.var(per[c], ddof=1)) if len(per[c]) >= 2 else math.nan
-                        for c in cids])
-        k = posterior_goodness(n, mean, var)
-        cell = {"t0": t0, "q": qq, "e_max": e_max, "selected": cids[k],
-                "selected_text": cands[cids[k]].text, "selected_mean": float(mean[k]),
-                "selected_tests": int(n[k]), "values": {c: per[c] for c in cids}}
+            again.append(_Rescored(r.cid, r.image, v))
+        cid, score, _ = select_as_the_run(again, pool, rule)
+        cell = {"t0": t0, "q": qq, "e_max": e_max, "selected": cid,
+                "selected_text": cands[cid].text, "selected_score": score,
+                "selected_mean": float(np.mean(per[cid])), "selected_tests": len(per[cid]),
+                "values": {c: per[c] for c in sorted(per)}}
         if complete:
             truth = {}
             for c in sorted(cands):
@@ -350,9 +384,10 @@ def rescore_run(store: Store, run: int | None, objectives: Sequence[tuple[float,
                 truth[c] = float(np.mean(vals))
             best = max(truth, key=lambda c: (truth[c], -c))
             cell.update(true_best=best, true_best_text=cands[best].text,
-                        true_best_value=truth[best], selected_truth=truth[cids[k]],
-                        true_rank=1 + sum(v > truth[cids[k]] for v in truth.values()))
+                        true_best_value=truth[best], selected_truth=truth[cid],
+                        true_rank=1 + sum(v > truth[cid] for v in truth.values()))
         cells.append(cell)
     return {"run": rec.run, "tests": len(results), "candidates": len(cands),
+            "pool": len(pool), "selection": rule, "run_selected": rec.selected,
             "assessed_tiles": len(full_images) if complete else 0, "cells": cells,
             "time": time or rec.config.get("evaluator", {}).get("time", "cpu")}

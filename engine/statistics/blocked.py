@@ -66,6 +66,8 @@ class ResultsFit:
     mu: np.ndarray          # score of each candidate: quality on the average image
     resid_var: float        # pooled residual variance (nan without residual dof)
     df: int                 # its degrees of freedom
+    beta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # image effects, by
+    # the sorted image names
 
     def score(self, cid: int) -> float:
         """The candidate's score (nan if it has none)."""
@@ -87,7 +89,7 @@ def fit_results(results, rounds: int = RESULT_ROUNDS) -> ResultsFit:
     mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
                             rounds=rounds)
     resid_var, df = residual_variance(cand, image, q, mu, beta)
-    return ResultsFit(ci, mu, resid_var, df)
+    return ResultsFit(ci, mu, resid_var, df, beta)
 
 
 def result_scores(results, rounds: int = RESULT_ROUNDS) -> dict[int, float]:
@@ -98,6 +100,37 @@ def result_scores(results, rounds: int = RESULT_ROUNDS) -> dict[int, float]:
     """
     fit = fit_results(results, rounds)
     return {c: float(fit.mu[i]) for c, i in fit.index.items() if np.isfinite(fit.mu[i])}
+
+
+def pool_scores(results, cids, rounds: int = RESULT_ROUNDS) -> tuple[np.ndarray, np.ndarray]:
+    """Scores and residual variances of ``cids``, as a run's ``pool_statistics`` gives them.
+
+    ``results`` are records with ``cid``, ``image`` and ``quality`` (a store's results,
+    or re-scored copies of them).  The additive model is fitted to every result, then
+    each candidate's variance is the spread of its own residuals (one degree of freedom
+    to its mean, nan below two tests), exactly as :class:`BlockedScores` computes them;
+    the fit here is run to convergence where the run's is warm-started.  A candidate
+    without results gets nan for both.
+    """
+    fit = fit_results(results, rounds)
+    cids = list(cids)
+    if not results:
+        return np.full(len(cids), np.nan), np.full(len(cids), np.nan)
+    images = sorted({r.image for r in results})
+    ii = {m: i for i, m in enumerate(images)}
+    cand = np.array([fit.index[r.cid] for r in results])
+    image = np.array([ii[r.image] for r in results])
+    q = np.array([r.quality for r in results], dtype=float)
+    beta = fit.beta
+    resid = q - beta[image] - fit.mu[cand]
+    count = np.bincount(cand, minlength=len(fit.mu)).astype(float)
+    ss = np.bincount(cand, weights=resid**2, minlength=len(fit.mu))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
+    at = [fit.index.get(c) for c in cids]
+    mean = np.array([fit.mu[k] if k is not None else np.nan for k in at], dtype=float)
+    out_var = np.array([var[k] if k is not None else np.nan for k in at], dtype=float)
+    return mean, out_var
 
 
 def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,

@@ -105,9 +105,8 @@ def test_rescore_prints_the_grid_of_table_6_3(run_store, capsys):
                          "--json"])
     cell = out["cells"][0]
     # The run's own objective: re-scoring gives back every recorded quality, and the cell's
-    # answer is Eq 4.10 over those values (the sample means of every tested candidate; the
-    # run itself selects among its last stage's survivors by their blocked scores, so the
-    # two answers need not agree).
+    # answer is picked as the run picks (its last stage's pool, blocked scores, Eq 4.10):
+    # the run's own answer.
     with Store.open(run_store, create=False) as s:
         rec = s.latest_run()
         results = s.results(rec.run)
@@ -117,8 +116,47 @@ def test_rescore_prints_the_grid_of_table_6_3(run_store, capsys):
     for r in results:
         assert values[r.cid][k[r.cid]] == pytest.approx(r.quality, abs=1e-12)
         k[r.cid] += 1
-    assert cell["selected"] == own["cells"][0]["selected"]
+    assert cell["selected"] == own["cells"][0]["selected"] == rec.selected
     assert "true_best" in cell  # the earlier test assessed the run
+    assert "last stage" in text
+
+
+def test_rescore_under_the_runs_own_objective_picks_what_the_run_picked(run_store, capsys):
+    # No --t0/--emax: the run's own.  The pick is the run's (Eq 4.10 over the blocked
+    # scores of the last stage's pool); the sample means of every tested candidate (the
+    # old rule) pick C16 here, the run C15.
+    out = _json(capsys, ["rescore", "--store", str(run_store), "--json"])
+    with Store.open(run_store, create=False) as s:
+        rec = s.latest_run()
+        pool = assessment.last_stage_pool(s, rec.run)
+        dropped = {ev.cid for ev in s.events(rec.run, "dropped")}
+    assert out["selection"] == "expected" and out["run_selected"] == rec.selected
+    assert out["cells"][0]["selected"] == rec.selected
+    assert out["pool"] == len(pool) and dropped and not dropped & set(pool)
+
+
+def test_rescore_picks_with_the_runs_own_selection_rule(tmp_path, capsys):
+    store = tmp_path / "p.db"
+    assert main(["tune", "--budget", "60", "--tiles", "4", "--time", "work", "--workers", "0",
+                 "--quiet", "--seed", "3", "--selection", "p-best", "--store", str(store)]) == 0
+    capsys.readouterr()
+    out = _json(capsys, ["rescore", "--store", str(store), "--json"])
+    with Store.open(store, create=False) as s:
+        rec = s.latest_run()
+    # seed 3: p-best picks C16, Eq 4.10 over the same pool C10
+    assert out["selection"] == "p-best" and out["cells"][0]["selected"] == rec.selected
+
+
+def test_select_as_the_run_discounts_the_images_and_keeps_to_the_pool():
+    # C1 saw only the easy image e (raw mean 0.9), C2 and C3 both images: C2 beats C1 by
+    # 0.05 on e, so on the average image C2 is best; a sample-mean rule takes C1.  C3 is
+    # best of all but was cut (not in the pool).
+    R = assessment._Rescored
+    results = [R(1, "e", 0.90), R(2, "e", 0.95), R(2, "h", 0.15), R(3, "e", 0.99),
+               R(3, "h", 0.30), R(2, "e", 0.94), R(2, "h", 0.16), R(1, "e", 0.91)]
+    cid, score, _ = assessment.select_as_the_run(results, [1, 2], "mean")
+    assert cid == 2 and score < 0.9
+    assert assessment.select_as_the_run(results, [1, 2, 3], "mean")[0] == 3
 
 
 def test_grid_runs_each_cell_once_and_prints_table_6_2(tmp_path, capsys):
