@@ -181,6 +181,9 @@ class TimedLedger(Ledger):
 TEACHER_RULES: list[str] = []
 
 
+# The opt-in prune-and-re-tune rule file (issue 12, session 4).
+PRUNE_RULES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "rules" / "prune.py"
+
 # Table 5.2's rules 2-6, left out (with the domain rules and the turns) for "rule 7 alone".
 RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
                 "rule4_widest_neighbour", "rule5_basis_transform", "rule6_follow_basis")
@@ -188,14 +191,15 @@ RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
 
 def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | None,
                 rules_off: tuple[str, ...] = (), without: tuple[str, ...] = (),
-                knobs: dict | None = None) -> str:
+                knobs: dict | None = None, rules: tuple[str, ...] = ()) -> str:
     """One TEACHER run.  ``knobs`` ({"generation.NEWS_GROWTH": 2.0, ...}: rule file stem,
     constant) set constants of the rule files this run loaded (the loader executes each
     rule file afresh per run), for a variant arm measured against the default, paired."""
     from engine.run.tuning import TuneConfig, Tuner
     from knowledge_base.store import Store
 
-    cfg = TuneConfig(budget=ledger.budget, seed=seed, rules_dirs=list(TEACHER_RULES),
+    cfg = TuneConfig(budget=ledger.budget, seed=seed,
+                     rules_dirs=list(TEACHER_RULES) + [str(r) for r in rules],
                      rules_off=list(rules_off),
                      **({} if strategy is None else {"strategy": strategy}))
     with tempfile.TemporaryDirectory(prefix="teacher-peers-store-") as d:
@@ -537,6 +541,9 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-log": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None,
         knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
+    # session 4: prune and re-tune (docs/examples/rules/prune.py), competing for turns
+    "teacher-prune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                   rules=(PRUNE_RULES,)),
     "teacher-pooled": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
     "teacher-grow-pooled": lambda pb, lg, s: run_teacher(
