@@ -396,17 +396,19 @@ class MinimumRisk(_Batched):
         cdf_next = _cdf_on_grid(grid, mean, se_next, dof + 1)
         ratio = np.exp(_log_cdf(cdf_next) - log_cdf)          # F'_j / F_j
         base = weights * others                                 # terms of P_i (Eq 4.18)
-        # [i, j]: P_i if j is tested.  einsum without BLAS: a threaded BLAS call for so
-        # small a product costs tens of milliseconds on a busy machine
-        p_with = np.einsum("...ig,...jg->...ij", base.astype(np.float32),
-                           ratio.astype(np.float32), optimize=False).astype(float)
-        p_self = (_grid_weights(cdf_next) * others).sum(axis=-1)  # P_j if j is tested
         loss = expected_loss(n, s2)                             # Eq 4.17
         loss_next = expected_loss(n + 1, s2)
-        diag_with = np.diagonal(p_with, axis1=-2, axis2=-1)
-        total = p_with.sum(axis=-2) - diag_with + p_self
-        weighted = (p_with * loss[..., :, None]).sum(axis=-2) - diag_with * loss + \
-            p_self * loss_next                                  # Eq 4.16
+        # P_i if j is tested (i != j) is sum_g base[i, g] ratio[j, g]: only j's c.d.f.
+        # changes.  Summed over i, plain or weighted by E[L_i], the i axis folds into
+        # the grid first, so the look-ahead for every j costs O(m G), not O(m^2 G).
+        # Candidate j's own term (i = j) is taken out again and replaced by p_self.
+        every = np.einsum("...jg,...g->...j", ratio, base.sum(axis=-2))
+        every_loss = np.einsum("...jg,...g->...j", ratio,
+                               np.einsum("...ig,...i->...g", base, loss))
+        diag_with = np.einsum("...jg,...jg->...j", base, ratio)
+        p_self = (_grid_weights(cdf_next) * others).sum(axis=-1)  # P_j if j is tested
+        total = every - diag_with + p_self
+        weighted = every_loss - diag_with * loss + p_self * loss_next  # Eq 4.16
         return weighted / np.where(total > 0, total, 1.0)
 
     def _look_ahead(self, n, mean, var):

@@ -143,6 +143,45 @@ def test_minimum_risk_tests_only_a_known_best_candidate():
         n[i] += 1
 
 
+def _risk_after_pairwise(n, mean, var):
+    """Eq 4.19 term by term: P_i for every (tested j, other i) pair, O(m^2 G)."""
+    from engine.statistics import guidance as g
+    n = np.maximum(np.asarray(n), 4)
+    mean, var = np.asarray(mean, float), np.asarray(var, float)
+    grid, se, dof, _cdf, log_cdf, weights, others = g._best_terms(n, mean, var)
+    s2 = se**2 * n
+    cdf_next = g._cdf_on_grid(grid, mean, np.sqrt(s2 / (n + 1)), dof + 1)
+    log_next = g._log_cdf(cdf_next)
+    loss, loss_next = g.expected_loss(n, s2), g.expected_loss(n + 1, s2)
+    m = len(n)
+    risk = np.empty(m)
+    for j in range(m):
+        num = den = 0.0
+        for i in range(m):
+            if i == j:
+                p = float((g._grid_weights(cdf_next[j]) * others[j]).sum())
+                num, den = num + p * loss_next[j], den + p
+            else:
+                # candidate i's leave-one-out product, with j's c.d.f. after its test
+                prod = np.exp(log_cdf.sum(0) - log_cdf[i] - log_cdf[j] + log_next[j])
+                p = float((weights[i] * prod).sum())
+                num, den = num + p * loss[i], den + p
+        risk[j] = num / den
+    return risk
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_minimum_risk_look_ahead_is_eq_4_19_pair_by_pair(seed):
+    """The O(m G) look-ahead folds the i axis into the grid; it is the same sum as
+    the pair-by-pair risk, and picks the same candidate."""
+    n, mean, var = _pool(np.random.default_rng(seed), 30, low=4, high=20)
+    mean = 0.1 * mean  # contenders that overlap, so many P_i matter
+    fast = MinimumRisk.risk_after(n, mean, var)
+    slow = _risk_after_pairwise(n, mean, var)
+    assert np.allclose(fast, slow, rtol=1e-9, atol=0)
+    assert int(np.argmin(fast)) == int(np.argmin(slow))
+
+
 def test_minimum_risk_decides_over_200_candidates_the_same_way_twice():
     # Its speed (about 1 ms per decision) is bench/selection.py's to measure: a timed
     # assertion here would fail on a loaded machine, not on slow code.
