@@ -56,16 +56,22 @@ def _info(token: Token) -> TokenInfo:
 
 # ------------------------------------------------------------- one input
 
+# experta copies the token (its fact set and its context) at the entry of every node,
+# about 330 copies per test.  Only a feature test that binds a variable writes into a
+# token (its context); every other node reads it, and the nodes that keep a token keep
+# their own copy of its context (joins, not nodes) or build new tokens (joins).  So a
+# token is copied only where it is written, and handed on as it is elsewhere.
+
 def _one_activate(self, token):
-    return self._activate(_copy(token))
+    return self._activate(token)
 
 
 def _two_activate_left(self, token):
-    return self._activate_left(_copy(token))
+    return self._activate_left(token)
 
 
 def _two_activate_right(self, token):
-    return self._activate_right(_copy(token))
+    return self._activate_right(token)
 
 
 def _feature_activate(self, token):
@@ -85,7 +91,8 @@ def _feature_activate(self, token):
                         return False
                     if (False, key) in context and context[(False, key)] == value:
                         return False
-            context.update(match)
+            token = _copy(token)
+            token.context.update(match)
         for child in self.children:
             child.callback(token)
 
