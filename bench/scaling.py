@@ -1,7 +1,7 @@
 """Benchmark: how many workers one driver keeps busy (tests that sleep, so no CPU load).
 
     nice /work/venv/bin/python bench/scaling.py [--workers 1,2,4,8,16,32,64]
-        [--times 50ms,500ms] [--runners inline,threads,processes,dask]
+        [--times 50ms,500ms] [--runners inline,threads,processes,dask[,dask-inproc]]
         [--per-worker 6] [--min-tests 60] [--spread 0] [--width-factor 1] [--seed 0]
 
 Every test is the sleeping evaluator (engine/algorithms/sleeping.py): it sleeps the
@@ -9,8 +9,10 @@ chosen time (``--spread``: relative spread, deterministic per candidate and
 tile) and returns the analytic evaluator's deterministic quality.  Workers
 use no CPU, so this 2-core machine can host 64 of them and what is measured
 is the driver alone: the engine's rules, the store, the runner and, for Dask,
-the scheduler (a LocalCluster's scheduler runs in the driver's process, so its
-CPU is counted as the driver's; a real cluster's scheduler is elsewhere).
+the client (``--dask local:N`` runs its LocalCluster, scheduler included, in a
+process of its own, as a real cluster's scheduler is elsewhere; ``dask-inproc``
+builds the LocalCluster in the driver's process, as before, so that its
+scheduler's CPU counts as the driver's: the baseline of that change).
 
 Runners: ``virtual`` (N simulated workers on a virtual clock, the driver
 costing nothing: what the width alone allows -- ordered hand-back and stage
@@ -18,11 +20,12 @@ barriers; its gap column is the time a worker sat idle before its next test,
 its CPU/test the engine's real cost), ``inline`` (the test runs in the driver,
 1 worker), ``threads`` (a
 thread pool in the driver: the engine's own limit, no inter-process cost),
-``processes`` (the local process pool of ``--workers N``), ``dask`` (a
-LocalCluster of N single-thread worker processes; its scheduler runs in the
-driver's process), ``dask-sub`` (optional: Dask's SubprocessCluster, scheduler
-and N workers each in a process of its own, as on a real cluster, so the
-driver's CPU is the client's alone).  Each configuration is one
+``processes`` (the local process pool of ``--workers N``), ``dask`` (what
+``--dask local:N`` runs: a LocalCluster of N single-thread worker processes,
+built in a child process, engine/runners/dask_local.py), ``dask-inproc``
+(optional: the same LocalCluster built in the driver's process, its scheduler
+on the driver's threads), ``dask-sub`` (optional: Dask's SubprocessCluster,
+scheduler and N workers each in a process of its own).  Each configuration is one
 seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
@@ -211,7 +214,7 @@ def main(argv=None) -> int:
         for name in runners:
             for w in counts if name != "inline" else [1]:
                 cluster = None
-                if name == "dask":
+                if name == "dask-inproc":
                     from distributed import LocalCluster
 
                     cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
@@ -223,6 +226,11 @@ def main(argv=None) -> int:
                     cluster = SubprocessCluster(n_workers=w, threads_per_worker=1,
                                                 dashboard_address=None, silence_logs=50,
                                                 worker_class="distributed.Worker")
+                if cluster is not None:
+                    from distributed import Client
+
+                    with Client(cluster) as c:  # the run's width is the workers it finds
+                        c.wait_for_workers(w, timeout=300)
                 try:
                     for t in times:
                         ev = SleepingEvaluator(space, t, args.spread)
@@ -234,6 +242,8 @@ def main(argv=None) -> int:
                             runner = ExecutorRunner(ThreadBackend(ev, w))
                         elif name == "processes":
                             runner = process_runner(ev, w)
+                        elif name == "dask":
+                            runner = dask_runner(ev, f"local:{w}")
                         else:
                             runner = dask_runner(ev, cluster.scheduler_address)
                         tests = max(args.min_tests, args.per_worker * w)
@@ -253,12 +263,12 @@ def main(argv=None) -> int:
 
     threads = {(w, t): r for n, w, t, r in rows if n == "threads"}
     print()
-    print(f"{'runner':9} {'workers':>7} {'test':>6} {'tests':>5} {'tests/s':>8} {'ideal':>7} "
+    print(f"{'runner':11} {'workers':>7} {'test':>6} {'tests':>5} {'tests/s':>8} {'ideal':>7} "
           f"{'eff':>5} {'CPU/test':>9} {'core':>5} {'gap p50 (p90)':>15} {'same':>5}")
     for name, w, t, r in rows:
         ref = threads.get((w, t))
         same = "-" if ref is None or name == "threads" else str(r["record"] == ref["record"])
-        print(f"{name:9} {w:7d} {t * 1e3:4g}ms {r['tests']:5d} {r['rate']:8.1f} "
+        print(f"{name:11} {w:7d} {t * 1e3:4g}ms {r['tests']:5d} {r['rate']:8.1f} "
               f"{r['ideal']:7.1f} {r['rate'] / r['ideal']:5.2f} "
               f"{r['cpu_per_test'] * 1e3:7.2f}ms {r['cpu_per_test'] * r['rate']:5.0%} "
               f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms {same:>5}")
@@ -270,18 +280,18 @@ def main(argv=None) -> int:
             costs = [r["cpu_per_test"] for n, _, tt, r in rows if n == name and tt == t]
             if costs:
                 c = statistics.median(costs)
-                print(f"  {name:9} {t * 1e3:5g} ms tests: {c * 1e3:6.2f} ms CPU per test -> "
+                print(f"  {name:11} {t * 1e3:5g} ms tests: {c * 1e3:6.2f} ms CPU per test -> "
                       f"saturates at about {t / c:6.0f} workers")
     print()
     print("driver CPU per test by thread: the engine's thread (rules, store, submitting) and "
-          "the rest of the process (runner threads; for dask the client's IO loop and the "
-          "LocalCluster's scheduler)")
+          "the rest of the process (runner threads; for dask the client's IO loop, and for "
+          "dask-inproc also the LocalCluster's scheduler)")
     for name in runners:
         mine = [r for n, _, _, r in rows if n == name]
         if mine:
             main = statistics.median(r["main_per_test"] for r in mine) * 1e3
             rest = statistics.median(r["cpu_per_test"] - r["main_per_test"] for r in mine) * 1e3
-            print(f"  {name:9} engine thread {main:6.2f} ms, other threads {rest:6.2f} ms")
+            print(f"  {name:11} engine thread {main:6.2f} ms, other threads {rest:6.2f} ms")
     fails = sum(r["failures"] for *_, r in rows)
     print(f"failed tests in all runs: {fails}; load average after {os.getloadavg()[0]:.2f}")
     return 0

@@ -397,38 +397,38 @@ class DaskBackend:
     def __init__(self, evaluator: Evaluator, target: str, *,
                  worker_grace: float = DASK_WORKER_GRACE):
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client
 
             from engine.runners.dask_plugin import EvaluatorInstaller
         except ImportError:
             raise UsageError("--dask needs Dask: pip install 'teacher[distributed]'") from None
-        import logging
-
         _quiet_dask()
         address, local = _parse_dask(target)
         self.target = target
         self.worker_grace = worker_grace
         self.cluster = None
         if local is not None:
-            import warnings
+            # The cluster (scheduler, nannies) in a process of its own
+            # (engine/runners/dask_local.py): in the driver's, its scheduler cost the
+            # driver ~3x the CPU per test of the client alone.
+            from engine.runners.dask_local import LocalClusterProcess
 
-            with warnings.catch_warnings():  # e.g. "Port 8787 is already in use"
-                warnings.simplefilter("ignore")
-                self.cluster = LocalCluster(n_workers=local, threads_per_worker=1,
-                                            processes=True, host="127.0.0.1",
-                                            dashboard_address=None,
-                                            silence_logs=logging.CRITICAL + 1)
-            _quiet_dask()
-            self.client = Client(self.cluster)
-        else:
-            try:
-                self.client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
-            except (OSError, TimeoutError) as exc:
-                raise UsageError(
-                    f"--dask {target}: no Dask scheduler answered within "
-                    f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
-                    f"`dask scheduler` or check the address"
-                ) from None
+            self.cluster = LocalClusterProcess(local)
+            address = self.cluster.address
+        try:
+            self.client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
+        except (OSError, TimeoutError) as exc:
+            if self.cluster is not None:
+                self.cluster.close()
+            raise UsageError(
+                f"--dask {target}: no Dask scheduler answered within "
+                f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
+                f"`dask scheduler` or check the address"
+            ) from None
+        except BaseException:
+            if self.cluster is not None:
+                self.cluster.close()
+            raise
         self.address = self.client.scheduler.address
         blob = pickle.dumps(evaluator)
         self.ref = _Installed(hashlib.sha1(blob).hexdigest())
@@ -436,6 +436,8 @@ class DaskBackend:
             self.client.wait_for_workers(1, timeout=worker_grace)
         except (TimeoutError, OSError):
             self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
             raise UsageError(
                 f"--dask {target}: the scheduler at {self.address} has had no worker for "
                 f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None

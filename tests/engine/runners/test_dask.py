@@ -210,7 +210,9 @@ def test_the_scheduler_killed_gives_one_line_and_a_run_that_resumes(tmp_path, cl
         assert address.startswith("tcp://")
         tune = subprocess.Popen([*cmd, "--dask", address], env=ENV, text=True, cwd=tmp_path,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        threading.Timer(120, tune.kill).start()  # a hung driver fails the test, not CI
+        timer = threading.Timer(120, tune.kill)  # a hung driver fails the test, not CI
+        timer.daemon = True  # nor keeps pytest alive for 120 s at its end
+        timer.start()
         lines, results = [], 0
         for line in tune.stderr:
             lines.append(line.rstrip("\n"))
@@ -240,6 +242,58 @@ def test_the_scheduler_killed_gives_one_line_and_a_run_that_resumes(tmp_path, cl
     assert store.run(run.run).status == "finished"
     _check_results_table(store, run.run, BUDGET)
     store.close()
+
+
+def _local_tune(tmp_path, results: int):
+    """``teacher tune --dask local:2`` in a process group of its own, as a terminal would
+    start it, once ``results`` results are in: the process and its descendants."""
+    psutil = pytest.importorskip("psutil")
+    cmd = [sys.executable, "-m", "engine.cli", "tune", "--algorithm", "sleep:100ms",
+           "--budget", str(BUDGET), "--seed", "3", "--store", str(tmp_path / "l.db"),
+           "--json", "--dask", "local:2"]
+    tune = subprocess.Popen(cmd, env=ENV, text=True, cwd=tmp_path, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    timer = threading.Timer(120, tune.kill)  # a hung driver fails the test, not CI
+    timer.daemon = True
+    timer.start()
+    seen = 0
+    for line in tune.stderr:
+        seen += '"result"' in line
+        if seen == results:
+            break
+    kids = psutil.Process(tune.pid).children(recursive=True)
+    # the cluster's process and its two workers, none of them in the driver's group
+    assert len(kids) >= 3 and all(os.getpgid(k.pid) != tune.pid for k in kids)
+    return tune, kids
+
+
+def _gone(kids, within: float) -> list:
+    end = time.monotonic() + within
+    while time.monotonic() < end:
+        alive = [k for k in kids if k.is_running() and k.status() != "zombie"]
+        if not alive:
+            return []
+        time.sleep(0.1)
+    return alive
+
+
+def test_local_cluster_runs_apart_and_a_ctrl_c_ends_it_all(tmp_path):
+    # local:N puts the scheduler in a process of its own (not the driver's), in a session
+    # of its own: a Ctrl-C (SIGINT to the terminal's process group) reaches the driver
+    # alone, which stops the run resumably and closes the cluster; nothing is left.
+    tune, kids = _local_tune(tmp_path, 2)
+    os.killpg(tune.pid, signal.SIGINT)
+    err = tune.stderr.read()
+    assert tune.wait(timeout=60) == 128 + signal.SIGINT
+    assert "interrupted by SIGINT" in err.strip().splitlines()[-1], err[-500:]
+    assert _gone(kids, 20) == []
+
+
+def test_local_cluster_goes_when_its_driver_is_killed(tmp_path):
+    tune, kids = _local_tune(tmp_path, 2)
+    os.kill(tune.pid, signal.SIGKILL)
+    tune.wait(timeout=10)
+    assert _gone(kids, 30) == []  # the cluster's stdin closed with the driver
 
 
 @dataclass
