@@ -24,8 +24,11 @@ thread pool in the driver: the engine's own limit, no inter-process cost),
 ``--dask local:N`` runs: a LocalCluster of N single-thread worker processes,
 built in a child process, engine/runners/dask_local.py), ``dask-inproc``
 (optional: the same LocalCluster built in the driver's process, its scheduler
-on the driver's threads), ``dask-sub`` (optional: Dask's SubprocessCluster,
-scheduler and N workers each in a process of its own).  Each configuration is one
+on the driver's threads, and each test sent and fetched on its own: the runner
+before session 4), ``dask-pertest`` (optional: ``local:N``, each test sent and
+fetched on its own, engine/runners/dask_batch.py's baseline), ``dask-sub``
+(optional: Dask's SubprocessCluster, scheduler and N workers each in a process
+of its own).  Each configuration is one
 seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
@@ -244,8 +247,11 @@ def main(argv=None) -> int:
                             runner = process_runner(ev, w)
                         elif name == "dask":
                             runner = dask_runner(ev, f"local:{w}")
+                        elif name == "dask-pertest":
+                            runner = dask_runner(ev, f"local:{w}", burst=False)
                         else:
-                            runner = dask_runner(ev, cluster.scheduler_address)
+                            runner = dask_runner(ev, cluster.scheduler_address,
+                                                 burst=name != "dask-inproc")
                         tests = max(args.min_tests, args.per_worker * w)
                         width = max(1, round(args.width_factor * w))
                         r = one_run(runner, ev, store, tests, width, args.seed)

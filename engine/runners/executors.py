@@ -395,7 +395,7 @@ class DaskBackend:
     interrupts = False  # tests run in worker threads, where no alarm reaches them
 
     def __init__(self, evaluator: Evaluator, target: str, *,
-                 worker_grace: float = DASK_WORKER_GRACE):
+                 worker_grace: float = DASK_WORKER_GRACE, burst: bool = True):
         try:
             from distributed import Client
 
@@ -446,7 +446,12 @@ class DaskBackend:
         self._submitted = 0
         self.plugin = EvaluatorInstaller(self.ref.key, blob, _install, self.tag)
         self.client.register_plugin(self.plugin)
-        self.executor = self.client.get_executor(pure=False)
+        # One client.map and one gather per burst of tests (engine/runners/dask_batch.py);
+        # burst=False is Dask's own executor, a map and a gather per test (the baseline
+        # of bench/scaling.py's dask-pertest).
+        from engine.runners.dask_batch import BurstExecutor, PerTestExecutor
+
+        self.executor = (BurstExecutor if burst else PerTestExecutor)(self.client, subtest)
         self.keys: dict[cf.Future, str] = {}
         self.generation = 0
         self._polled = 0.0
@@ -459,10 +464,14 @@ class DaskBackend:
         # counter, not uuid4, which reads the system's random source twice per test.
         self._submitted += 1
         key = f"teacher-subtest-{self.tag}-{seq}-{self._submitted}"
-        fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
+        fut = self.executor.submit(self.ref, params, image, None, key=key)
         self.keys[fut] = key
         fut.add_done_callback(lambda f: self.keys.pop(f, None))
         return fut
+
+    def flush(self) -> None:
+        """Send the tests decided since the last flush, in one burst."""
+        self.executor.flush()
 
     def check(self, *, force: bool = False) -> None:
         """Raise RunnerLost if the scheduler is gone or no worker has been left for long."""
@@ -602,6 +611,11 @@ class ExecutorRunner:
     def completed(self, *, wait: bool, timeout: float | None = None) -> list[Finished]:
         """Tests back so far; with ``wait``, block until one is (or ``timeout`` s pass)."""
         end = None if timeout is None else time.perf_counter() + max(0.0, timeout)
+        flush = getattr(self.backend, "flush", None)
+        if flush is not None:
+            # The engine has decided what it can: the tests queued since the last
+            # look go out together (Dask: one graph for the burst).
+            flush()
         while True:
             self._harvest()
             out = self._release()
@@ -734,9 +748,11 @@ def process_runner(evaluator: Evaluator, workers: int | None = None, *,
 
 
 def dask_runner(evaluator: Evaluator, target: str, *, timeout: float | None = None,
-                ordered: bool = True, worker_grace: float = DASK_WORKER_GRACE) -> ExecutorRunner:
+                ordered: bool = True, worker_grace: float = DASK_WORKER_GRACE,
+                burst: bool = True) -> ExecutorRunner:
     """A Dask cluster: ``tcp://host:8786`` or ``local:N``."""
-    return ExecutorRunner(DaskBackend(evaluator, target, worker_grace=worker_grace),
+    return ExecutorRunner(DaskBackend(evaluator, target, worker_grace=worker_grace,
+                                      burst=burst),
                           timeout=timeout, ordered=ordered)
 
 
