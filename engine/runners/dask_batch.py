@@ -4,12 +4,12 @@ Dask's own ``Client.get_executor()`` sends each test to the scheduler as a graph
 of its own and fetches each result with a gather of its own, so the client pays
 a round of messages per test: about 2.6-3.2 ms of driver CPU per test, against
 0.5 ms when 16 tests go out in one ``map`` and come back in one ``gather``
-(measured in the session 4 note).  Here a submission only queues the test and,
-if none is pending, asks the client's event loop to flush the queue: the loop
-flushes whenever it gets the interpreter, so the tests the rules decide while it
-waits - typically those decided after a wave of results - go out together.
-Results that the scheduler reports done while a gather is in flight are fetched
-by the next gather, all at once.
+(measured in the session 4 note).  Here a submission only queues the test; the
+queue goes out as one graph when the runner next looks for results (the engine
+has decided all it can: after a wave of results, the wave's next tests), or as
+soon as the oldest queued test has waited FLUSH_DELAY, so that a long wave does
+not hold its first tests back.  Results that the scheduler reports done while a
+gather is in flight are fetched by the next gather, all at once.
 
 Each test still has its own key (the runner asks the scheduler which workers run
 it, to restart them past a timeout) and its own ``concurrent.futures.Future``,

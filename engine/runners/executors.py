@@ -8,9 +8,10 @@ image=, seq=)``, ``completed(wait=, timeout=None)`` -> list of
 
 One runner, :class:`ExecutorRunner`, serves every place a test can run: it
 drives a ``concurrent.futures.Executor`` supplied by a backend (in this
-process; a local process pool; a Dask cluster through ``Client.get_executor``).
-The evaluator is shipped to each worker once (a pool initializer, or a Dask
-scatter), never with each test, and opens its image database once per process.
+process; a local process pool; a Dask cluster, its tests sent and fetched in
+bursts, engine/runners/dask_batch.py).  The evaluator is shipped to each worker
+once (a pool initializer, or a Dask worker plugin), never with each test, and
+opens its image database once per process.
 
 Whatever goes wrong in a test becomes a value: an exception, a test longer
 than the per-test timeout, a worker process that dies - each is a
@@ -378,10 +379,12 @@ def _quiet_dask() -> None:
 
 
 class DaskBackend:
-    """A Dask cluster through ``Client.get_executor()``: an existing one, or a LocalCluster.
+    """A Dask cluster: an existing one, or a LocalCluster in a process of its own.
 
     ``target`` is a scheduler address (``tcp://host:8786``) or ``local:N``
-    (N single-thread worker processes on this machine, loopback only).  The
+    (N single-thread worker processes on this machine, loopback only, with
+    their scheduler in a child process: engine/runners/dask_local.py).  Tests go
+    out and come back in bursts (engine/runners/dask_batch.py).  The
     evaluator is installed on every worker by a worker plugin, which the
     scheduler also runs on each worker that joins later (a nanny's restart after
     a kill, a new host), so a cluster that loses workers and gets them back goes

@@ -122,6 +122,32 @@ def test_a_worker_killed_mid_test_is_rerun_or_recorded_and_the_run_finishes(
     assert victim not in client.run(os.getpid).values()  # it was killed
 
 
+def test_tests_sent_in_one_burst_come_back_each_to_its_own_future(cluster):
+    # engine/runners/dask_batch.py: tests queue until a flush sends them as one graph;
+    # each result, error and cancel reaches its own future; a test cancelled while
+    # queued is never sent.
+    import operator
+    import uuid
+
+    from engine.runners.dask_batch import BurstExecutor
+
+    _, client = cluster
+    tag = uuid.uuid4().hex[:8]
+    ex = BurstExecutor(client, operator.truediv, delay=60.0)
+    fine = [ex.submit(i, 2, key=f"burst-{tag}-{i}") for i in range(6)]
+    bad = ex.submit(1, 0, key=f"burst-{tag}-bad")
+    dropped = ex.submit(1, 1, key=f"burst-{tag}-dropped")
+    assert dropped.cancel()
+    assert ex.bursts == 0  # nothing is sent before the flush
+    ex.flush()
+    assert ex.bursts == 1
+    assert [f.result(timeout=60) for f in fine] == [i / 2 for i in range(6)]
+    with pytest.raises(ZeroDivisionError):
+        bad.result(timeout=60)
+    assert dropped.cancelled() and f"burst-{tag}-dropped" not in client.futures
+    assert 1 <= ex.gathers <= 7
+
+
 def _worker_tree(address: str, n: int = 1) -> subprocess.Popen:
     """``dask worker`` (a nanny process and its worker) in its own process group."""
     return subprocess.Popen(
