@@ -8,9 +8,10 @@ image=, seq=)``, ``completed(wait=, timeout=None)`` -> list of
 
 One runner, :class:`ExecutorRunner`, serves every place a test can run: it
 drives a ``concurrent.futures.Executor`` supplied by a backend (in this
-process; a local process pool; a Dask cluster through ``Client.get_executor``).
-The evaluator is shipped to each worker once (a pool initializer, or a Dask
-scatter), never with each test, and opens its image database once per process.
+process; a local process pool; a Dask cluster, its tests sent and fetched in
+bursts, engine/runners/dask_batch.py).  The evaluator is shipped to each worker
+once (a pool initializer, or a Dask worker plugin), never with each test, and
+opens its image database once per process.
 
 Whatever goes wrong in a test becomes a value: an exception, a test longer
 than the per-test timeout, a worker process that dies - each is a
@@ -378,10 +379,12 @@ def _quiet_dask() -> None:
 
 
 class DaskBackend:
-    """A Dask cluster through ``Client.get_executor()``: an existing one, or a LocalCluster.
+    """A Dask cluster: an existing one, or a LocalCluster in a process of its own.
 
     ``target`` is a scheduler address (``tcp://host:8786``) or ``local:N``
-    (N single-thread worker processes on this machine, loopback only).  The
+    (N single-thread worker processes on this machine, loopback only, with
+    their scheduler in a child process: engine/runners/dask_local.py).  Tests go
+    out and come back in bursts (engine/runners/dask_batch.py).  The
     evaluator is installed on every worker by a worker plugin, which the
     scheduler also runs on each worker that joins later (a nanny's restart after
     a kill, a new host), so a cluster that loses workers and gets them back goes
@@ -395,40 +398,40 @@ class DaskBackend:
     interrupts = False  # tests run in worker threads, where no alarm reaches them
 
     def __init__(self, evaluator: Evaluator, target: str, *,
-                 worker_grace: float = DASK_WORKER_GRACE):
+                 worker_grace: float = DASK_WORKER_GRACE, burst: bool = True):
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client
 
             from engine.runners.dask_plugin import EvaluatorInstaller
         except ImportError:
             raise UsageError("--dask needs Dask: pip install 'teacher[distributed]'") from None
-        import logging
-
         _quiet_dask()
         address, local = _parse_dask(target)
         self.target = target
         self.worker_grace = worker_grace
         self.cluster = None
         if local is not None:
-            import warnings
+            # The cluster (scheduler, nannies) in a process of its own
+            # (engine/runners/dask_local.py): in the driver's, its scheduler cost the
+            # driver ~3x the CPU per test of the client alone.
+            from engine.runners.dask_local import LocalClusterProcess
 
-            with warnings.catch_warnings():  # e.g. "Port 8787 is already in use"
-                warnings.simplefilter("ignore")
-                self.cluster = LocalCluster(n_workers=local, threads_per_worker=1,
-                                            processes=True, host="127.0.0.1",
-                                            dashboard_address=None,
-                                            silence_logs=logging.CRITICAL + 1)
-            _quiet_dask()
-            self.client = Client(self.cluster)
-        else:
-            try:
-                self.client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
-            except (OSError, TimeoutError) as exc:
-                raise UsageError(
-                    f"--dask {target}: no Dask scheduler answered within "
-                    f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
-                    f"`dask scheduler` or check the address"
-                ) from None
+            self.cluster = LocalClusterProcess(local)
+            address = self.cluster.address
+        try:
+            self.client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
+        except (OSError, TimeoutError) as exc:
+            if self.cluster is not None:
+                self.cluster.close()
+            raise UsageError(
+                f"--dask {target}: no Dask scheduler answered within "
+                f"{DASK_CONNECT_TIMEOUT:g} s ({type(exc).__name__}); start one with "
+                f"`dask scheduler` or check the address"
+            ) from None
+        except BaseException:
+            if self.cluster is not None:
+                self.cluster.close()
+            raise
         self.address = self.client.scheduler.address
         blob = pickle.dumps(evaluator)
         self.ref = _Installed(hashlib.sha1(blob).hexdigest())
@@ -436,6 +439,8 @@ class DaskBackend:
             self.client.wait_for_workers(1, timeout=worker_grace)
         except (TimeoutError, OSError):
             self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
             raise UsageError(
                 f"--dask {target}: the scheduler at {self.address} has had no worker for "
                 f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None
@@ -444,7 +449,12 @@ class DaskBackend:
         self._submitted = 0
         self.plugin = EvaluatorInstaller(self.ref.key, blob, _install, self.tag)
         self.client.register_plugin(self.plugin)
-        self.executor = self.client.get_executor(pure=False)
+        # One client.map and one gather per burst of tests (engine/runners/dask_batch.py);
+        # burst=False is Dask's own executor, a map and a gather per test (the baseline
+        # of bench/scaling.py's dask-pertest).
+        from engine.runners.dask_batch import BurstExecutor, PerTestExecutor
+
+        self.executor = (BurstExecutor if burst else PerTestExecutor)(self.client, subtest)
         self.keys: dict[cf.Future, str] = {}
         self.generation = 0
         self._polled = 0.0
@@ -457,10 +467,14 @@ class DaskBackend:
         # counter, not uuid4, which reads the system's random source twice per test.
         self._submitted += 1
         key = f"teacher-subtest-{self.tag}-{seq}-{self._submitted}"
-        fut = self.executor.submit(subtest, self.ref, params, image, None, key=key)
+        fut = self.executor.submit(self.ref, params, image, None, key=key)
         self.keys[fut] = key
         fut.add_done_callback(lambda f: self.keys.pop(f, None))
         return fut
+
+    def flush(self) -> None:
+        """Send the tests decided since the last flush, in one burst."""
+        self.executor.flush()
 
     def check(self, *, force: bool = False) -> None:
         """Raise RunnerLost if the scheduler is gone or no worker has been left for long."""
@@ -600,6 +614,11 @@ class ExecutorRunner:
     def completed(self, *, wait: bool, timeout: float | None = None) -> list[Finished]:
         """Tests back so far; with ``wait``, block until one is (or ``timeout`` s pass)."""
         end = None if timeout is None else time.perf_counter() + max(0.0, timeout)
+        flush = getattr(self.backend, "flush", None)
+        if flush is not None:
+            # The engine has decided what it can: the tests queued since the last
+            # look go out together (Dask: one graph for the burst).
+            flush()
         while True:
             self._harvest()
             out = self._release()
@@ -732,9 +751,11 @@ def process_runner(evaluator: Evaluator, workers: int | None = None, *,
 
 
 def dask_runner(evaluator: Evaluator, target: str, *, timeout: float | None = None,
-                ordered: bool = True, worker_grace: float = DASK_WORKER_GRACE) -> ExecutorRunner:
+                ordered: bool = True, worker_grace: float = DASK_WORKER_GRACE,
+                burst: bool = True) -> ExecutorRunner:
     """A Dask cluster: ``tcp://host:8786`` or ``local:N``."""
-    return ExecutorRunner(DaskBackend(evaluator, target, worker_grace=worker_grace),
+    return ExecutorRunner(DaskBackend(evaluator, target, worker_grace=worker_grace,
+                                      burst=burst),
                           timeout=timeout, ordered=ordered)
 
 
