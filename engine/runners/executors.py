@@ -588,6 +588,12 @@ class ExecutorRunner:
         # arrival not yet followed by a submission: how long a freed worker waited
         # for the driver to give it the next test (bench/scaling.py reads ``gaps``).
         self._arrivals: deque[float] = deque()
+        # Futures done, in the order they came back (their done-callback appends them
+        # and wakes the driver): a look at what is back handles just those, in one
+        # pass, however many tests are in flight.
+        self._back: deque[cf.Future] = deque()
+        self._seq_of: dict[cf.Future, int] = {}
+        self._wake = threading.Event()
         self.gaps: list[float] = []
 
     def __repr__(self) -> str:
@@ -601,12 +607,16 @@ class ExecutorRunner:
         fut = self.backend.submit(params, image, seq, self.timeout)
         if self._arrivals:
             self.gaps.append(now - self._arrivals.popleft())
+        self._seq_of[fut] = seq
         fut.add_done_callback(self._arrived)
         return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
                          self.backend.generation)
 
     def _arrived(self, future) -> None:
+        # In the thread that finished the future (a pool's manager, Dask's event loop).
         self._arrivals.append(time.perf_counter())
+        self._back.append(future)
+        self._wake.set()
 
     def pending(self) -> int:
         return len(self._flight) + len(self._ready)
@@ -620,6 +630,7 @@ class ExecutorRunner:
             # look go out together (Dask: one graph for the burst).
             flush()
         while True:
+            self._wake.clear()  # before the look: an arrival after it wakes the wait
             self._harvest()
             out = self._release()
             if out or not wait or not self._flight:
@@ -636,9 +647,7 @@ class ExecutorRunner:
                 # A backend that can lose its workers is asked while the driver waits.
                 check()
                 limit = DASK_POLL if limit is None else min(limit, DASK_POLL)
-            cf.wait([f.future for f in self._flight.values()],
-                    timeout=None if limit is None else max(limit, 0.0) + 1e-3,
-                    return_when=cf.FIRST_COMPLETED)
+            self._wake.wait(None if limit is None else max(limit, 0.0) + 1e-3)
 
     def cancel(self, reason: str = CANCELLED_AT_DEADLINE) -> list[Finished]:
         """Stop every test in flight; each comes back as a failure with ``reason``."""
@@ -666,34 +675,37 @@ class ExecutorRunner:
     def _harvest(self) -> None:
         now = time.perf_counter()
         broken = False
-        expired: list[_InFlight] = []
-        for seq, f in list(self._flight.items()):
-            if f.future.done():
-                del self._flight[seq]
-                try:
-                    m, wall = f.future.result()
-                except cf.BrokenExecutor:
-                    broken = broken or f.generation == self.backend.generation
-                    m, wall = (Measurement.failed("the worker process died during the test"),
-                               now - f.started)
-                    self.deaths_in_a_row += 1
-                except cf.CancelledError:
-                    # Cancelled by Dask because the scheduler went away: stop the run,
-                    # leaving this test unrecorded, to be run again on resume.
-                    check = getattr(self.backend, "check", None)
-                    if check is not None:
-                        self._flight[seq] = f
-                        check(force=True)
-                        del self._flight[seq]
-                    m, wall = Measurement.failed("the test was cancelled"), now - f.started
-                except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
-                    text = f"{type(exc).__name__}: {exc}".splitlines()[0]
-                    m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
-                else:
-                    self.deaths_in_a_row = 0
-                self._finish(f, m, wall)
-            elif self.limit is not None and now - f.started > self.limit:
-                expired.append(f)
+        while self._back:
+            fut = self._back.popleft()
+            seq = self._seq_of.pop(fut, None)
+            f = self._flight.get(seq)
+            if f is None or f.future is not fut:
+                continue  # cancelled, timed out or run again: handled already
+            del self._flight[seq]
+            try:
+                m, wall = f.future.result()
+            except cf.BrokenExecutor:
+                broken = broken or f.generation == self.backend.generation
+                m, wall = (Measurement.failed("the worker process died during the test"),
+                           now - f.started)
+                self.deaths_in_a_row += 1
+            except cf.CancelledError:
+                # Cancelled by Dask because the scheduler went away: stop the run,
+                # leaving this test unrecorded, to be run again on resume.
+                check = getattr(self.backend, "check", None)
+                if check is not None:
+                    self._flight[seq] = f
+                    check(force=True)
+                    del self._flight[seq]
+                m, wall = Measurement.failed("the test was cancelled"), now - f.started
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
+                text = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
+            else:
+                self.deaths_in_a_row = 0
+            self._finish(f, m, wall)
+        expired = [] if self.limit is None else [
+            f for f in self._flight.values() if now - f.started > self.limit]
         if expired:
             for f in expired:
                 del self._flight[f.seq]
