@@ -179,6 +179,8 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
         # the engine's thread; the rest of the process is the runner's threads (for Dask:
         # the client's IO loop, and a LocalCluster's scheduler, which runs in this process)
         "main_per_test": main / out.tests,
+        # of which the runner's submit() and completed() (waits excluded)
+        "runner_per_test": getattr(runner, "cpu", float("nan")) / out.tests,
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
@@ -259,7 +261,8 @@ def main(argv=None) -> int:
                         print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
                               f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
-                              f"{r['main_per_test'] * 1e3:.2f}), driver got "
+                              f"{r['main_per_test'] * 1e3:.2f}, of which runner "
+                              f"{r['runner_per_test'] * 1e3:.2f}), driver got "
                               f"{r['cpu_per_test'] * r['rate']:.0%} of a core, load "
                               f"{os.getloadavg()[0]:.1f}", flush=True)
                 finally:
@@ -297,7 +300,9 @@ def main(argv=None) -> int:
         if mine:
             main = statistics.median(r["main_per_test"] for r in mine) * 1e3
             rest = statistics.median(r["cpu_per_test"] - r["main_per_test"] for r in mine) * 1e3
-            print(f"  {name:11} engine thread {main:6.2f} ms, other threads {rest:6.2f} ms")
+            own = statistics.median(r["runner_per_test"] for r in mine) * 1e3
+            print(f"  {name:11} engine thread {main:6.2f} ms (runner calls {own:5.2f}), "
+                  f"other threads {rest:6.2f} ms")
     fails = sum(r["failures"] for *_, r in rows)
     print(f"failed tests in all runs: {fails}; load average after {os.getloadavg()[0]:.2f}")
     return 0

@@ -474,6 +474,7 @@ class DaskBackend:
 
     def flush(self) -> None:
         """Send the tests decided since the last flush, in one burst."""
+        self.check()
         self.executor.flush()
 
     def check(self, *, force: bool = False) -> None:
@@ -594,13 +595,18 @@ class ExecutorRunner:
         self._back: deque[cf.Future] = deque()
         self._seq_of: dict[cf.Future, int] = {}
         self._wake = threading.Event()
+        # CPU seconds the driver's thread spent in submit() and completed() (waiting
+        # excluded): the runner's own share of the driver's cost per test.
+        self.cpu = 0.0
         self.gaps: list[float] = []
 
     def __repr__(self) -> str:
         return f"ExecutorRunner({self.backend.name}, width={self.width})"
 
     def submit(self, *, cid: int, params: Params, image: str, seq: int) -> None:
+        t0 = time.thread_time()
         self._flight[seq] = self._start(cid, params, image, seq)
+        self.cpu += time.thread_time() - t0
 
     def _start(self, cid, params, image, seq) -> _InFlight:
         now = time.perf_counter()
@@ -623,6 +629,13 @@ class ExecutorRunner:
 
     def completed(self, *, wait: bool, timeout: float | None = None) -> list[Finished]:
         """Tests back so far; with ``wait``, block until one is (or ``timeout`` s pass)."""
+        t0 = time.thread_time()
+        try:
+            return self._completed(wait, timeout)
+        finally:
+            self.cpu += time.thread_time() - t0
+
+    def _completed(self, wait: bool, timeout: float | None) -> list[Finished]:
         end = None if timeout is None else time.perf_counter() + max(0.0, timeout)
         flush = getattr(self.backend, "flush", None)
         if flush is not None:
