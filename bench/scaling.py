@@ -181,6 +181,11 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
         "main_per_test": main / out.tests,
         # of which the runner's submit() and completed() (waits excluded)
         "runner_per_test": getattr(runner, "cpu", float("nan")) / out.tests,
+        # Dask: tests per graph sent and per gather (engine/runners/dask_batch.py)
+        "bursts": getattr(getattr(getattr(runner, "backend", None), "executor", None),
+                          "bursts", 0),
+        "gathers": getattr(getattr(getattr(runner, "backend", None), "executor", None),
+                           "gathers", 0),
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
@@ -263,7 +268,10 @@ def main(argv=None) -> int:
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
                               f"{r['main_per_test'] * 1e3:.2f}, of which runner "
                               f"{r['runner_per_test'] * 1e3:.2f}), driver got "
-                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core, load "
+                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core"
+                              + (f", {r['tests'] / r['bursts']:.1f} tests a burst, "
+                                 f"{r['tests'] / max(1, r['gathers']):.1f} a gather"
+                                 if r["bursts"] else "") + ", load "
                               f"{os.getloadavg()[0]:.1f}", flush=True)
                 finally:
                     if cluster is not None:

@@ -8,8 +8,8 @@ a round of messages per test: about 2.6-3.2 ms of driver CPU per test, against
 queue goes out as one graph when the runner next looks for results (the engine
 has decided all it can: after a wave of results, the wave's next tests), or as
 soon as the oldest queued test has waited FLUSH_DELAY, so that a long wave does
-not hold its first tests back.  Results that the scheduler reports done while a
-gather is in flight are fetched by the next gather, all at once.
+not hold its first tests back.  Results that the scheduler reports done together
+(it reports in batches) are fetched by one gather.
 
 Each test still has its own key (the runner asks the scheduler which workers run
 it, to restart them past a timeout) and its own ``concurrent.futures.Future``,
@@ -94,28 +94,28 @@ class BurstExecutor:
         await t.dask._state.wait()
         self._done.append(t)
         if not self._gathering:
+            # One gather for every test reported done by the time the loop gets to
+            # it (the scheduler reports in batches); a gather already in flight is
+            # not waited for, so no result waits behind another's round trip.
             self._gathering = True
-            asyncio.ensure_future(self._gather())
+            self.client.loop.add_callback(self._gather)
 
     async def _gather(self) -> None:
-        try:
-            while self._done:
-                tests, self._done = self._done, []
-                fine = [t for t in tests if t.dask.status == "finished"]
-                if fine:
-                    self.gathers += 1
-                    try:
-                        values = await self.client._gather([t.dask for t in fine])
-                    except Exception:  # noqa: BLE001 - one went wrong: each on its own below
-                        pass
-                    else:
-                        for t, v in zip(fine, values):
-                            self._set(t, "finished", v)
-                        tests = [t for t in tests if t.dask is not None]
-                for t in tests:
-                    await self._one(t)
-        finally:
-            self._gathering = False
+        self._gathering = False
+        tests, self._done = self._done, []
+        fine = [t for t in tests if t.dask is not None and t.dask.status == "finished"]
+        if fine:
+            self.gathers += 1
+            try:
+                values = await self.client._gather([t.dask for t in fine])
+            except Exception:  # noqa: BLE001, S110 - one went wrong: each on its own below
+                pass
+            else:
+                for t, v in zip(fine, values):
+                    self._set(t, "finished", v)
+        for t in tests:
+            if t.dask is not None:
+                await self._one(t)
 
     async def _one(self, t: _Test) -> None:
         # As distributed.cfexecutor._cascade_future: the outcome of one test.
