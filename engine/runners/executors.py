@@ -663,7 +663,11 @@ class ExecutorRunner:
             self._wake.wait(None if limit is None else max(limit, 0.0) + 1e-3)
 
     def cancel(self, reason: str = CANCELLED_AT_DEADLINE) -> list[Finished]:
-        """Stop every test in flight; each comes back as a failure with ``reason``."""
+        """Stop every test in flight; each comes back as a failure with ``reason``.
+
+        Tests already back (an inline test is back when submit returns) are
+        results, handed back by the next ``completed()``, not stopped tests."""
+        self._harvest()
         if not self._flight:
             return []
         now = time.perf_counter()
