@@ -49,6 +49,7 @@ from experta.matchers.rete import ReteMatcher  # noqa: E402
 # The Rete network's modules, for the host's fast paths (engine/inference/rete.py) only.
 from experta.matchers.rete import abstract as rete_abstract  # noqa: E402
 from experta.matchers.rete import check as rete_check  # noqa: E402
+from experta.matchers.rete import mixins as rete_mixins  # noqa: E402
 from experta.matchers.rete import nodes as rete_nodes  # noqa: E402
 from experta.matchers.rete import token as rete_token  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
@@ -64,6 +65,7 @@ VERSION = getattr(experta, "__version__", "1.9.4")
 __all__ = [
     "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
     "Activation", "ConditionalElement", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
-    "ReteMatcher", "VERSION", "freeze", "rete_abstract", "rete_check", "rete_nodes",
+    "ReteMatcher", "VERSION", "freeze", "rete_abstract", "rete_check", "rete_mixins",
+    "rete_nodes",
     "rete_token",
 ]

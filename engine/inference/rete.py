@@ -31,6 +31,7 @@ from collections.abc import Mapping
 from knowledge_base.expert import VERSION, Fact, ReteMatcher, freeze, rete_token
 from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
+from knowledge_base.expert import rete_mixins as mixins
 from knowledge_base.expert import rete_nodes as nodes
 
 Token = rete_token.Token
@@ -74,6 +75,20 @@ def _two_activate_right(self, token):
     return self._activate_right(token)
 
 
+# With no copy at a node's entry, ``activate`` only passes the token on to ``_activate``:
+# a parent is wired to the child's ``_activate`` itself, one Python call less per node.
+_ENTRY = {"_one_activate": "_activate", "_two_activate_left": "_activate_left",
+          "_two_activate_right": "_activate_right"}
+
+
+def _add_child(self, node, callback):
+    inner = _ENTRY.get(getattr(getattr(callback, "__func__", None), "__name__", ""))
+    if inner is not None and getattr(callback, "__self__", None) is node:
+        callback = getattr(node, inner)
+    if node not in self.children:
+        self.children.append(mixins.ChildNode(node, callback))
+
+
 def _feature_activate(self, token):
     if len(token.data) != 1:
         raise ValueError("a feature test takes a token of one fact")
@@ -103,24 +118,32 @@ def _type_call(self, fact):
     return type(fact) is self.fact_type
 
 
+# experta parses a feature test's field name ("a__0__b" is a path into nested values,
+# "__x__" the fact itself) at every call; here once per name.
+_PATHS: dict = {}
+_WHOLE = ()
+
+
+def _path_of(what) -> tuple:
+    if not isinstance(what, str):
+        return (what,)
+    if what.startswith("__") or what.endswith("__"):
+        return _WHOLE
+    return tuple(int(p) if p.isnumeric() else p for p in what.split("__"))
+
+
 def _feature_call(self, data, is_fact=True):
     if is_fact:
         what = self.what
-        if isinstance(what, str):
-            record = data
-            if not what.startswith("__") and not what.endswith("__"):
-                try:
-                    for p in what.split("__"):
-                        if p.isnumeric():
-                            p = int(p)
-                        record = record[p]
-                except (IndexError, KeyError, TypeError):
-                    return False
-        else:
-            try:
-                record = data[what]
-            except (IndexError, KeyError, TypeError):
-                return False
+        path = _PATHS.get(what)
+        if path is None:
+            path = _PATHS[what] = _path_of(what)
+        record = data
+        try:
+            for p in path:
+                record = record[p]
+        except (IndexError, KeyError, TypeError):
+            return False
     else:
         record = data
     return self.check(record, self.expected)
@@ -444,6 +467,7 @@ def install() -> None:
         (nodes.NotNode, "_reset", _not_reset),
         (nodes.NotNode, "_activate_left", _not_left),
         (nodes.NotNode, "_activate_right", _not_right),
+        (mixins.AnyChild, "add_child", _add_child),
         (check.TypeCheck, "__call__", _type_call),
         (check.FeatureCheck, "__call__", _feature_call),
         (check.WhereCheck, "__call__", _where_call),
@@ -462,6 +486,7 @@ def uninstall() -> None:
     for key, fn in list(_installed.items()):
         cls_name, name = key.split(".", 1)
         cls = {c.__name__: c for c in (abstract.OneInputNode, abstract.TwoInputNode,
+                                       mixins.AnyChild,
                                        nodes.FeatureTesterNode, nodes.BusNode,
                                        nodes.OrdinaryMatchNode, nodes.NotNode,
                                        check.TypeCheck,
