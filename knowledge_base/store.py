@@ -601,12 +601,19 @@ class Store:
     def add_result(self, run: int, *, seq: int, cid: int, image: str, stage: int,
                    quality: float, seconds: float, components: dict, diagnostics: dict,
                    failure: str | None) -> None:
+        self.add_results(run, [dict(seq=seq, cid=cid, image=image, stage=stage,
+                                    quality=quality, seconds=seconds, components=components,
+                                    diagnostics=diagnostics, failure=failure)])
+
+    def add_results(self, run: int, rows: list[dict]) -> None:
+        """Several results (each with ``add_result``'s fields) in one transaction."""
         self._tx([(
             "INSERT INTO results (run, seq, cid, image, stage, quality, seconds, components, "
             "diagnostics, failure) VALUES (?,?,?,?,?,?,?,?,?,?)",
-            (run, seq, cid, image, stage, float(quality), float(seconds), _json(components),
-             _json(diagnostics), failure),
-        )])
+            (run, r["seq"], r["cid"], r["image"], r["stage"], float(r["quality"]),
+             float(r["seconds"]), _json(r["components"]), _json(r["diagnostics"]),
+             r["failure"]),
+        ) for r in rows])
 
     def add_cancelled(self, run: int, *, seq: int, cid: int, image: str, stage: int,
                       seconds: float, reason: str) -> None:

@@ -189,7 +189,7 @@ def test_the_checker_sees_arrows():
 
 # The Store's methods that write a run's record (knowledge_base/store.py).
 RUN_WRITES = {"new_run", "reopen_run", "finish_run", "add_candidate", "add_result",
-              "add_cancelled", "add_firing", "add_event", "add_stage"}
+              "add_results", "add_cancelled", "add_firing", "add_event", "add_stage"}
 
 
 def test_the_journal_is_the_only_writer_of_a_run():

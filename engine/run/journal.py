@@ -59,13 +59,10 @@ class Journal:
 
     # ------------------------------------------------------ what the run writes
 
-    def result(self, *, seq: int, cid: int, image: str, stage: int, quality: float,
-               seconds: float, components: dict, diagnostics: dict,
-               failure: str | None) -> None:
-        """A finished test, committed before working memory sees it."""
-        self.store.add_result(self.run, seq=seq, cid=cid, image=image, stage=stage,
-                              quality=quality, seconds=seconds, components=components,
-                              diagnostics=diagnostics, failure=failure)
+    def results(self, rows: list[dict]) -> None:
+        """A burst of finished tests (each a dict of Store.add_result's fields), committed
+        in one transaction before working memory sees any of them."""
+        self.store.add_results(self.run, rows)
 
     def cancelled(self, *, seq: int, cid: int, image: str, stage: int, seconds: float,
                   reason: str) -> None:

@@ -182,6 +182,13 @@ class TuneConfig:
                                  f"choose from {', '.join(builtin)}")
 
 
+@dataclass(frozen=True)
+class _Committed(Finished):
+    """A result of a burst committed by Tuner._record: folded, never written again."""
+
+    recorded: bool = True
+
+
 @dataclass
 class RunOutcome:
     run: int
@@ -392,7 +399,7 @@ class Tuner:
                     # Tests still running at the deadline are stopped and recorded as such;
                     # those already back are results like any other.
                     stopped = self.runner.cancel(CANCELLED_AT_DEADLINE)
-                    backlog.extend(self.runner.completed(wait=False))
+                    backlog.extend(self._record(eng, self.runner.completed(wait=False)))
                     for f in stopped:
                         self._commit(eng, f, cancelled=True)
                     continue
@@ -404,7 +411,7 @@ class Tuner:
                     "the rules reached no decision with budget left (no test pending, no rule "
                     "active); check the rule files given with --rules"
                 )
-            backlog.extend(finished)
+            backlog.extend(self._record(eng, finished))
 
     def _update_clock(self, eng) -> None:
         # The rules see the time at which a test started now would end, so no test is
@@ -415,11 +422,49 @@ class Tuner:
         if d["used"] != used:
             eng.sync_deadline(d, used=used)
 
-    def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
-        m = f.measurement
+    def _record(self, eng, finished: list) -> list:
+        """Commit a burst of results to the store in one transaction, before working
+        memory sees any of them; returns them, each marked as recorded, for the rules to
+        fold one at a time (``_commit``).
+
+        What each row holds is what a commit per result would have written: the stage
+        is the same for the whole burst (a stage closes only once every test in flight
+        is folded), and a failure's worst-quality stand-in depends only on the results
+        before it, in test order."""
+        rows, out = [], []
         stage = eng.one_fact(Stage)
         stage_index = stage["index"] if stage else -1
+        for f in finished:
+            recorded = getattr(f, "recorded", False)
+            m = f.measurement
+            if self.direction != "quality":
+                # A value of any sign has no natural "nothing": a failed test counts as
+                # the worst value of the run so far (results come back in test order, so
+                # this is the same whatever runs the tests; a replayed result has it
+                # stored).
+                if m.failure and not recorded:
+                    m = dataclasses.replace(m, quality=self.worst_quality or 0.0)
+                elif not m.failure:
+                    q = float(m.quality)
+                    self.worst_quality = (q if self.worst_quality is None
+                                          else min(self.worst_quality, q))
+            if recorded:
+                out.append(f)
+                continue
+            rows.append(dict(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
+                             quality=m.quality, seconds=m.seconds,
+                             components=dict(m.components),
+                             diagnostics=dict(m.diagnostics), failure=m.failure))
+            out.append(_Committed(f.cid, f.image, f.seq, m, f.wall))
+        if rows:
+            self.journal.results(rows)
+        return out
+
+    def _commit(self, eng, f: Finished, *, cancelled: bool = False) -> None:
+        m = f.measurement
         if cancelled:
+            stage = eng.one_fact(Stage)
+            stage_index = stage["index"] if stage else -1
             # Recorded apart from the results: a stopped test measured nothing, and
             # must not count in any candidate's statistics.
             self.journal.cancelled(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
@@ -431,22 +476,8 @@ class Tuner:
             self.on_event("cancelled", {"cid": f.cid, "image": f.image, "seq": f.seq,
                                         "reason": m.failure, "issued": eng.tests_issued})
             return
-        if self.direction != "quality":
-            # A value of any sign has no natural "nothing": a failed test counts as the
-            # worst value of the run so far (results come back in test order, so this
-            # is the same whatever runs the tests; a replayed result has it stored).
-            if m.failure and not getattr(f, "recorded", False):
-                m = dataclasses.replace(m, quality=self.worst_quality or 0.0)
-            elif not m.failure:
-                q = float(m.quality)
-                self.worst_quality = q if self.worst_quality is None else min(self.worst_quality, q)
-        # The store first: a result is committed before working memory sees it
-        # (a result replayed from the store on resume is there already).
-        if not getattr(f, "recorded", False):
-            self.journal.result(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
-                                quality=m.quality, seconds=m.seconds,
-                                components=dict(m.components),
-                                diagnostics=dict(m.diagnostics), failure=m.failure)
+        # The store first: a result is committed before working memory sees it (its
+        # burst was committed by _record; a result replayed from the store is there).
         self.test_seconds.append(f.wall)
         eng.assert_fact(Result(cid=f.cid, image=f.image, seq=f.seq, quality=float(m.quality),
                                seconds=float(m.seconds), failure=m.failure or "",
