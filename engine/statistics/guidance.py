@@ -171,14 +171,25 @@ def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
     """F_t(dof, z) for arrays broadcast together (dof >= 1; float dof are floored)."""
     table = _t_table()
     width = table.shape[1]
-    pos = (np.clip(z, -_T_Z, _T_Z) + _T_Z) * (1.0 / _T_STEP)
-    col = np.minimum(pos.astype(np.int64), width - 2)
-    frac = pos - col
+    # in place where it can be: the same operations in the same order, fewer temporaries
+    pos = np.clip(z, -_T_Z, _T_Z)
+    pos += _T_Z
+    pos *= 1.0 / _T_STEP
+    col = pos.astype(np.int64)
+    np.minimum(col, width - 2, out=col)
+    frac = pos
+    frac -= col
     row = np.minimum(np.asarray(dof, dtype=np.int64), _T_DOF_MAX + 1) - 1
     flat = table.ravel()
-    base = row * width + col
+    base = col
+    base += row * width
     lo = flat[base]
-    return lo + frac * (flat[base + 1] - lo)
+    base += 1
+    hi = flat[base]
+    hi -= lo
+    hi *= frac
+    hi += lo
+    return hi
 
 
 # ---------------------------------------------------------------------------
@@ -227,16 +238,19 @@ def _grid(mean: np.ndarray, se: np.ndarray, live: np.ndarray) -> np.ndarray:
 
 
 def _cdf_on_grid(grid, mean, se, dof):
-    z = (grid[..., None, :] - mean[..., :, None]) / se[..., :, None]
+    z = grid[..., None, :] - mean[..., :, None]
+    z /= se[..., :, None]
     return _t_cdf(z, dof[..., :, None])
 
 
 def _grid_weights(cdf: np.ndarray) -> np.ndarray:
     """Mass of each candidate at each grid point: c.d.f. differences split between
     neighbouring points, the tails lumped at the ends (rows sum to 1)."""
-    cell = np.diff(cdf, axis=-1) * 0.5
-    w = np.zeros_like(cdf)
-    w[..., :-1] += cell
+    cell = np.diff(cdf, axis=-1)
+    cell *= 0.5
+    w = np.empty_like(cdf)
+    w[..., :-1] = cell
+    w[..., -1] = 0.0
     w[..., 1:] += cell
     w[..., 0] += cdf[..., 0]
     w[..., -1] += 1.0 - cdf[..., -1]
@@ -245,7 +259,8 @@ def _grid_weights(cdf: np.ndarray) -> np.ndarray:
 
 def _log_cdf(cdf: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore"):
-        return np.maximum(np.log(cdf), _LOG_FLOOR)
+        out = np.log(cdf)
+    return np.maximum(out, _LOG_FLOOR, out=out)
 
 
 def _best_terms(n, mean, var):
@@ -255,11 +270,15 @@ def _best_terms(n, mean, var):
     dof = np.maximum(n - 1, 1)
     grid = _grid(mean, se, live)
     cdf = _cdf_on_grid(grid, mean, se, dof)
+    everyone = bool(live.all())
     # an untested candidate is not in the running: c.d.f. 1 everywhere, weight 0
-    cdf = np.where(live[..., None], cdf, 1.0)
+    if not everyone:
+        cdf = np.where(live[..., None], cdf, 1.0)
     log_cdf = _log_cdf(cdf)
     others = np.exp(log_cdf.sum(axis=-2, keepdims=True) - log_cdf)  # prod_{j != i} F_j
-    weights = np.where(live[..., None], _grid_weights(cdf), 0.0)
+    weights = _grid_weights(cdf)
+    if not everyone:
+        weights = np.where(live[..., None], weights, 0.0)
     return grid, se, dof, cdf, log_cdf, weights, others
 
 
@@ -394,7 +413,9 @@ class MinimumRisk(_Batched):
         # candidate j after one more test: narrower, one more degree of freedom
         se_next = np.sqrt(s2 / (n + 1))
         cdf_next = _cdf_on_grid(grid, mean, se_next, dof + 1)
-        ratio = np.exp(_log_cdf(cdf_next) - log_cdf)          # F'_j / F_j
+        ratio = _log_cdf(cdf_next)
+        ratio -= log_cdf
+        ratio = np.exp(ratio, out=ratio)                         # F'_j / F_j
         base = weights * others                                 # terms of P_i (Eq 4.18)
         loss = expected_loss(n, s2)                             # Eq 4.17
         loss_next = expected_loss(n + 1, s2)
