@@ -186,6 +186,8 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
                           "bursts", 0),
         "gathers": getattr(getattr(getattr(runner, "backend", None), "executor", None),
                            "gathers", 0),
+        "events": getattr(getattr(getattr(runner, "backend", None), "executor", None),
+                          "events", 0),
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
@@ -270,8 +272,8 @@ def main(argv=None) -> int:
                               f"{r['runner_per_test'] * 1e3:.2f}), driver got "
                               f"{r['cpu_per_test'] * r['rate']:.0%} of a core"
                               + (f", {r['tests'] / r['bursts']:.1f} tests a burst, "
-                                 f"{r['tests'] / max(1, r['gathers']):.1f} a gather"
-                                 if r["bursts"] else "") + ", load "
+                                 f"{r['events']} results as events, {r['gathers']} "
+                                 "gathers" if r["bursts"] else "") + ", load "
                               f"{os.getloadavg()[0]:.1f}", flush=True)
                 finally:
                     if cluster is not None:

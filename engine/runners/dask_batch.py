@@ -1,15 +1,18 @@
-"""Tests on a Dask cluster in bursts: one ``client.map`` per burst, one gather per burst.
+"""Tests on a Dask cluster in bursts: one ``client.map`` per burst, results as events.
 
 Dask's own ``Client.get_executor()`` sends each test to the scheduler as a graph
-of its own and fetches each result with a gather of its own, so the client pays
-a round of messages per test: about 2.6-3.2 ms of driver CPU per test, against
-0.5 ms when 16 tests go out in one ``map`` and come back in one ``gather``
-(measured in the session 4 note).  Here a submission only queues the test; the
-queue goes out as one graph when the runner next looks for results (the engine
-has decided all it can: after a wave of results, the wave's next tests), or as
-soon as the oldest queued test has waited FLUSH_DELAY, so that a long wave does
-not hold its first tests back.  Results that the scheduler reports done together
-(it reports in batches) are fetched by one gather.
+of its own and fetches each result with a gather of its own (a round trip
+through the scheduler to the worker and back): about 3.2 ms of driver CPU per
+test, 0.85-1.3 ms when 16 tests go together (session 4 note).  Here a submission
+only queues the test; the queue goes out as one graph (``client.map``) when the
+runner next looks for results (the engine has decided all it can: after a wave
+of results, the wave's next tests), or as soon as the oldest queued test has
+waited FLUSH_DELAY, so that a long wave does not hold its first tests back.  Each
+worker sends its test's result to the driver as an event (``log_event`` on a
+topic this client subscribes to), which the scheduler forwards on the stream it
+keeps to the client anyway, before it reports the test done: no gather (2.1-2.5
+ms a test one at a time, 0.4-0.5 ms by 16).  A result whose event did not come
+is gathered, one gather for all those reported done together.
 
 Each test still has its own key (the runner asks the scheduler which workers run
 it, to restart them past a timeout) and its own ``concurrent.futures.Future``,
@@ -22,8 +25,10 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures as cf
+import pickle
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +36,18 @@ from typing import Any
 # decide the tests after a wave of results take a few ms each, so a wave's tests go
 # out a few at a time rather than all only once the last is decided.
 FLUSH_DELAY = 0.010
+
+
+def reported(fn, topic: str, key: str, *args):
+    """On the worker: run ``fn(*args)`` and send its value to the driver as an event."""
+    value = fn(*args)
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(topic, {"key": key, "value": pickle.dumps(value)})
+    except Exception:  # noqa: BLE001, S110 - the driver gathers the value instead
+        pass
+    return value
 
 
 @dataclass(eq=False)
@@ -54,7 +71,11 @@ class BurstExecutor:
         self._done: list[_Test] = []
         self._gathering = False
         self.bursts = 0  # maps sent
-        self.gathers = 0  # gathers made
+        self.gathers = 0  # gathers made (results whose event did not come first)
+        self.events = 0  # results that came as events
+        self._by_key: dict[str, _Test] = {}
+        self.topic = f"teacher-results-{uuid.uuid4().hex[:12]}"
+        client.subscribe_topic(self.topic, self._event)
 
     def submit(self, *args, key: str) -> cf.Future:
         """Queue one test; it is sent with the others at the next :meth:`flush`, or now
@@ -65,6 +86,7 @@ class BurstExecutor:
             if not self._queued:
                 self._since = now
             self._queued.append(test)
+            self._by_key[key] = test
         test.future.add_done_callback(lambda f, t=test: self._cancelled(t))
         if now - self._since >= self.delay:
             self.flush()
@@ -77,8 +99,10 @@ class BurstExecutor:
             self._queued = []
             if not tests:
                 return
-            futures = self.client.map(self.fn, *zip(*(t.args for t in tests)),
-                                      key=[t.key for t in tests], pure=False)
+            n = len(tests)
+            keys = [t.key for t in tests]
+            futures = self.client.map(reported, [self.fn] * n, [self.topic] * n, keys,
+                                      *zip(*(t.args for t in tests)), key=keys, pure=False)
             for t, f in zip(tests, futures):
                 t.dask = f
         self.bursts += 1
@@ -90,8 +114,23 @@ class BurstExecutor:
         for t in tests:
             asyncio.ensure_future(self._track(t))
 
+    def _event(self, event) -> None:
+        # A worker's result, forwarded by the scheduler (on the event loop).
+        _, msg = event
+        t = self._by_key.get(msg.get("key"))
+        if t is None or t.future.done():
+            return
+        self.events += 1
+        self._set(t, "finished", pickle.loads(msg["value"]))
+
     async def _track(self, t: _Test) -> None:
-        await t.dask._state.wait()
+        dask = t.dask  # held here until Dask says the test is over
+        if dask is None:
+            return
+        await dask._state.wait()
+        if t.future.done():  # its event came first, or the driver cancelled it
+            self._forget(t)
+            return
         self._done.append(t)
         if not self._gathering:
             # One gather for every test reported done by the time the loop gets to
@@ -103,7 +142,8 @@ class BurstExecutor:
     async def _gather(self) -> None:
         self._gathering = False
         tests, self._done = self._done, []
-        fine = [t for t in tests if t.dask is not None and t.dask.status == "finished"]
+        fine = [t for t in tests if t.dask is not None and t.dask.status == "finished"
+                and not t.future.done()]
         if fine:
             self.gathers += 1
             try:
@@ -114,19 +154,17 @@ class BurstExecutor:
                 for t, v in zip(fine, values):
                     self._set(t, "finished", v)
         for t in tests:
-            if t.dask is not None:
-                await self._one(t)
+            await self._one(t)
 
     async def _one(self, t: _Test) -> None:
         # As distributed.cfexecutor._cascade_future: the outcome of one test.
-        if t.future.done():  # cancelled by the driver
-            t.dask = None
+        if t.future.done() or t.dask is None:
+            self._forget(t)
             return
         result = await t.dask._result(raiseit=False)
         self._set(t, t.dask.status, result)
 
-    @staticmethod
-    def _set(t: _Test, status: str, result) -> None:
+    def _set(self, t: _Test, status: str, result) -> None:
         fut = t.future
         try:
             if status == "finished":
@@ -139,15 +177,24 @@ class BurstExecutor:
                 fut.set_exception(exc.with_traceback(tb))
         except (cf.InvalidStateError, RuntimeError):
             pass  # cancelled by the driver meanwhile
-        t.dask = None  # releases the result on the cluster
+        self._forget(t)
+
+    def _forget(self, t: _Test) -> None:
+        t.dask = None  # releases the result on the cluster (once _track lets go too)
+        self._by_key.pop(t.key, None)
 
     # ------------------------------------------------------ on the driver
+
+    def close(self) -> None:
+        """Stop listening for results (a long-lived cluster keeps the client's topics)."""
+        self.client.unsubscribe_topic(self.topic)
 
     def _cancelled(self, t: _Test) -> None:
         if not t.future.cancelled():
             return
         with self._lock:
-            dask = t.dask  # None: not sent yet, and _flush will skip it
+            dask = t.dask  # None: not sent yet, and flush() will skip it
+            self._forget(t)
         if dask is not None and dask.status != "cancelled":
             dask.cancel()
 
@@ -164,4 +211,7 @@ class PerTestExecutor:
         return self.executor.submit(self.fn, *args, key=key)
 
     def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
         pass

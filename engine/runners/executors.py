@@ -531,6 +531,10 @@ class DaskBackend:
 
     def close(self) -> None:
         try:
+            self.executor.close()
+        except Exception:  # noqa: BLE001, S110 - cleanup only
+            pass
+        try:
             if self.client.status == "running" and self.cluster is None:
                 # A long-lived cluster should not collect one plugin per run.
                 self.client.unregister_worker_plugin(self.plugin.name)

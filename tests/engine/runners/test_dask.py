@@ -124,8 +124,8 @@ def test_a_worker_killed_mid_test_is_rerun_or_recorded_and_the_run_finishes(
 
 def test_tests_sent_in_one_burst_come_back_each_to_its_own_future(cluster):
     # engine/runners/dask_batch.py: tests queue until a flush sends them as one graph;
-    # each result, error and cancel reaches its own future; a test cancelled while
-    # queued is never sent.
+    # each result (sent by its worker as an event), error and cancel reaches its own
+    # future; a test cancelled while queued is never sent.
     import operator
     import uuid
 
@@ -145,7 +145,9 @@ def test_tests_sent_in_one_burst_come_back_each_to_its_own_future(cluster):
     with pytest.raises(ZeroDivisionError):
         bad.result(timeout=60)
     assert dropped.cancelled() and f"burst-{tag}-dropped" not in client.futures
-    assert 1 <= ex.gathers <= 7
+    # the results came as the workers' events, before the scheduler said the tests were
+    # done: nothing was gathered
+    assert ex.events == 6 and ex.gathers == 0
 
 
 def _worker_tree(address: str, n: int = 1) -> subprocess.Popen:
