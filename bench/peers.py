@@ -181,9 +181,6 @@ class TimedLedger(Ledger):
 TEACHER_RULES: list[str] = []
 
 
-# The opt-in prune-and-re-tune rule file (issue 12, session 4).
-PRUNE_RULES = Path(__file__).resolve().parents[1] / "docs" / "examples" / "rules" / "prune.py"
-
 # Table 5.2's rules 2-6, left out (with the domain rules and the turns) for "rule 7 alone".
 RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
                 "rule4_widest_neighbour", "rule5_basis_transform", "rule6_follow_basis")
@@ -541,9 +538,9 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-log": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None,
         knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
-    # session 4: prune and re-tune (docs/examples/rules/prune.py), competing for turns
-    "teacher-prune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
-                                                   rules=(PRUNE_RULES,)),
+    # session 4: without prune and re-tune (rules/prune.py, built in since it paid)
+    "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
+                                                     rules_off=("prune",)),
     "teacher-pooled": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
     "teacher-grow-pooled": lambda pb, lg, s: run_teacher(

@@ -7,7 +7,7 @@ loader refuses two rules with one rank.
 
 Bands, from the top: bookkeeping (fold results, well-tested flags, known
 transforms, neighbourhoods) 100-85; rules acting at a generation episode's
-first step ``select`` (the turn, the model rule, the start, rule 1) 84-80;
+first step ``select`` (the turn, re-tuning, the model rule, the start, rule 1) 84-80;
 domain knowledge 79-71 (free for user rule files: use ``rank("mine", 75)``
 or any unused number in 71-79 and 1-29); generation episode (Table 5.2)
 70-55; carrying out decided actions 54-50; deciding the next action 40-30.
@@ -31,6 +31,9 @@ RANK: dict[str, int] = {
     # step "select": whose turn (rules/turns.py), the opt-in model rule
     # (docs/examples/rules/model_proposals.py), the start; rule 1 is 80 (rules/generation.py)
     "allot_generation_turn": 84,
+    # re-tuning a candidate that lost a channel takes the episode before rule 1 does
+    # (rules/prune.py)
+    "retune_pruned": 83,
     "model_propose_from_good_density": 82,
     "start_without_well_tested": 81,
     # domain knowledge (rules/domain.py); 71 is left for a user's first rule
@@ -45,6 +48,8 @@ RANK: dict[str, int] = {
     # generation episode; rules 2-7 hold 66-61 (TABLE_5_2 in rules/generation.py)
     "admit_proposal": 70,
     "survey_neighbourhood": 69,
+    # a channel removed, at rule 4's turn (rules/prune.py; above rule 4's 64)
+    "prune_channel": 68,
     "episode_step_passes": 56,
     # carrying out decided actions
     "carry_out_terminate": 54,

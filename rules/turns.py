@@ -5,14 +5,14 @@ to be.  Every generating rule's yield is kept in working memory (Yield
 facts: children made, children whose outcome is known, children better than
 their parent paired on common tiles, and the sum of those paired gains),
 and rules are grouped by the file they come from (rules/generation.py is
-Table 5.2, rules/domain.py the domain knowledge, a user's file its own
-group).  At the start of every episode the group that gets the turn is
-drawn by Thompson sampling: each group's share of children better than
-their parent has a Beta(1 + better, 1 + worse) posterior; one draw per
-group from the run's seeded random source, and the highest draw wins (so a
-group that pays gets most turns, a group with little evidence still gets
-some).  A group that has had no turn in STARVE episodes gets the next one,
-so no rule starves.  Ties go to the group with the highest-ranked rule.
+Table 5.2, rules/domain.py the domain knowledge, rules/prune.py channels
+removed and re-tuned, a user's file its own group).  At the start of every
+episode the group that gets the turn is drawn by Thompson sampling: each
+group's share of children better than their parent has a Beta(1 + better,
+1 + worse) posterior; one draw per group from the run's seeded random
+source, and the highest draw wins (so a group that pays gets most turns, a
+group with little evidence still gets some).  A group that has had no turn
+in STARVE episodes gets the next one, so no rule starves.  Ties go to the group with the highest-ranked rule.
 
 A group's rules take part only in their own turn (they match
 ``Episode(turn=...)``); Table 5.2's rules 1-7 carry every episode that no

@@ -1,4 +1,4 @@
-"""The opt-in prune-and-re-tune rules (docs/examples/rules/prune.py) on hand-built working
+"""The prune-and-re-tune rules (rules/prune.py) on hand-built working
 memory: each proposes when it should and not otherwise, on the stereo space and on a space
 without channels; the child's step is recorded as a Transform."""
 
@@ -15,12 +15,12 @@ from knowledge_base.facts import Candidate, Episode, NewlyWellTested, Transform,
 from knowledge_base.space import Parameter, ParameterSpace
 from tests.rules.working_memory import bare_engine
 
-RULE_FILE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rules" / "prune.py"
-_spec = importlib.util.spec_from_file_location("example_prune", RULE_FILE)
+RULE_FILE = Path(__file__).resolve().parents[2] / "rules" / "prune.py"
+_spec = importlib.util.spec_from_file_location("builtin_prune", RULE_FILE)
 pr = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(pr)
 
-CLS, INFOS = engine_class([RULE_FILE])
+CLS, INFOS = engine_class()
 THREE = "3.0-2.0-5.0/1.0-2.0-5.0/0.4-2.0-5.0"
 
 FLAT = ParameterSpace(name="flat", channel=(),
@@ -216,5 +216,6 @@ def test_the_file_reaches_the_host_only_through_its_contract():
         for t in n.targets)]
 
 
-def test_the_file_is_not_built_in():
-    assert not {"prune_channel", "retune_pruned"} & {r.name for r in engine_class()[1]}
+def test_the_file_is_built_in_and_can_be_left_out():
+    assert {"prune_channel", "retune_pruned"} <= {r.name for r in INFOS}
+    assert not {"prune_channel", "retune_pruned"} & {r.name for r in engine_class((), ["prune"])[1]}

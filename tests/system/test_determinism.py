@@ -18,7 +18,11 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-ARGS = ["tune", "--budget", "80", "--seed", "0", "--time", "work", "--quiet"]
+# rules/prune.py left out: with its turns the channel-time rule below gets no turn in
+# 80 tests on seeds 0-19 (tests/rules/test_prune.py and the analytic fresh-process test
+# in tests/engine/run/test_tuning.py cover the prune rules).
+ARGS = ["tune", "--budget", "80", "--seed", "0", "--time", "work", "--quiet",
+        "--rules-off", "prune"]
 WIDTHS = [["--workers", "2"], ["--workers", "0", "--width", "2"], ["--workers", "2"],
           ["--workers", "0", "--width", "2"], ["--workers", "2"]]
 

@@ -37,9 +37,9 @@ explored ground they say so once and leave the episode to Table 5.2.  A
 child's step is recorded as a Transform when it becomes well-tested, so
 rules 5 and 6 can follow a long move that paid.
 
-Opt-in, not a built-in rule (measured with bench/peers.py's ``teacher-prune``
-arm; see issue 12's session 4 note).  Load it with ``teacher tune --rules
-docs/examples/rules/prune.py``.
+Built in because it paid, measured with bench/peers.py paired over seeds
+(issue 12's session 4 note); leave it out with ``teacher tune --rules-off
+prune`` (bench/peers.py's ``teacher-noprune`` arm).
 """
 
 from __future__ import annotations
@@ -163,7 +163,7 @@ class PruneAndRetune:
         AS.ep << Episode(eid=MATCH.eid, step="select", turn=MATCH.turn),
         TEST(lambda eid, turn: turn == GROUP or (turn == "" and eid % EVERY == 0)),
         Shape(min_channels=MATCH.fewest),
-        salience=rank("retune_pruned", 83),
+        salience=rank("retune_pruned"),
     )
     def retune_pruned(self, ep, eid, turn, fewest):
         """In this file's turns, while re-tunes are fewer than RETUNES_PER_PRUNE per channel
@@ -215,7 +215,7 @@ class PruneAndRetune:
         Candidate(cid=MATCH.ref, well_tested=True, params=MATCH.params),
         Shape(min_channels=MATCH.fewest),
         TEST(lambda params, fewest: params.n_channels > max(1, fewest)),
-        salience=rank("prune_channel", 68),
+        salience=rank("prune_channel"),
     )
     def prune_channel(self, ep, eid, ref, params, fewest):
         """C_ref has more channels than the space's minimum: propose each single-channel
