@@ -474,6 +474,7 @@ class DaskBackend:
 
     def flush(self) -> None:
         """Send the tests decided since the last flush, in one burst."""
+        self.check()
         self.executor.flush()
 
     def check(self, *, force: bool = False) -> None:
@@ -529,6 +530,10 @@ class DaskBackend:
         pass
 
     def close(self) -> None:
+        try:
+            self.executor.close()
+        except Exception:  # noqa: BLE001, S110 - cleanup only
+            pass
         try:
             if self.client.status == "running" and self.cluster is None:
                 # A long-lived cluster should not collect one plugin per run.
@@ -588,31 +593,53 @@ class ExecutorRunner:
         # arrival not yet followed by a submission: how long a freed worker waited
         # for the driver to give it the next test (bench/scaling.py reads ``gaps``).
         self._arrivals: deque[float] = deque()
+        # Futures done, in the order they came back (their done-callback appends them
+        # and wakes the driver): a look at what is back handles just those, in one
+        # pass, however many tests are in flight.
+        self._back: deque[cf.Future] = deque()
+        self._seq_of: dict[cf.Future, int] = {}
+        self._wake = threading.Event()
+        # CPU seconds the driver's thread spent in submit() and completed() (waiting
+        # excluded): the runner's own share of the driver's cost per test.
+        self.cpu = 0.0
         self.gaps: list[float] = []
 
     def __repr__(self) -> str:
         return f"ExecutorRunner({self.backend.name}, width={self.width})"
 
     def submit(self, *, cid: int, params: Params, image: str, seq: int) -> None:
+        t0 = time.thread_time()
         self._flight[seq] = self._start(cid, params, image, seq)
+        self.cpu += time.thread_time() - t0
 
     def _start(self, cid, params, image, seq) -> _InFlight:
         now = time.perf_counter()
         fut = self.backend.submit(params, image, seq, self.timeout)
         if self._arrivals:
             self.gaps.append(now - self._arrivals.popleft())
+        self._seq_of[fut] = seq
         fut.add_done_callback(self._arrived)
         return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
                          self.backend.generation)
 
     def _arrived(self, future) -> None:
+        # In the thread that finished the future (a pool's manager, Dask's event loop).
         self._arrivals.append(time.perf_counter())
+        self._back.append(future)
+        self._wake.set()
 
     def pending(self) -> int:
         return len(self._flight) + len(self._ready)
 
     def completed(self, *, wait: bool, timeout: float | None = None) -> list[Finished]:
         """Tests back so far; with ``wait``, block until one is (or ``timeout`` s pass)."""
+        t0 = time.thread_time()
+        try:
+            return self._completed(wait, timeout)
+        finally:
+            self.cpu += time.thread_time() - t0
+
+    def _completed(self, wait: bool, timeout: float | None) -> list[Finished]:
         end = None if timeout is None else time.perf_counter() + max(0.0, timeout)
         flush = getattr(self.backend, "flush", None)
         if flush is not None:
@@ -620,6 +647,7 @@ class ExecutorRunner:
             # look go out together (Dask: one graph for the burst).
             flush()
         while True:
+            self._wake.clear()  # before the look: an arrival after it wakes the wait
             self._harvest()
             out = self._release()
             if out or not wait or not self._flight:
@@ -636,12 +664,14 @@ class ExecutorRunner:
                 # A backend that can lose its workers is asked while the driver waits.
                 check()
                 limit = DASK_POLL if limit is None else min(limit, DASK_POLL)
-            cf.wait([f.future for f in self._flight.values()],
-                    timeout=None if limit is None else max(limit, 0.0) + 1e-3,
-                    return_when=cf.FIRST_COMPLETED)
+            self._wake.wait(None if limit is None else max(limit, 0.0) + 1e-3)
 
     def cancel(self, reason: str = CANCELLED_AT_DEADLINE) -> list[Finished]:
-        """Stop every test in flight; each comes back as a failure with ``reason``."""
+        """Stop every test in flight; each comes back as a failure with ``reason``.
+
+        Tests already back (an inline test is back when submit returns) are
+        results, handed back by the next ``completed()``, not stopped tests."""
+        self._harvest()
         if not self._flight:
             return []
         now = time.perf_counter()
@@ -666,34 +696,37 @@ class ExecutorRunner:
     def _harvest(self) -> None:
         now = time.perf_counter()
         broken = False
-        expired: list[_InFlight] = []
-        for seq, f in list(self._flight.items()):
-            if f.future.done():
-                del self._flight[seq]
-                try:
-                    m, wall = f.future.result()
-                except cf.BrokenExecutor:
-                    broken = broken or f.generation == self.backend.generation
-                    m, wall = (Measurement.failed("the worker process died during the test"),
-                               now - f.started)
-                    self.deaths_in_a_row += 1
-                except cf.CancelledError:
-                    # Cancelled by Dask because the scheduler went away: stop the run,
-                    # leaving this test unrecorded, to be run again on resume.
-                    check = getattr(self.backend, "check", None)
-                    if check is not None:
-                        self._flight[seq] = f
-                        check(force=True)
-                        del self._flight[seq]
-                    m, wall = Measurement.failed("the test was cancelled"), now - f.started
-                except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
-                    text = f"{type(exc).__name__}: {exc}".splitlines()[0]
-                    m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
-                else:
-                    self.deaths_in_a_row = 0
-                self._finish(f, m, wall)
-            elif self.limit is not None and now - f.started > self.limit:
-                expired.append(f)
+        while self._back:
+            fut = self._back.popleft()
+            seq = self._seq_of.pop(fut, None)
+            f = self._flight.get(seq)
+            if f is None or f.future is not fut:
+                continue  # cancelled, timed out or run again: handled already
+            del self._flight[seq]
+            try:
+                m, wall = f.future.result()
+            except cf.BrokenExecutor:
+                broken = broken or f.generation == self.backend.generation
+                m, wall = (Measurement.failed("the worker process died during the test"),
+                           now - f.started)
+                self.deaths_in_a_row += 1
+            except cf.CancelledError:
+                # Cancelled by Dask because the scheduler went away: stop the run,
+                # leaving this test unrecorded, to be run again on resume.
+                check = getattr(self.backend, "check", None)
+                if check is not None:
+                    self._flight[seq] = f
+                    check(force=True)
+                    del self._flight[seq]
+                m, wall = Measurement.failed("the test was cancelled"), now - f.started
+            except Exception as exc:  # noqa: BLE001 - KilledWorker, unpicklable results...
+                text = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                m, wall = Measurement.failed(f"the test could not run: {text}"), now - f.started
+            else:
+                self.deaths_in_a_row = 0
+            self._finish(f, m, wall)
+        expired = [] if self.limit is None else [
+            f for f in self._flight.values() if now - f.started > self.limit]
         if expired:
             for f in expired:
                 del self._flight[f.seq]
