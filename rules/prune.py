@@ -137,21 +137,25 @@ def _episode():
 
 
 class PruneAndRetune:
-    def _prune_propose(self, ep, eid: int, ref: int, params: Params, options, rule: str,
-                       what: str) -> bool:
+    def _propose(self, ep, eid: int, ref: int, rule: str, label: str, point: Params,
+                 change: Change, what: str) -> None:
+        """Consume the episode with a Proposal of ``point``, a child of C_ref by ``change``."""
+        because = f"{rule}: C{ref} {label}"
+        self.retract(ep)
+        self.assert_fact(Proposal(eid=eid, params=point, parent=ref, rule=rule,
+                                  because=because))
+        self.ledger.proposed[eid] = change
+        self.note(f"{because} ({what}); propose {self.space.format(point)}",
+                  cids=[ref], episode=eid)
+
+    def _prune_propose(self, ep, eid: int, ref: int, options, rule: str, what: str) -> bool:
         """Consume the episode with the first unexplored option (label, point, Change);
         otherwise say so once for C_ref and leave the episode to Table 5.2."""
         radius = self.one_fact(Policy)["radius"]
         known = self.known_points()
         for label, point, change in options:
             if self.space.unexplored(point, known, UNEXPLORED_SHARE * radius):
-                self.retract(ep)
-                because = f"{rule}: C{ref} {label}"
-                self.assert_fact(Proposal(eid=eid, params=point, parent=ref, rule=rule,
-                                          because=because))
-                self.ledger.proposed[eid] = change
-                self.note(f"{because} ({what}); propose {self.space.format(point)}",
-                          cids=[ref], episode=eid)
+                self._propose(ep, eid, ref, rule, label, point, change, what)
                 return True
         where = (f"every one of C{ref}'s {len(options)} {what} lands on explored ground"
                  if options else f"C{ref} has no {what} to make")
@@ -193,17 +197,11 @@ class PruneAndRetune:
                 label, point = moves[i]
                 if not self.space.unexplored(point, known, UNEXPLORED_SHARE * radius):
                     continue
-                ref = c["cid"]
-                because = f"retune_pruned: C{ref} {label}"
-                self.retract(ep)
-                self.assert_fact(Proposal(eid=eid, params=point, parent=ref,
-                                          rule="retune_pruned", because=because))
-                self.ledger.proposed[eid] = tf.move(self.space, params, point)
                 what = ("re-tuning what is left after a channel was removed"
                         if c["origin"] in RULES else "a candidate that cannot lose a channel")
-                self.note(f"{because} ({what}; best of {len(lineage)} by score, "
-                          f"{float(s):.4g}); propose {self.space.format(point)}",
-                          cids=[ref], episode=eid)
+                self._propose(ep, eid, c["cid"], "retune_pruned", label, point,
+                              tf.move(self.space, params, point),
+                              f"{what}; best of {len(lineage)} by score, {float(s):.4g}")
                 return
         self.note_once(("retune_pruned", "explored", len(known)),
                        f"retune_pruned: every long move of the {len(lineage)} candidate(s) to "
@@ -228,5 +226,4 @@ class PruneAndRetune:
             except SpaceError:
                 continue
             options.append((f"without channel {k + 1}", point, Change("remove", at=k)))
-        self._prune_propose(ep, eid, ref, params, options, "prune_channel",
-                            "single-channel removals")
+        self._prune_propose(ep, eid, ref, options, "prune_channel", "single-channel removals")

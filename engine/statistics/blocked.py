@@ -66,8 +66,8 @@ class ResultsFit:
     mu: np.ndarray          # score of each candidate: quality on the average image
     resid_var: float        # pooled residual variance (nan without residual dof)
     df: int                 # its degrees of freedom
-    beta: np.ndarray = field(default_factory=lambda: np.zeros(0))  # image effects, by
-    # the sorted image names
+    # each candidate's residual variance (nan below two tests), by row of mu
+    var: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def score(self, cid: int) -> float:
         """The candidate's score (nan if it has none)."""
@@ -89,7 +89,7 @@ def fit_results(results, rounds: int = RESULT_ROUNDS) -> ResultsFit:
     mu, beta = fit_additive(cand, image, q, n_cand=len(cids), n_image=len(images),
                             rounds=rounds)
     resid_var, df = residual_variance(cand, image, q, mu, beta)
-    return ResultsFit(ci, mu, resid_var, df, beta)
+    return ResultsFit(ci, mu, resid_var, df, candidate_variances(cand, image, q, mu, beta))
 
 
 def result_scores(results, rounds: int = RESULT_ROUNDS) -> dict[int, float]:
@@ -113,24 +113,21 @@ def pool_scores(results, cids, rounds: int = RESULT_ROUNDS) -> tuple[np.ndarray,
     without results gets nan for both.
     """
     fit = fit_results(results, rounds)
-    cids = list(cids)
-    if not results:
-        return np.full(len(cids), np.nan), np.full(len(cids), np.nan)
-    images = sorted({r.image for r in results})
-    ii = {m: i for i, m in enumerate(images)}
-    cand = np.array([fit.index[r.cid] for r in results])
-    image = np.array([ii[r.image] for r in results])
-    q = np.array([r.quality for r in results], dtype=float)
-    beta = fit.beta
-    resid = q - beta[image] - fit.mu[cand]
-    count = np.bincount(cand, minlength=len(fit.mu)).astype(float)
-    ss = np.bincount(cand, weights=resid**2, minlength=len(fit.mu))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
     at = [fit.index.get(c) for c in cids]
     mean = np.array([fit.mu[k] if k is not None else np.nan for k in at], dtype=float)
-    out_var = np.array([var[k] if k is not None else np.nan for k in at], dtype=float)
-    return mean, out_var
+    var = np.array([fit.var[k] if k is not None else np.nan for k in at], dtype=float)
+    return mean, var
+
+
+def candidate_variances(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
+                        beta: np.ndarray) -> np.ndarray:
+    """Each candidate's residual variance under the model: the spread of its own
+    residuals, one degree of freedom going to its mean (nan below two tests)."""
+    resid = q - beta[image] - mu[cand]
+    count = np.bincount(cand, minlength=len(mu)).astype(float)
+    ss = np.bincount(cand, weights=resid**2, minlength=len(mu))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
 
 
 def residual_variance(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
@@ -203,14 +200,10 @@ class BlockedScores:
         rounds = ROUNDS if self._beta is None else WARM_ROUNDS
         mu, beta = fit_additive(cand, image, q, n_cand=n_c, n_image=len(self.images),
                                 rounds=rounds, start=self._beta)
-        resid = q - beta[image] - mu[cand]
-        count = np.bincount(cand, minlength=n_c).astype(float)
-        ss = np.bincount(cand, weights=resid**2, minlength=n_c)
-        # One degree of freedom per candidate goes to its mean.
-        with np.errstate(invalid="ignore", divide="ignore"):
-            var = np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
-        self._mu, self._beta, self._resid_var = mu, beta, var
+        self._mu, self._beta = mu, beta
+        self._resid_var = candidate_variances(cand, image, q, mu, beta)
         self._dirty = False
+
     def paired(self, a: int, b: int) -> np.ndarray:
         """q(b, i) - q(a, i) over the images both candidates were tested on."""
         ia, ib = self._cids.get(a), self._cids.get(b)
