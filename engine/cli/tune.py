@@ -122,8 +122,8 @@ def register(sub) -> None:
     p.add_argument("--rules", metavar="DIR", action="append", default=[],
                    help="also load the rule files in DIR (repeatable)")
     p.add_argument("--rules-off", metavar="NAME", action="append", default=[],
-                   help="leave a built-in rule file out (repeatable): domain runs Table 5.2 "
-                        "alone, turns drops the yield meta-rule")
+                   help="leave a built-in rule file out (repeatable): domain and prune for "
+                        "Table 5.2 alone, turns for no yield meta-rule")
     p.add_argument("--from", dest="from_run", type=int, metavar="RUN", default=None,
                    help="also seed with the best candidates of an earlier run in the store")
     p.add_argument("--workers", type=int, metavar="N", default=None,
