@@ -26,9 +26,10 @@ compares a run with and without the fast paths.
 
 from __future__ import annotations
 
+import keyword
 from collections.abc import Mapping
 
-from knowledge_base.expert import VERSION, Fact, ReteMatcher, freeze, rete_token
+from knowledge_base.expert import VERSION, Activation, Fact, ReteMatcher, freeze, rete_token
 from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_mixins as mixins
@@ -176,15 +177,173 @@ def _children_for(self, fact_type) -> list:
 
 
 def _bus_add(self, fact):
-    token = _token(_VALID, {fact}, {})
-    for child in _children_for(self, type(fact)):
-        child.callback(token)
+    _alpha_for(self, type(fact))(_VALID, fact)
 
 
 def _bus_remove(self, fact):
-    token = _token(_INVALID, {fact}, {})
-    for child in _children_for(self, type(fact)):
-        child.callback(token)
+    _alpha_for(self, type(fact))(_INVALID, fact)
+
+
+# ------------------------------------------------- compiled alpha network
+#
+# Below the bus node, each fact class has a tree of feature tests (one node per
+# test, each a Python call that copies the token where it binds a variable).  For
+# each fact class the tree is compiled once into one generated function: every test
+# is an inline ``if``, the variables bound on the way are local variables, and a
+# token is built only for a node with a child outside the tree (a join, a not
+# node, a conflict set node), with the context experta's copies would have had (the
+# same keys in the same order).  Children are called in experta's order, so the
+# same tokens reach the same nodes in the same order.  What the compiler does not
+# know (a nested field path, a negated or composite constraint, a node class of its
+# own) stays a call to that node, which runs as before.
+
+_MISSING = object()
+# Types whose values always equal themselves (x != x is False): experta's binding
+# test ``context.get(key, value) != value`` refuses a value unequal to itself (a
+# NaN), so for other types the generated code asks the same question.
+_SELF_EQUAL = frozenset({int, str, bool, type(None)})
+
+
+def _alpha_for(self, fact_type):
+    table = self.__dict__.get("_alpha")
+    if table is None or self.__dict__.get("_alpha_n") != len(self.children):
+        table = {}
+        self._alpha = table
+        self._alpha_n = len(self.children)
+    fn = table.get(fact_type)
+    if fn is None:
+        fn = table[fact_type] = _compile_alpha(_children_for(self, fact_type), fact_type)
+    return fn
+
+
+def _inline_kind(child, fact_type):
+    """How the compiler inlines ``child`` (a ChildNode), or None: call it as it is."""
+    node = child.node
+    if type(node) is not nodes.FeatureTesterNode:
+        return None
+    cb = child.callback
+    if getattr(cb, "__self__", None) is not node or getattr(cb, "__func__", None) is not (
+            _feature_activate):
+        return None
+    m = node.matcher
+    if type(m) is check.TypeCheck:
+        return "type"
+    if type(m) is check.FactCapture:
+        return "capture"
+    if type(m) is not check.FeatureCheck:
+        return None
+    what = m.what
+    if isinstance(what, str) and ("__" in what or what.isnumeric()):
+        return None
+    name = getattr(m.check, "__name__", "")
+    kinds = {"equal_literal": "literal", "wildcard_match": "wild",
+             "match_predicate": "predicate"}
+    kind = kinds.get(name)
+    if kind is None or m.check.__module__ != check.__name__:
+        return None
+    return kind
+
+
+def _compile_alpha(children, fact_type):
+    consts: dict[str, object] = {"_T": _tuple_new, "_Token": Token, "_MISSING": _MISSING,
+                                 "_SELF_EQUAL": _SELF_EQUAL}
+    lines = ["def alpha(tag, fact):", "    data = {fact}"]
+    fields: dict = {}      # field -> local variable holding fact[field] (or _MISSING)
+    counter = [0]
+
+    def const(value) -> str:
+        name = f"c{len(consts)}"
+        consts[name] = value
+        return name
+
+    def fresh(prefix: str) -> str:
+        counter[0] += 1
+        return f"{prefix}{counter[0]}"
+
+    def field_var(what) -> str:
+        var = fields.get(what)
+        if var is None:
+            var = fields[what] = fresh("f")
+        return var
+
+    body: list[str] = []
+
+    def emit(kids, env: list, pad: str) -> None:
+        token = None
+        for child in kids:
+            kind = _inline_kind(child, fact_type)
+            if kind is None:
+                if token is None:
+                    token = fresh("t")
+                    ctx = ", ".join(f"{const(k)}: {v}" for k, v in env)
+                    body.append(f"{pad}{token} = _T(_Token, (tag, data, {{{ctx}}}))")
+                body.append(f"{pad}{const(child.callback)}({token})")
+                continue
+            node = child.node
+            m = node.matcher
+            if kind == "type":
+                if m.fact_type is fact_type:
+                    emit(node.children, env, pad)
+                # else: never passes (the bus hands a fact to its own class's test only)
+                continue
+            if kind == "capture":
+                bind_value(m.bind, "fact", node, env, pad, same=fact_equal)
+                continue
+            var = field_var(m.what)
+            exp = m.expected
+            bind = exp.__bind__
+            if kind == "literal":
+                test = f"{const(exp.value)} == {var}"
+            elif kind == "predicate":
+                test = f"{const(exp.match)}({var})"
+            else:
+                test = None
+            cond = f"{var} is not _MISSING" + (f" and {test}" if test else "")
+            body.append(f"{pad}if {cond}:")
+            mark = len(body)
+            if bind is None:
+                emit(node.children, env, pad + "    ")
+            else:
+                bind_value(bind, var, node, env, pad + "    ")
+            if len(body) == mark:
+                body.append(f"{pad}    pass")
+
+    # A fact equals itself (Fact.__eq__ is dict equality, which takes identical
+    # values as equal), unless its class says otherwise.
+    fact_equal = fact_type.__eq__ is Fact.__eq__ and fact_type.__ne__ is dict.__ne__
+
+    def bind_value(key, value: str, node, env: list, pad: str, same: bool = False) -> None:
+        # experta: refused if context.get(key, value) != value; else the context gains
+        # key = value (in its place if it was bound already).
+        keys = [k for k, _ in env]
+        if key in keys:
+            i = keys.index(key)
+            test = f"not ({env[i][1]} != {value})"
+            new_env = env[:i] + [(key, value)] + env[i + 1:]
+        else:
+            test = None if same else (
+                f"(type({value}) in _SELF_EQUAL or not ({value} != {value}))")
+            new_env = env + [(key, value)]
+        inner = pad
+        if test is not None:
+            body.append(f"{pad}if {test}:")
+            inner = pad + "    "
+        mark = len(body)
+        emit(node.children, new_env, inner)
+        if len(body) == mark and test is not None:
+            body.append(f"{inner}pass")
+
+    emit(children, [], "    ")
+    for what, var in fields.items():
+        lines += ["    try:", f"        {var} = fact[{const(what)}]",
+                  "    except (IndexError, KeyError, TypeError):", f"        {var} = _MISSING"]
+    lines += body
+    source = "\n".join(lines) + "\n"
+    namespace = dict(consts)
+    exec(compile(source, f"<alpha network of {fact_type.__name__}>", "exec"), namespace)
+    fn = namespace["alpha"]
+    fn.source = source
+    return fn
 
 
 # -------------------------------------------------------- ordinary join
@@ -410,6 +569,98 @@ def _not_right(self, token):
                     child.callback(newtoken)
 
 
+# ------------------------------------------------------ conflict set node
+#
+# experta builds a TokenInfo and an Activation for every token that reaches a rule's
+# conflict set node, and hashes the activation (two frozensets) at every set
+# operation.  Here the activation is built only when the node's memory changes, and
+# its hash, experta's formula, is computed once.
+
+class _Activation(Activation):
+    """experta's Activation with its hash computed once (its rule, facts and context
+    never change once it is made)."""
+
+    def __hash__(self):
+        h = self.__dict__.get("_h")
+        if h is None:
+            h = self._h = hash((self.rule, frozenset(self.facts),
+                                frozenset(self.context.items())))
+        return h
+
+
+def _activation(rule, info) -> _Activation:
+    act = _Activation.__new__(_Activation)
+    act.rule = rule
+    act.facts = set(info.data)
+    act.key = None
+    act.context = {k: v for k, v in info.context if isinstance(k, str)}
+    return act
+
+
+def _csn_activate(self, token):
+    info = _info(token)
+    if token.tag is _VALID:
+        memory = self.memory
+        if info not in memory:
+            memory.add(info)
+            activation = _activation(self.rule, info)
+            if activation in self.removed:
+                self.removed.remove(activation)
+            else:
+                self.added.add(activation)
+    else:
+        try:
+            self.memory.remove(info)   # experta: a set; KeyError if absent, as there
+        except ValueError:
+            pass
+        else:
+            activation = _activation(self.rule, info)
+            if activation in self.added:
+                self.added.remove(activation)
+            else:
+                self.removed.add(activation)
+
+
+# ------------------------------------------------------------- where node
+#
+# A TEST's function is called with the context's values of its parameters; experta
+# builds the keyword dict at every call.  Here a function generated once per test
+# passes them directly, by keyword, as experta does.
+
+_WHERE: dict = {}
+
+
+def _where_function(test, parameters):
+    fn = _WHERE.get(test)
+    if fn is None:
+        names = list(parameters)
+        if all(n.isidentifier() and not keyword.iskeyword(n) for n in names):
+            args = ", ".join(f"{n}=ctx_get({n!r})" for n in names)
+            source = f"def where(ctx):\n    ctx_get = ctx.get\n    return test({args})\n"
+            namespace = {"test": test}
+            exec(compile(source, "<where test>", "exec"), namespace)
+            fn = namespace["where"]
+        else:
+            def fn(ctx, test=test, names=names):
+                return test(**{k: ctx.get(k) for k in names})
+        _WHERE[test] = fn
+    return fn
+
+
+def _where_activate(self, token):
+    fn = self.__dict__.get("_test")
+    if fn is None:
+        m = self.matcher
+        if type(m) is check.WhereCheck:
+            fn = _where_function(m.test, m.parameters)
+        else:
+            fn = m
+        self._test = fn
+    if fn(token.context):
+        for child in self.children:
+            child.callback(token)
+
+
 # ------------------------------------------------------- matcher, facts
 #
 # After each pass experta asks every conflict-set node (one per rule) for its news,
@@ -467,6 +718,8 @@ def install() -> None:
         (nodes.NotNode, "_reset", _not_reset),
         (nodes.NotNode, "_activate_left", _not_left),
         (nodes.NotNode, "_activate_right", _not_right),
+        (nodes.ConflictSetNode, "_activate", _csn_activate),
+        (nodes.WhereNode, "_activate", _where_activate),
         (mixins.AnyChild, "add_child", _add_child),
         (check.TypeCheck, "__call__", _type_call),
         (check.FeatureCheck, "__call__", _feature_call),
@@ -489,6 +742,7 @@ def uninstall() -> None:
                                        mixins.AnyChild,
                                        nodes.FeatureTesterNode, nodes.BusNode,
                                        nodes.OrdinaryMatchNode, nodes.NotNode,
+                                       nodes.ConflictSetNode, nodes.WhereNode,
                                        check.TypeCheck,
                                        check.FeatureCheck, check.WhereCheck,
                                        check.FactCapture, Token, ReteMatcher,

@@ -5,6 +5,7 @@ from __future__ import annotations
 from engine.algorithms.analytic import AnalyticEvaluator
 from engine.inference import rete
 from engine.run.tuning import TuneConfig, Tuner
+from knowledge_base.expert import MATCH, TEST, Fact, KnowledgeEngine, L, P, Rule
 from knowledge_base.store import Store
 
 
@@ -28,3 +29,56 @@ def test_fast_paths_fire_as_experta_does(space, tmp_path):
     for w in (1, 3):
         assert len(fast[w]) > 300
         assert fast[w] == slow[w]
+
+
+class _Reading(Fact):
+    pass
+
+
+class _Echo(Fact):
+    pass
+
+
+def _matches(fast: bool) -> list:
+    """What a few alpha-network corners (a NaN bound to a variable, a variable bound
+    twice in one pattern, a literal, a predicate, a negated literal, a TEST) fire."""
+
+    class Corners(KnowledgeEngine):
+        @Rule(_Reading(v=MATCH.v, w=MATCH.v))
+        def same(self, v):
+            self.seen.append(("same", v))
+
+        @Rule(_Reading(v=MATCH.v, kind="a"), TEST(lambda v: v > 1))
+        def big_a(self, v):
+            self.seen.append(("big_a", v))
+
+        @Rule(_Reading(v=P(lambda x: x == x) & MATCH.v, kind=~L("a")), _Echo(v=MATCH.v))
+        def echoed(self, v):
+            self.seen.append(("echoed", v))
+
+    if not fast:
+        rete.uninstall()
+    try:
+        eng = Corners()
+        eng.seen = []
+        eng.reset()
+        nan = float("nan")
+        for fact in (_Reading(v=nan, w=nan, kind="a"), _Reading(v=2, w=2, kind="a"),
+                     _Reading(v=3, w=4, kind="b"), _Reading(v=1, w=1, kind="b"),
+                     _Echo(v=3), _Echo(v=nan), _Echo(v=1)):
+            eng.declare(fact)
+        eng.run()
+        eng.retract(eng.facts[2])
+        eng.declare(_Reading(v=5, w=5, kind="a"))
+        eng.run()
+        return eng.seen
+    finally:
+        if not fast:
+            rete.install()
+
+
+def test_alpha_network_corners_match_as_experta_does():
+    fast = _matches(True)
+    assert fast == _matches(False)
+    assert ("same", 2) in fast and ("echoed", 3) in fast and ("big_a", 5) in fast
+    assert not any(v != v for _, v in fast)   # experta never binds a NaN to a variable
