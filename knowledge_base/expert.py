@@ -41,9 +41,11 @@ from experta import (  # noqa: E402
     P,
     Rule,
     W,
+    watchers,
 )
 from experta.activation import Activation  # noqa: E402
 from experta.conditionalelement import ConditionalElement  # noqa: E402
+from experta.factlist import FactList  # noqa: E402
 from experta.matchers.rete import ReteMatcher  # noqa: E402
 
 # The Rete network's modules, for the host's fast paths (engine/inference/rete.py) only.
@@ -53,7 +55,8 @@ from experta.matchers.rete import mixins as rete_mixins  # noqa: E402
 from experta.matchers.rete import nodes as rete_nodes  # noqa: E402
 from experta.matchers.rete import token as rete_token  # noqa: E402
 from experta.strategies import Strategy  # noqa: E402
-from experta.utils import freeze  # noqa: E402
+from experta.utils import freeze, frozenlist  # noqa: E402
+from frozendict import frozendict  # noqa: E402  (experta's own dependency)
 
 # Undo experta's import-time logging.basicConfig().
 for _handler in list(_root.handlers):
@@ -64,8 +67,9 @@ VERSION = getattr(experta, "__version__", "1.9.4")
 
 __all__ = [
     "AND", "AS", "EXISTS", "FORALL", "L", "MATCH", "NOT", "OR", "P", "TEST", "W",
-    "Activation", "ConditionalElement", "DefFacts", "Fact", "Field", "KnowledgeEngine", "Rule", "Strategy",
-    "ReteMatcher", "VERSION", "freeze", "rete_abstract", "rete_check", "rete_mixins",
-    "rete_nodes",
-    "rete_token",
+    "Activation", "ConditionalElement", "DefFacts", "Fact", "FactList", "Field", "KnowledgeEngine",
+    "Rule", "Strategy",
+    "ReteMatcher", "VERSION", "freeze", "frozendict", "frozenlist", "rete_abstract", "rete_check",
+    "rete_mixins", "rete_nodes",
+    "rete_token", "watchers",
 ]

@@ -22,7 +22,7 @@ from numbers import Real
 
 from knowledge_base.errors import TeacherError
 from knowledge_base.expert import ConditionalElement as _CE
-from knowledge_base.expert import Fact, Field
+from knowledge_base.expert import Fact, Field, freeze, frozendict, frozenlist
 from knowledge_base.space import Params
 from knowledge_base.transforms import Change
 
@@ -51,16 +51,30 @@ class Checked(Fact):
     # Fields the firing record (the trace ``teacher why`` reads) leaves out, because
     # the store keeps them elsewhere (engine/inference/host.py's _fact_summary).
     _untraced: frozenset[str] = frozenset()
+    _mandatory: tuple[str, ...] = ()
+    _defaults: dict = {}
+    _trustable = False
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         cls._types = {name: f.validator._schema for name, f in cls.__fields__.items()
                       if isinstance(name, str)}
+        # What lets a fact skip experta's second look at it (see _trust below): every
+        # field's schema a type (schema then asks isinstance, as __init__ does), and no
+        # field name that experta would take for a nested accessor.
+        cls._mandatory = tuple(name for name, f in cls.__fields__.items() if f.mandatory)
+        cls._defaults = {name: f.default for name, f in cls.__fields__.items()
+                         if f.default is not Field.NODEFAULT and not callable(f.default)}
+        cls._trustable = bool(cls._types) and all(
+            isinstance(want, type) and "__" not in name.strip("_")
+            for name, want in cls._types.items()) and len(cls._types) == len(cls.__fields__)
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
+        trusted = self._trustable and not args
         for name, value in kwargs.items():
             if name.startswith("_"):
+                trusted = False
                 continue
             want = self._types.get(name)
             if want is None:
@@ -71,14 +85,125 @@ class Checked(Fact):
                     )
                 continue
             if _is_constraint(value):
+                trusted = False
                 continue
-            if isinstance(value, bool) and bool not in _as_tuple(want):
-                raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
-            if not isinstance(value, want):
-                raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
-            check = self._checks.get(name)
-            if check is not None and not check[0](value):
-                raise FactError(f"{type(self).__name__}.{name} = {value!r}: must be {check[1]}")
+            self._check(name, value, want)
+            if type(value) in _FREEZABLE and want is not object:
+                trusted = False
+        if trusted:
+            self._trusted = True
+
+    def __missing__(self, key):
+        # A field left out reads as its default: what experta's Fact.__missing__ returns
+        # for a default that is not callable, without its look-ups; anything else there.
+        try:
+            return self._defaults[key]
+        except (KeyError, TypeError):
+            return Fact.__missing__(self, key)
+
+    def _check(self, name: str, value, want) -> None:
+        if isinstance(value, bool) and bool not in _as_tuple(want):
+            raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
+        if not isinstance(value, want):
+            raise FactError(f"{type(self).__name__}.{name} = {value!r}: expected {_name(want)}")
+        check = self._checks.get(name)
+        if check is not None and not check[0](value):
+            raise FactError(f"{type(self).__name__}.{name} = {value!r}: must be {check[1]}")
+
+    # ---------------------------------------------------------- validation once
+    #
+    # experta validates a fact again when it is declared (Fact.validate: each field's
+    # schema, and the mandatory fields), and ``modify`` builds the changed fact by
+    # copying the old one through the class (so __init__ checks every value again)
+    # and then setting the new values, which only the schema sees, at declare.  A
+    # fact whose values all passed __init__ here ("trusted") passes the schema too:
+    # every schema is a type, checked with isinstance like here (schema even lets a
+    # bool through for an int), and no value of a freezable type (dict, list, set)
+    # is left for experta to unfreeze.  So for a trusted fact the second look is
+    # kept only for what it can still refuse: the values set since the fact was
+    # built (``_unchecked``: at declare, their schema; at the next copy, __init__'s
+    # checks) and missing mandatory fields.  Anything else, or anything refused,
+    # goes through experta's own code, so errors are the same as before.
+
+    def __setitem__(self, key, value):
+        Fact.__setitem__(self, key, value)
+        d = self.__dict__
+        if "_trusted" in d:
+            unchecked = d.get("_unchecked")
+            if unchecked is None:
+                unchecked = self._unchecked = []
+            unchecked.append(key)
+
+    def declarable(self) -> bool:
+        """True when declaring this fact needs none of experta's checks for
+        conditional elements or nested accessors (see TeacherEngine.declare)."""
+        d = self.__dict__
+        if "_trusted" not in d:
+            return False
+        unchecked = d.get("_unchecked")
+        if unchecked:
+            for key in unchecked:
+                if key not in self._types or _is_constraint(dict.get(self, key)):
+                    return False
+        return True
+
+    def validate(self):
+        d = self.__dict__
+        if "_trusted" not in d:
+            return Fact.validate(self)
+        for name in self._mandatory:
+            if name not in self:
+                return Fact.validate(self)
+        unchecked = d.get("_unchecked")
+        if unchecked:
+            fields = self.__fields__
+            for name in unchecked:
+                field = fields.get(name)
+                if field is not None and name in self:
+                    try:
+                        field.validate(self[name])
+                    except Exception:
+                        return Fact.validate(self)
+        return None
+
+    def copy(self):
+        d = self.__dict__
+        cls = type(self)
+        if "_trusted" not in d or cls.__init__ is not Checked.__init__:
+            return Fact.copy(self)
+        trusted = True
+        unchecked = d.get("_unchecked")
+        if unchecked:
+            # __init__ would check these again (in item order): the others passed it.
+            types = self._types
+            for name, value in self.items():
+                if name not in unchecked or not isinstance(name, str):
+                    continue
+                if name.startswith("_") or name not in types:
+                    return Fact.copy(self)
+                if _is_constraint(value):
+                    return Fact.copy(self)
+                want = types[name]
+                self._check(name, value, want)
+                if type(value) in _FREEZABLE and want is not object:
+                    trusted = False
+        new = cls.__new__(cls)
+        for k, v in self.items():
+            if not isinstance(k, str):
+                return Fact.copy(self)
+            if k.startswith("__") and k.endswith("__"):
+                continue
+            dict.__setitem__(new, k, v if type(v) in _PLAIN else freeze(v))
+        new._Fact__defaults = {}
+        if trusted:
+            new._trusted = True
+        return new
+
+
+# What experta's freeze leaves as it is (engine/inference/rete.py), and the types it
+# makes from dicts, lists and sets (which its validation unfreezes first).
+_PLAIN = frozenset({int, float, str, bool, type(None), tuple})
+_FREEZABLE = frozenset({dict, list, set, frozendict, frozenlist, frozenset})
 
 
 def _as_tuple(t) -> tuple:

@@ -288,6 +288,26 @@ def _json(value) -> str:
     return json.dumps(value, sort_keys=True, default=_jsonable)
 
 
+def _json_list(items: list) -> str:
+    """``_json(items)`` for a list of dicts, each item's JSON text kept on it where it
+    has a place for it (a ``json`` slot: engine/inference/host.py's FactSummary), so
+    a fact in many firing records is encoded once.  json.dumps writes a list as its
+    items' texts joined by ", " in brackets, so the text is the same."""
+    parts = []
+    for item in items:
+        text = getattr(item, "json", None)
+        if text is None:
+            if not isinstance(item, dict):
+                return _json(items)
+            text = _json(item)
+            try:
+                item.json = text
+            except AttributeError:
+                pass
+        parts.append(text)
+    return "[" + ", ".join(parts) + "]"
+
+
 def _jsonable(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -628,7 +648,7 @@ class Store:
         ids = sorted({int(c) for c in cids if c})
         self._pending_firings.append((
             run, fire, tests, rule, "," + ",".join(map(str, ids)) + "," if ids else "",
-            episode, _json(facts), _json(bindings), note,
+            episode, _json_list(facts), _json(bindings), note,
         ))
 
     def add_event(self, run: int, *, seq: int, fire: int, tests: int, rule: str, kind: str,

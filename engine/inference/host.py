@@ -28,7 +28,7 @@ import numpy as np
 from engine.inference import rete
 from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
-from knowledge_base.expert import KnowledgeEngine
+from knowledge_base.expert import KnowledgeEngine, watchers
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
 from knowledge_base.host import Ledger, Services
 from knowledge_base.space import ParameterSpace, Params, PointSet
@@ -56,8 +56,16 @@ class Firing:
     episode: int = 0
 
 
+class FactSummary(dict):
+    """A declared fact as its firing records show it.  A fact never changes once
+    declared, so its summary is made once; ``json`` is a place for the store to keep
+    its JSON text (knowledge_base/store.py writes it once, not at every firing)."""
+
+    __slots__ = ("json",)
+
+
 def _fact_summary(f) -> dict:
-    out = {"fact": type(f).__name__, "id": f.get("__factid__")}
+    out = FactSummary(fact=type(f).__name__, id=f.get("__factid__"))
     untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
         if isinstance(k, str) and k.startswith("__") or k in untraced:
@@ -356,8 +364,25 @@ class TeacherEngine(KnowledgeEngine):
         self._by_field: dict[type, dict[str, dict]] = {}
         super().reset(**kwargs)
 
+    def _declare(self, facts):
+        """experta's ``declare``, without its look for conditional elements and nested
+        accessors in facts that cannot hold them (knowledge_base/facts.py: Checked)."""
+        for f in facts:
+            declarable = getattr(f, "declarable", None)
+            if declarable is None or not declarable():
+                return super().declare(*facts)
+        if not self.facts:
+            watchers.ENGINE.warning("Declaring fact before reset()")
+        last = None
+        for fact in facts:
+            last = self.facts.declare(fact)
+        if not self.running:
+            added, removed = self.get_activations()
+            self.strategy.update_agenda(self.agenda, added, removed)
+        return last
+
     def declare(self, *facts):
-        out = super().declare(*facts)
+        out = self._declare(facts)
         index = self.__dict__.setdefault("_by_class", {})
         by_field = self.__dict__.setdefault("_by_field", {})
         for f in facts:

@@ -29,7 +29,16 @@ from __future__ import annotations
 import keyword
 from collections.abc import Mapping
 
-from knowledge_base.expert import VERSION, Activation, Fact, ReteMatcher, freeze, rete_token
+from knowledge_base.expert import (
+    VERSION,
+    Activation,
+    Fact,
+    FactList,
+    ReteMatcher,
+    freeze,
+    rete_token,
+    watchers,
+)
 from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_mixins as mixins
@@ -42,6 +51,7 @@ _tuple_new = tuple.__new__
 _VALID = Token.TagType.VALID
 _INVALID = Token.TagType.INVALID
 _installed: dict[str, object] = {}
+_FACTS = watchers.FACTS
 
 
 def _token(tag, data: set, context: dict) -> Token:
@@ -398,12 +408,15 @@ def _join(self, token, side: int):
     mem, other = ((self.left_memory, self.right_memory) if side == 0
                   else (self.right_memory, self.left_memory))
     valid = token.tag is _VALID
+    # A token's context is never changed once made (a node that binds copies it), so
+    # the memory keeps the context itself.
     if valid:
-        stored = dict(context)
-        mem[info] = stored
+        mem[info] = context
+        stored = context
     else:
         stored = mem.pop(info, None)
     index = self._index
+    key = None
     if index is not _OFF:
         keys = self._keys[side]
         if keys is None:
@@ -426,8 +439,10 @@ def _join(self, token, side: int):
                             del index[side][key]
             except (TypeError, KeyError):
                 self._index = index = _OFF
+                key = None
     if index:
-        candidates = index[1 - side].get(_bucket_key(context, self._shared))
+        candidates = index[1 - side].get(
+            key if key is not None else _bucket_key(context, self._shared))
         if not candidates:
             return
     else:
@@ -438,13 +453,15 @@ def _join(self, token, side: int):
     tag = token.tag
     data = token.data
     children = self.children
-    mine = {k: v for k, v in context.items() if isinstance(k, str)}
+    mine = None
     for other_info, other_context in candidates.items():
         if side == 0:
             match = matcher(context, other_context)
         else:
             match = matcher(other_context, context)
         if match:
+            if mine is None:
+                mine = {k: v for k, v in context.items() if isinstance(k, str)}
             newcontext = dict(mine)
             for k, v in other_context.items():
                 if not isinstance(k, tuple):
@@ -465,7 +482,7 @@ def _join_right(self, token):
 # ------------------------------------------------------------- not node
 #
 # The same counting as experta's NotNode, with the right memory as a dict (removal
-# O(1) instead of a list search) and contexts kept as dicts.  When the two ports
+# O(1) instead of a list search) and contexts kept as they are.  When the two ports
 # share no variable (``NOT(Candidate(well_tested=True))`` under an Episode), every
 # right token matches every left one, so the count is the right memory's size.
 
@@ -506,7 +523,7 @@ def _not_left(self, token):
     if not right:
         if token.tag is _VALID:
             self.left_memory[info] = 0
-            self._left_ctx[info] = dict(context)
+            self._left_ctx[info] = context
         else:
             del self.left_memory[info]
             self._left_ctx.pop(info, None)
@@ -526,7 +543,7 @@ def _not_left(self, token):
             for child in self.children:
                 child.callback(token)
         self.left_memory[info] = count
-        self._left_ctx[info] = dict(context)
+        self._left_ctx[info] = context
     else:
         count = 0
         if _not_trivial(self):
@@ -548,7 +565,7 @@ def _not_right(self, token):
     info = _info(token)
     _not_see(self, 1, context)
     if token.tag is _VALID:
-        self.right_memory[info] = dict(context)
+        self.right_memory[info] = context
         inc = 1
     else:
         inc = -1
@@ -699,6 +716,37 @@ def _fact_setitem(self, key, value):
         raise RuntimeError("A fact can't be modified after declaration.")
 
 
+# experta's fact list identifies a fact by a frozenset of its class and items, built at
+# its declare and again at its retract; a declared fact never changes, so the one made
+# at its declare is kept for its retract.
+
+def _fact_id(fact):
+    got = fact.__dict__.get("_fact_id")
+    if got is not None:
+        return got
+    return frozenset([fact.__class__] + [(k, v) for k, v in fact.items()
+                                         if not (isinstance(k, str) and k.startswith("__")
+                                                 and k.endswith("__"))])
+
+
+def _factlist_declare(self, fact):
+    if not isinstance(fact, Fact):
+        raise ValueError('The fact must descend the Fact class.')
+    fact.validate()
+    fact_id = _fact_id(fact)
+    if self.duplication or fact_id not in self.reference_counter:
+        idx = self.last_index
+        fact.__factid__ = idx
+        self[idx] = fact
+        self.last_index += 1
+        self.added.append(fact)
+        self.reference_counter[fact_id] += 1
+        fact.__dict__["_fact_id"] = fact_id
+        _FACTS.info(" ==> %s: %r", fact, fact)
+        return fact
+    return None
+
+
 def install() -> None:
     """Put the fast paths in place (idempotent); refuse an experta they were not written for."""
     if _installed:
@@ -728,6 +776,8 @@ def install() -> None:
         (Token, "copy", _copy),
         (ReteMatcher, "changes", _matcher_changes),
         (Fact, "__setitem__", _fact_setitem),
+        (FactList, "declare", _factlist_declare),
+        (FactList, "_get_fact_id", staticmethod(_fact_id)),
     ]
     for cls, name, fn in patches:
         _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
@@ -746,7 +796,7 @@ def uninstall() -> None:
                                        check.TypeCheck,
                                        check.FeatureCheck, check.WhereCheck,
                                        check.FactCapture, Token, ReteMatcher,
-                                       Fact)}[cls_name]
+                                       Fact, FactList)}[cls_name]
         if fn is None:
             delattr(cls, name)
         else:

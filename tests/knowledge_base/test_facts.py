@@ -92,3 +92,62 @@ def test_docstrings_name_only_fields_that_exist():
         stray = named - set(cls._types) - known_not_fields
         assert not stray, f"{cls.__name__} docstring names {sorted(stray)}"
     assert facts.Neighbor._types.keys() == {"a", "b", "distance"}
+
+
+def _error_corners(space) -> list:
+    """Facts built, declared and changed with good and bad values, as one list of outcomes."""
+    from engine.inference.host import TeacherEngine
+    from knowledge_base.expert import L
+
+    params = space.parse("seed5")
+    out = []
+
+    def attempt(fn):
+        try:
+            got = fn()
+            out.append(("ok", None if got is None else sorted(
+                (str(k), repr(v)) for k, v in got.items())))
+            return got
+        except Exception as exc:  # the outcome compared, whatever it is
+            out.append((type(exc).__name__, str(exc)))
+            return None
+
+    eng = TeacherEngine()
+    eng.space = space
+    eng.reset()
+
+    def cand(cid):
+        return eng.assert_fact(Candidate(cid=cid, params=params, text="t", origin="o"))
+
+    attempt(lambda: eng.assert_fact(Candidate(cid=2, text="t", origin="o")))  # mandatory
+    c = eng.change(cand(1), n=True)            # the schema lets a bool through for an int ...
+    attempt(lambda: eng.change(c, mean=0.5))   # ... which the next copy refuses
+    attempt(lambda: eng.change(cand(3), n="x"))
+    c = attempt(lambda: eng.change(cand(4), foo=1))
+    attempt(lambda: eng.change(c, n=1))
+    attempt(lambda: eng.change(cand(6), n=L(1)))
+    c = attempt(lambda: eng.change(cand(7), mean=float("nan")))
+    attempt(lambda: eng.change(c, n=2))
+    attempt(lambda: eng.change(cand(9), diagnostics={"a": [1, 2]}))
+    survey = {"ref": 1, "ref_mean": 0.1, "members": [(1, 0.2)], "two_thirds": 0.0,
+              "incumbent": 1}
+    attempt(lambda: eng.change(eng.assert_fact(Survey(eid=2, **survey)), transforms=[1, 2]))
+    attempt(lambda: eng.change(eng.assert_fact(Survey(eid=3, **survey)), members=[(2, 0.3)]))
+    attempt(lambda: eng.assert_fact(Candidate(cid=9, params=params, text="t", origin="o")))
+    attempt(lambda: eng.change(eng.assert_fact(Deadline(budget=10, used=0, unit="tests")),
+                               used=-1))
+    out.append(("facts", sorted(eng.facts)))
+    return out
+
+
+def test_validation_once_refuses_what_experta_refuses(space, monkeypatch):
+    """A trusted fact skips experta's second validation; with no fact trusted (experta's
+    own declare, copy and validate), every outcome and message is the same."""
+    fast = _error_corners(space)
+    for cls in vars(facts).values():
+        if isinstance(cls, type) and issubclass(cls, facts.Checked):
+            monkeypatch.setattr(cls, "_trustable", False)
+    slow = _error_corners(space)
+    assert fast == slow
+    kinds = [k for k, _ in fast]
+    assert kinds.count("FactError") >= 5 and "TypeError" in kinds

@@ -78,7 +78,9 @@ def _matches(fast: bool) -> list:
 
 
 def test_alpha_network_corners_match_as_experta_does():
-    fast = _matches(True)
-    assert fast == _matches(False)
+    # The same firings; their order among equal-salience rules follows experta's network
+    # layout, which depends on the ids of the checks, so it is compared as a set.
+    fast = sorted(_matches(True))
+    assert fast == sorted(_matches(False))
     assert ("same", 2) in fast and ("echoed", 3) in fast and ("big_a", 5) in fast
     assert not any(v != v for _, v in fast)   # experta never binds a NaN to a variable
