@@ -33,7 +33,8 @@ seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
 Columns: tests/s (tests over the run's wall time; starting the pool or cluster
-is not counted); ideal = workers / mean test time; eff = tests/s / ideal;
+is not counted, nor is closing it: the run's wall ends with its summary, and the
+close that follows is printed per run); ideal = workers / mean test time; eff = tests/s / ideal;
 CPU/test = the driver process's CPU seconds per test (split by thread at the
 end: the engine's thread, and the runner's threads); core = the share of one
 core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
@@ -172,9 +173,14 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
     gaps = sorted(runner.gaps) or [float("nan")]
-    wall = runner.makespan if isinstance(runner, VirtualRunner) else out.wall
+    # The run's wall time up to its last result, as the run's summary records it: the
+    # runner's close after it (a pool's shutdown; a local cluster's, seconds long) is
+    # not counted, as starting it is not.
+    wall = (runner.makespan if isinstance(runner, VirtualRunner)
+            else out.summary["wall_seconds"])
     return {
         "tests": out.tests, "wall": wall, "rate": out.tests / wall,
+        "close": out.wall - out.summary["wall_seconds"],
         "ideal": runner.width / mean_t, "cpu_per_test": cpu / out.tests,
         # the engine's thread; the rest of the process is the runner's threads (for Dask:
         # the client's IO loop, and a LocalCluster's scheduler, which runs in this process)
@@ -270,7 +276,8 @@ def main(argv=None) -> int:
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
                               f"{r['main_per_test'] * 1e3:.2f}, of which runner "
                               f"{r['runner_per_test'] * 1e3:.2f}), driver got "
-                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core"
+                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core, close "
+                              f"{r['close']:.1f} s"
                               + (f", {r['tests'] / r['bursts']:.1f} tests a burst, "
                                  f"{r['events']} results as events, {r['gathers']} "
                                  "gathers" if r["bursts"] else "") + ", load "

@@ -9,7 +9,8 @@ workers a run keeps busy.  So the driver starts this module as a child process
 Ctrl-C at the terminal reaches the driver alone, which closes the cluster.  The
 child prints one JSON line with the scheduler's address once all N workers are up,
 then waits on its stdin: when the driver closes it, or dies (the pipe closes with
-it), the child closes the cluster and exits.  The driver connects to the address
+it), the child ends the cluster (its workers killed: they hold nothing the run
+needs) and exits.  The driver connects to the address
 like to any remote scheduler, so ``local:N`` and ``tcp://...`` share one path.
 """
 
@@ -29,7 +30,7 @@ from knowledge_base.errors import UsageError
 
 # Seconds the cluster may take to start all its workers (a busy machine is slow).
 START_TIMEOUT = 120.0
-# Seconds the child may take to close its cluster before it is killed.
+# Seconds the child may take to end its cluster before the driver kills it.
 CLOSE_TIMEOUT = 10.0
 
 
@@ -115,7 +116,7 @@ class LocalClusterProcess:
 
 def _serve(workers: int) -> int:
     # Ctrl-C belongs to the driver (this is a session of its own anyway); a SIGTERM
-    # closes the cluster like the end of stdin does.
+    # ends the cluster like the end of stdin does.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def stop(signum, frame):
@@ -126,19 +127,47 @@ def _serve(workers: int) -> int:
 
     from distributed import LocalCluster
 
-    with warnings.catch_warnings():  # e.g. "Port 8787 is already in use"
-        warnings.simplefilter("ignore")
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.CRITICAL + 1)
+    # The workers' scratch space is this cluster's own, so that ending it leaves nothing.
+    local = tempfile.mkdtemp(prefix="teacher-dask-")
+    cluster = None
     try:
+        with warnings.catch_warnings():  # e.g. "Port 8787 is already in use"
+            warnings.simplefilter("ignore")
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   local_directory=local, silence_logs=logging.CRITICAL + 1)
         sys.stdout.write(json.dumps({"address": cluster.scheduler_address}) + "\n")
         sys.stdout.flush()
         while sys.stdin.buffer.read(4096):
             pass  # the driver writes nothing; EOF is its close (or its death)
     finally:
-        cluster.close(timeout=CLOSE_TIMEOUT)
+        _end(cluster, local)
     return 0
+
+
+def _end(cluster, local: str) -> None:
+    """End the cluster at once: its workers, its scratch space, then this process and
+    anything else of its process group.
+
+    The driver has closed its client (or died) by now, and the cluster holds nothing
+    worth keeping: a graceful ``cluster.close()`` took 2-4.5 s at 16 workers on a
+    loaded 2-core machine (bench/scaling.py counted it in the run's wall time), this
+    takes a few ms.  The process group goes last, with this process in it, so that a
+    worker a nanny restarted meanwhile does not outlive it."""
+    import shutil
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(nanny, "pid", None)
+        if pid:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+    shutil.rmtree(local, ignore_errors=True)
+    sys.stdout.flush()
+    if os.getpgid(0) == os.getpid():  # the group the driver made for it, nobody else's
+        os.killpg(0, signal.SIGKILL)
+    os._exit(0)
 
 
 if __name__ == "__main__":
