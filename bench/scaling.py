@@ -25,7 +25,10 @@ thread pool in the driver: the engine's own limit, no inter-process cost),
 built in a child process, engine/runners/dask_local.py), ``dask-inproc``
 (optional: the same LocalCluster built in the driver's process, its scheduler
 on the driver's threads, and each test sent and fetched on its own: the runner
-before session 4), ``dask-pertest`` (optional: ``local:N``, each test sent and
+before session 4), ``dask-defaults`` (optional: ``local:N`` with Dask's default
+configuration, not engine/runners/dask_local.py's CONFIG, which turns off the
+workers' profiler and slows the monitors that cost CPU when idle),
+``dask-pertest`` (optional: ``local:N``, each test sent and
 fetched on its own, engine/runners/dask_batch.py's baseline), ``dask-sub``
 (optional: Dask's SubprocessCluster, scheduler and N workers each in a process
 of its own).  Each configuration is one
@@ -262,6 +265,13 @@ def main(argv=None) -> int:
                             runner = process_runner(ev, w)
                         elif name == "dask":
                             runner = dask_runner(ev, f"local:{w}")
+                        elif name == "dask-defaults":
+                            # local:N with Dask's own configuration, not dask_local.CONFIG
+                            os.environ["TEACHER_DASK_DEFAULTS"] = "1"
+                            try:
+                                runner = dask_runner(ev, f"local:{w}")
+                            finally:
+                                del os.environ["TEACHER_DASK_DEFAULTS"]
                         elif name == "dask-pertest":
                             runner = dask_runner(ev, f"local:{w}", burst=False)
                         else:

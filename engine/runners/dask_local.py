@@ -30,6 +30,22 @@ from knowledge_base.errors import UsageError
 
 # Seconds the cluster may take to start all its workers (a busy machine is slow).
 START_TIMEOUT = 120.0
+# Dask's defaults that cost CPU in every worker and nanny all the time, idle or not, which
+# on a small machine is CPU the scheduler, the workers' event loops and the driver wait
+# for (an idle local:16 took 63-66% of a core here; with these, 5%):
+# - each worker's statistical profiler samples its threads every 10 ms (only a
+#   dashboard reads it, and local:N runs none);
+# - each worker and nanny checks its process's memory every 100 ms (1 s still stops a
+#   worker that outgrows its memory limit);
+# - each server ticks its event loop's health check every 20 ms and samples the
+#   system every 500 ms (both only for warnings and the dashboard).
+# TEACHER_DASK_DEFAULTS=1 keeps Dask's defaults (bench/scaling.py's dask-defaults arm).
+CONFIG = {} if os.environ.get("TEACHER_DASK_DEFAULTS") else {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 # Seconds the child may take to end its cluster before the driver kills it.
 CLOSE_TIMEOUT = 10.0
 
@@ -125,7 +141,10 @@ def _serve(workers: int) -> int:
     signal.signal(signal.SIGTERM, stop)
     import warnings
 
+    import dask
     from distributed import LocalCluster
+
+    dask.config.set(CONFIG)
 
     # The workers' scratch space is this cluster's own, so that ending it leaves nothing.
     local = tempfile.mkdtemp(prefix="teacher-dask-")
