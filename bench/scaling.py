@@ -25,7 +25,10 @@ thread pool in the driver: the engine's own limit, no inter-process cost),
 built in a child process, engine/runners/dask_local.py), ``dask-inproc``
 (optional: the same LocalCluster built in the driver's process, its scheduler
 on the driver's threads, and each test sent and fetched on its own: the runner
-before session 4), ``dask-pertest`` (optional: ``local:N``, each test sent and
+before session 4), ``dask-defaults`` (optional: ``local:N`` with Dask's default
+configuration, not engine/runners/dask_local.py's CONFIG, which turns off the
+workers' profiler and slows the monitors that cost CPU when idle),
+``dask-pertest`` (optional: ``local:N``, each test sent and
 fetched on its own, engine/runners/dask_batch.py's baseline), ``dask-sub``
 (optional: Dask's SubprocessCluster, scheduler and N workers each in a process
 of its own).  Each configuration is one
@@ -33,7 +36,8 @@ seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
 Columns: tests/s (tests over the run's wall time; starting the pool or cluster
-is not counted); ideal = workers / mean test time; eff = tests/s / ideal;
+is not counted, nor is closing it: the run's wall ends with its summary, and the
+close that follows is printed per run); ideal = workers / mean test time; eff = tests/s / ideal;
 CPU/test = the driver process's CPU seconds per test (split by thread at the
 end: the engine's thread, and the runner's threads); core = the share of one
 core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
@@ -172,9 +176,14 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
     gaps = sorted(runner.gaps) or [float("nan")]
-    wall = runner.makespan if isinstance(runner, VirtualRunner) else out.wall
+    # The run's wall time up to its last result, as the run's summary records it: the
+    # runner's close after it (a pool's shutdown; a local cluster's, seconds long) is
+    # not counted, as starting it is not.
+    wall = (runner.makespan if isinstance(runner, VirtualRunner)
+            else out.summary["wall_seconds"])
     return {
         "tests": out.tests, "wall": wall, "rate": out.tests / wall,
+        "close": out.wall - out.summary["wall_seconds"],
         "ideal": runner.width / mean_t, "cpu_per_test": cpu / out.tests,
         # the engine's thread; the rest of the process is the runner's threads (for Dask:
         # the client's IO loop, and a LocalCluster's scheduler, which runs in this process)
@@ -256,6 +265,13 @@ def main(argv=None) -> int:
                             runner = process_runner(ev, w)
                         elif name == "dask":
                             runner = dask_runner(ev, f"local:{w}")
+                        elif name == "dask-defaults":
+                            # local:N with Dask's own configuration, not dask_local.CONFIG
+                            os.environ["TEACHER_DASK_DEFAULTS"] = "1"
+                            try:
+                                runner = dask_runner(ev, f"local:{w}")
+                            finally:
+                                del os.environ["TEACHER_DASK_DEFAULTS"]
                         elif name == "dask-pertest":
                             runner = dask_runner(ev, f"local:{w}", burst=False)
                         else:
@@ -270,7 +286,8 @@ def main(argv=None) -> int:
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
                               f"{r['main_per_test'] * 1e3:.2f}, of which runner "
                               f"{r['runner_per_test'] * 1e3:.2f}), driver got "
-                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core"
+                              f"{r['cpu_per_test'] * r['rate']:.0%} of a core, close "
+                              f"{r['close']:.1f} s"
                               + (f", {r['tests'] / r['bursts']:.1f} tests a burst, "
                                  f"{r['events']} results as events, {r['gathers']} "
                                  "gathers" if r["bursts"] else "") + ", load "
