@@ -107,6 +107,7 @@ class Answer:
     distinct: int = 0  # distinct (candidate, tile) pairs among the subtests used
     origins: str = ""
     tune_full: float = math.nan  # the answer's mean over every tuning tile
+    plan: str = ""  # TEACHER: plan_summary of its run
 
 
 def paired_table(answers: list[Answer], budget: int, against: str = "teacher") -> str:
@@ -163,6 +164,7 @@ class TimedLedger(Ledger):
         self.inside = 0.0
         self.refused = 0
         self.origins: dict[str, int] = {}
+        self.plan = ""  # TEACHER: its stage plan and when rules 1-6 had material
 
     def subtest(self, params, text, tile):
         t0 = time.perf_counter()
@@ -216,12 +218,27 @@ def run_teacher(problem: Problem, ledger: Ledger, seed: int, *, strategy: str | 
             for m in mods:
                 setattr(m, name, value)
         out = tuner.run()
+        ledger.plan = plan_summary(store, out.run)
         store.conn.close()
     ledger.origins = {k: v for k, v in out.summary["by_origin"].items()
                       if not k.startswith("seed")}
     if out.text is None:
         raise RuntimeError("TEACHER selected no candidate")
     return out.text
+
+
+def plan_summary(store, run: int) -> str:
+    """One line on how a TEACHER run spent its tests: each stage after the presample as
+    tests/n, the test at which a candidate was first well-tested, how many were, and the
+    Table 5.2 rules' firings (1-7), so a starved plan shows in the bench's own output."""
+    stages = " ".join(f"{t}/{n}" for idx, _, _, t, n, _ in store.stages(run) if idx > 0)
+    wt = store.firings(run, rule_prefix="raise_well_tested")
+    fired = {}
+    for f in store.firings(run, rule_prefix="rule"):
+        fired[f.rule[:5]] = fired.get(f.rule[:5], 0) + 1
+    rules = "-".join(str(fired.get(f"rule{k}", 0)) for k in range(1, 8))
+    first = wt[0].tests if wt else "-"
+    return f"plan {stages}; well-tested {len(wt)} from test {first}; rules {rules}"
 
 
 # The space a user would give a peer: sigma, low and high on log scales (good thresholds
@@ -590,6 +607,7 @@ def run_one(problem: Problem, name: str, budget: int, seed: int, *, why: int = 0
     a.distinct = sum(len(q) for q in ledger.log.values())
     a.tune_full = problem.tune_score(text)
     a.origins = ", ".join(f"{k} {v}" for k, v in sorted(ledger.origins.items()))
+    a.plan = ledger.plan
     if why:
         a.pool_best = max(pool_best(problem, ledger, why), a.test)
     return a
@@ -738,6 +756,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {name:<17} B={budget:<4} seed {seed}: test {a.test:.4f} "
                       f"tune {a.tune_mean:.4f} used {a.used} new {a.distinct} cands {a.candidates} "
                       f"wall {a.wall:.1f}s pool {a.pool_best:.4f}  {a.text}", flush=True)
+                if a.plan:
+                    print(f"    {a.plan}", flush=True)
         print()
         print(table(answers, budget, baseline, picked, tune_baseline))
         print(paired_table(answers, budget))
