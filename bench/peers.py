@@ -555,6 +555,9 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-log": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None,
         knobs={"generation.LOG_STEPS": ("sigma", "low", "high")}),
+    # session 5: rule 3 judges only C_ref's well-tested neighbours
+    "teacher-r3wt": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.RULE3_NEIGHBOURS": "well-tested"}),
     # session 4: without prune and re-tune (rules/prune.py, built in since it paid)
     "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("prune",)),

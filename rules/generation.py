@@ -82,6 +82,10 @@ BARREN_LIMIT = 3
 # average (thesis 4.4's four samples per candidate: enough for a mean and a variance).
 NEWS_GROWTH = 1.0
 MIN_TESTS_EACH = 4
+# Rule 3's neighbourhood: "tested" (every neighbour with a score, well-tested or not,
+# alive or cut) or "well-tested" (only the well-tested neighbours, the ones rules 2 and 4
+# read).
+RULE3_NEIGHBOURS = "tested"
 # Channel parameters whose random steps (rule 7) are relative: a step of one scale
 # multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
 # thresholds move in small steps and large ones in large steps.
@@ -118,7 +122,8 @@ def _pass_rule2(s) -> str:
 
 def _pass_rule3(s) -> str:
     if s is None or not s["judged"]:
-        return ("rule 3: no candidate near C_ref has been tested, so there is no "
+        what = "is well-tested" if RULE3_NEIGHBOURS == "well-tested" else "has been tested"
+        return (f"rule 3: no candidate near C_ref {what}, so there is no "
                 "neighbourhood to judge; C_ref kept")
     if s["incumbent"] == s["ref"]:
         return "rule 3: C_ref is the incumbent; C_ref kept"
@@ -215,12 +220,15 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     # Rule 3's neighbourhood: the linked well-tested neighbours (Neighbor facts), and every
     # candidate not (or no longer) well-tested within the radius that link_neighbourhood
     # uses, tested at least once: its score is its performance so far.
+    # With RULE3_NEIGHBOURS = "well-tested", only the linked well-tested neighbours.
     linked = {m[0] for m in members}
-    within = (engine.known_points().within(me["params"], radius) if math.isfinite(radius)
-              else [(0.0, c["cid"]) for c in engine.candidates()])
-    near_ref = linked | {
-        o for _, o in within
-        if o != ref and engine.candidate(o)["n"] > 0 and not engine.candidate(o)["well_tested"]}
+    near_ref = set(linked)
+    if RULE3_NEIGHBOURS != "well-tested":
+        within = (engine.known_points().within(me["params"], radius) if math.isfinite(radius)
+                  else [(0.0, c["cid"]) for c in engine.candidates()])
+        near_ref |= {
+            o for _, o in within if o != ref and engine.candidate(o)["n"] > 0
+            and not engine.candidate(o)["well_tested"]}
     judged = tuple(
         (c["cid"], score[c["cid"]], judged_state(c))
         for c in (engine.candidate(o) for o in sorted(near_ref)))
@@ -477,7 +485,8 @@ class Generation:
         how = ", ".join(f"C{c} {score:.4g} ({state})" for c, score, state in judged[:4])
         more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""
         self.change(ep, ref=inc, step="widest")
-        self.note(f"rule 3: none of C{ref}'s {len(judged)} tested neighbours reaches the top "
+        kind = "well-tested" if RULE3_NEIGHBOURS == "well-tested" else "tested"
+        self.note(f"rule 3: none of C{ref}'s {len(judged)} {kind} neighbours reaches the top "
                   f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}): {how}{more}; "
                   f"C_ref = incumbent C{inc}",
                   cids=[ref, inc, *(m[0] for m in judged[:4])], episode=eid)
