@@ -121,3 +121,29 @@ def test_admitted_proposal_becomes_a_traced_candidate(space):
     assert new is not None and new["origin"] == "rule6_follow_basis" and new["parent"] == 2
     notes = " ".join(n for f in eng.firings for n in f.notes)
     assert "rule 4" in notes and "rule 5" in notes and "rule 6" in notes
+
+
+def _generation_module():
+    import sys
+    from pathlib import Path
+
+    return next(sys.modules[k.__module__] for k in CLS.__mro__
+                if Path(getattr(sys.modules.get(k.__module__), "__file__", "") or "").stem
+                == "generation")
+
+
+@pytest.mark.parametrize("reading, fires", [("tested", False), ("well-tested", True)])
+def test_rule3_reading_decides_whether_a_barely_tested_neighbour_counts(space, monkeypatch,
+                                                                       reading, fires):
+    # C5's well-tested neighbour C6 is below the cut; C7 near C5 is good but not well-tested
+    monkeypatch.setattr(_generation_module(), "RULE3_NEIGHBOURS", reading)
+    eng = _engine(space, POOL, neighbours=[(5, 6)])
+    candidate_seen(eng, space, 7, "3.1-2.0-5.0/1.0-2.0-5.0", 0.80, var=1.0, n=2,
+                   well_tested=False)
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
+    eng.run(steps=3)
+    assert ("rule3_fall_back_to_incumbent" in _fired(eng)) is fires
+    notes = " ".join(n for f in eng.firings for n in f.notes)
+    assert ("well-tested neighbours reaches" in notes) is fires
+    if not fires:
+        assert "neighbour C7 of C5 (2 tests" in notes
