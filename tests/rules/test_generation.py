@@ -123,20 +123,18 @@ def test_admitted_proposal_becomes_a_traced_candidate(space):
     assert "rule 4" in notes and "rule 5" in notes and "rule 6" in notes
 
 
-def _generation_module():
-    import sys
-    from pathlib import Path
-
-    return next(sys.modules[k.__module__] for k in CLS.__mro__
-                if Path(getattr(sys.modules.get(k.__module__), "__file__", "") or "").stem
-                == "generation")
+def _generation_globals() -> dict:
+    """The globals the loaded generation rules read (the loader executes rule files afresh,
+    so they are those of CLS's own copy of rules/generation.py)."""
+    gen = next(k for k in CLS.__mro__ if k.__name__ == "Generation")
+    return gen.rule3_fall_back_to_incumbent._wrapped.__globals__
 
 
 @pytest.mark.parametrize("reading, fires", [("tested", False), ("well-tested", True)])
 def test_rule3_reading_decides_whether_a_barely_tested_neighbour_counts(space, monkeypatch,
                                                                        reading, fires):
     # C5's well-tested neighbour C6 is below the cut; C7 near C5 is good but not well-tested
-    monkeypatch.setattr(_generation_module(), "RULE3_NEIGHBOURS", reading)
+    monkeypatch.setitem(_generation_globals(), "RULE3_NEIGHBOURS", reading)
     eng = _engine(space, POOL, neighbours=[(5, 6)])
     candidate_seen(eng, space, 7, "3.1-2.0-5.0/1.0-2.0-5.0", 0.80, var=1.0, n=2,
                    well_tested=False)
