@@ -157,11 +157,18 @@ class Checked(Fact):
         unchecked = d.get("_unchecked")
         if unchecked:
             fields = self.__fields__
+            types = self._types
             for name in unchecked:
                 field = fields.get(name)
                 if field is not None and name in self:
+                    value = self[name]
+                    if not isinstance(value, _UNFROZEN):
+                        # The schema is a type (_trustable): schema's own test.
+                        if isinstance(value, types[name]):
+                            continue
+                        return Fact.validate(self)
                     try:
-                        field.validate(self[name])
+                        field.validate(value)
                     except Exception:
                         return Fact.validate(self)
         return None
@@ -204,6 +211,8 @@ class Checked(Fact):
 # makes from dicts, lists and sets (which its validation unfreezes first).
 _PLAIN = frozenset({int, float, str, bool, type(None), tuple})
 _FREEZABLE = frozenset({dict, list, set, frozendict, frozenlist, frozenset})
+# What experta's unfreeze changes before the schema sees it (these and their subclasses).
+_UNFROZEN = (dict, list, set, frozendict, frozenlist, frozenset)
 
 
 def _as_tuple(t) -> tuple:

@@ -285,7 +285,8 @@ class EventRecord:
 
 
 def _json(value) -> str:
-    return json.dumps(value, sort_keys=True, default=_jsonable)
+    # json.dumps(value, sort_keys=True, default=_jsonable), with its encoder made once.
+    return _ENCODER.encode(value)
 
 
 def _json_list(items: list) -> str:
@@ -316,6 +317,9 @@ def _jsonable(value):
     if isinstance(value, (set, frozenset, tuple)):
         return list(value)
     return repr(value)
+
+
+_ENCODER = json.JSONEncoder(sort_keys=True, default=_jsonable)
 
 
 class Store:

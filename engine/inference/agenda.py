@@ -24,7 +24,11 @@ from knowledge_base.expert import Strategy
 def _identity(act) -> tuple:
     facts = tuple(sorted(f["__factid__"] for f in act.facts))
     try:
-        ctx = frozenset((k, v) for k, v in act.context.items())
+        # The conflict set node's activations carry their context's frozenset
+        # (engine/inference/rete.py); it is the same set as built here.
+        ctx = act.__dict__.get("_ctx")
+        if ctx is None:
+            ctx = frozenset((k, v) for k, v in act.context.items())
         hash(ctx)
     except TypeError:
         ctx = repr(sorted(act.context.items(), key=lambda kv: kv[0]))

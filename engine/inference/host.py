@@ -439,7 +439,8 @@ class TeacherEngine(KnowledgeEngine):
         return out
 
     def all_facts(self, cls) -> Iterator:
-        yield from list(self.__dict__.get("_by_class", {}).get(cls, {}).values())
+        # A snapshot (facts may change while a caller iterates), as an iterator.
+        return iter(list(self.__dict__.get("_by_class", {}).get(cls, {}).values()))
 
     def facts_where(self, cls, field: str, value) -> list:
         """Every fact of ``cls`` whose ``field`` equals ``value``, in ``all_facts`` order.

@@ -600,8 +600,7 @@ class _Activation(Activation):
     def __hash__(self):
         h = self.__dict__.get("_h")
         if h is None:
-            h = self._h = hash((self.rule, frozenset(self.facts),
-                                frozenset(self.context.items())))
+            h = self._h = hash((self.rule, self._data, self._ctx))
         return h
 
 
@@ -610,7 +609,13 @@ def _activation(rule, info) -> _Activation:
     act.rule = rule
     act.facts = set(info.data)
     act.key = None
-    act.context = {k: v for k, v in info.context if isinstance(k, str)}
+    context = {k: v for k, v in info.context if isinstance(k, str)}
+    act.context = context
+    # frozenset(facts) and frozenset(context.items()), experta's hash's parts (the
+    # token's, when its context holds no negated binding); the agenda reads _ctx too.
+    act._data = info.data
+    act._ctx = info.context if len(context) == len(info.context) else frozenset(
+        context.items())
     return act
 
 
@@ -624,6 +629,7 @@ def _csn_activate(self, token):
             if activation in self.removed:
                 self.removed.remove(activation)
             else:
+                _news(self)
                 self.added.add(activation)
     else:
         try:
@@ -635,7 +641,15 @@ def _csn_activate(self, token):
             if activation in self.added:
                 self.added.remove(activation)
             else:
+                _news(self)
                 self.removed.add(activation)
+
+
+def _news(csn) -> None:
+    """Put ``csn`` on its matcher's list of nodes with news (see _matcher_changes)."""
+    if not csn.__dict__.get("_listed", True):
+        csn._listed = True
+        csn._dirty.append(csn)
 
 
 # ------------------------------------------------------------- where node
@@ -683,9 +697,23 @@ def _where_activate(self, token):
 # After each pass experta asks every conflict-set node (one per rule) for its news,
 # and each hands over two sets and makes two new ones, though one or two nodes have
 # any.  Here only a node with news is asked, in the same node order, so the same
-# activations come back in the same order.
+# activations come back in the same order: a node puts itself on a list when it gets
+# news, and the list is read in node order.
+
+def _rank(csn) -> int:
+    return csn._rank
+
 
 def _matcher_changes(self, adding=None, deleting=None):
+    dirty = self.__dict__.get("_dirty")
+    if dirty is None:
+        # Each conflict set node learns its place and the list to join when it gets
+        # news (_csn_activate), before the first fact reaches the network.
+        dirty = self._dirty = []
+        for i, csn in enumerate(self._get_conflict_set_nodes()):
+            csn._rank = i
+            csn._dirty = dirty
+            csn._listed = False
     if deleting is not None:
         for deleted in deleting:
             self.root_node.remove(deleted)
@@ -694,11 +722,16 @@ def _matcher_changes(self, adding=None, deleting=None):
             self.root_node.add(added)
     added: list = []
     removed: list = []
-    for csn in self._get_conflict_set_nodes():
-        if csn.added or csn.removed:
-            c_added, c_removed = csn.get_activations()
-            added.extend(c_added)
-            removed.extend(c_removed)
+    if dirty:
+        if len(dirty) > 1:
+            dirty.sort(key=_rank)
+        for csn in dirty:
+            csn._listed = False
+            if csn.added or csn.removed:
+                c_added, c_removed = csn.get_activations()
+                added.extend(c_added)
+                removed.extend(c_removed)
+        dirty.clear()
     return added, removed
 
 
