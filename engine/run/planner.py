@@ -22,6 +22,43 @@ from knowledge_base.errors import UsageError
 
 # Fewest tests per candidate a non-final stage plans for.
 MIN_TESTS_PER_CANDIDATE = 3
+# Most tests per candidate the well-tested floor asks of a non-final stage: twice the
+# presample's, the plan's own measure of what a candidate's estimate needs.  Leaders that
+# would need more cannot be made well-tested by a stage that also generates without giving
+# up most of its candidates; the plain floor is kept and the sentence says so.
+MAX_TESTS_PER_CANDIDATE = 2 * planning.PRESAMPLE_TESTS
+
+
+def well_tested_floor(pool: Sequence, results: Callable[[int], Sequence[float]], *,
+                      delta: float, gamma: float) -> tuple[int, int | None]:
+    """Tests per candidate a non-final stage must plan for so that its leaders can become
+    well-tested (rules/well_tested.py) while the stage runs, and the test at which the
+    quickest leader would be (None: not within MAX_TESTS_PER_CANDIDATE).
+
+    Every candidate walks the same image order (a blocked design), so a new candidate's
+    k-th test is on the image the presampled candidates' k-th tests were on, and their
+    first k results show whether k tests will make its mean trusted.  The floor is the
+    test at which the quickest of the top third of the presampled candidates by sample
+    mean (the ones rule 1 draws C_ref from) would be well-tested
+    (planning.tests_to_well_tested: from its results in turn, then holding its mean and
+    variance), at least MIN_TESTS_PER_CANDIDATE.  With fewer tests per candidate (the
+    noise the stage plan compares, the blocked design's residual, can be far smaller than
+    a candidate's spread over images) rules 1-6 would have nothing well-tested until the
+    stage was nearly over.  When no leader would be well-tested within
+    MAX_TESTS_PER_CANDIDATE tests, the plain MIN_TESTS_PER_CANDIDATE is kept.
+    """
+    tested = [c for c in pool if c["n"] >= 2]
+    if not tested:
+        return MIN_TESTS_PER_CANDIDATE, None
+    ranked = sorted(tested, key=lambda c: (-c["mean"], c["cid"]))
+    top = ranked[: max(1, -(-len(ranked) // 3))]
+    need = [planning.tests_to_well_tested(results(c["cid"]), delta=delta, gamma=gamma,
+                                          most=MAX_TESTS_PER_CANDIDATE) for c in top]
+    reach = [k for k in need if k is not None]
+    if not reach:
+        return MIN_TESTS_PER_CANDIDATE, None
+    quickest = min(reach)
+    return max(MIN_TESTS_PER_CANDIDATE, quickest), quickest
 
 
 def presample_stage(budget: int | None, seeds: int) -> StageSpec:
@@ -81,6 +118,8 @@ class StagePlanner:
             left = max(1, int(width * (cfg.deadline_seconds - self.clock()) / max(per, 1e-6)))
         specs: list = []
         said = ""
+        floor, quickest = well_tested_floor(tested, self.scores.results, delta=cfg.delta,
+                                            gamma=cfg.gamma)
         if tested and left >= 2:
             means = np.array([c["mean"] for c in tested])
             variances = np.array([c["var"] for c in tested])
@@ -97,8 +136,12 @@ class StagePlanner:
                                              split=cfg.split)
             except UsageError:
                 specs = []
+            lead = (f"the quickest leader would be well-tested after {quickest} tests"
+                    if quickest is not None else "no leader would be well-tested within "
+                    f"{MAX_TESTS_PER_CANDIDATE} tests")
             said = (f"presample estimates: μ0 = {mu0:.4g}, σ0² = {s0:.3g}, "
-                    f"mean σ² = {mv:.3g}; {left} tests left to plan")
+                    f"mean σ² = {mv:.3g}; {left} tests left to plan, at least {floor} "
+                    f"a candidate before the last stage ({lead})")
         if not specs:
             specs = [StageSpec("stage 1", cfg.strategy, max(left, 0), max(1, len(tested)))]
         out: list[StageSpec] = []
@@ -109,7 +152,7 @@ class StagePlanner:
             if not last:
                 # Generation refers only to well-tested candidates, which takes a few tests
                 # each; a plan that tests most candidates once would leave rules 1-6 idle.
-                n = max(1, min(n, tests // MIN_TESTS_PER_CANDIDATE))
+                n = max(1, min(n, tests // floor))
             if out:
                 n = min(n, out[-1].n)
             if last and cfg.budget is None:

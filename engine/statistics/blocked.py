@@ -216,6 +216,18 @@ class BlockedScores:
         common = sorted(set(qa) & set(qb))
         return np.array([qb[i] - qa[i] for i in common], dtype=float)
 
+    def results(self, cid: int) -> np.ndarray:
+        """q of ``cid``'s results in the order of ``images`` (a run walks every candidate
+        through the images in that order, so this is its tests in turn, however their
+        results arrived)."""
+        i = self._cids.get(cid)
+        if i is None:
+            return np.zeros(0)
+        k = self._n
+        mine = self._cand[:k] == i
+        order = np.argsort(self._image[:k][mine], kind="stable")
+        return self._q[:k][mine][order]
+
     def _lookup(self) -> np.ndarray:
         """cid -> model index (-1 if untested), rebuilt when a candidate is new."""
         got = self.__dict__.get("_lookup_array")

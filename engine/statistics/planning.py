@@ -44,6 +44,7 @@ __all__ = [
     "presample_plan",
     "shrunk_estimate",
     "single_stage_rr_value",
+    "tests_to_well_tested",
     "two_stage_rr_value",
     "upper_bound_expectation",
     "upper_bound_pdf",
@@ -130,6 +131,27 @@ def presample_estimates(means, variances, *, tests_each: int = PRESAMPLE_TESTS
     spread = float(means.var(ddof=1))
     sigma0_sq = max(spread - mean_var / tests_each, 0.01 * spread, 1e-12)
     return mu0, sigma0_sq, max(mean_var, 0.0)
+
+
+def tests_to_well_tested(results, *, delta: float, gamma: float, most: int) -> int | None:
+    """The test at which a candidate with these results (in test order) becomes well-tested.
+
+    The smallest k >= 2 whose first k results give P(|x̄ - μ| < delta |x̄|) >= gamma
+    under Student t with k - 1 degrees of freedom (knowledge_base/confidence.py, thesis
+    5.5), which is when rules/well_tested.py raises the flag.  Past the results given,
+    their mean and variance are held as they are.  None when no k up to ``most``
+    reaches gamma.
+    """
+    from knowledge_base.confidence import mean_confidence
+
+    q = np.asarray(results, dtype=float)
+    for k in range(2, int(most) + 1):
+        head = q[:k]
+        if len(head) < 2:
+            break
+        if mean_confidence(k, float(head.mean()), float(head.var(ddof=1)), delta) >= gamma:
+            return k
+    return None
 
 
 def shrunk_estimate(mean, n, *, mu0: float, sigma0_sq: float, var: float):
