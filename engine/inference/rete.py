@@ -26,9 +26,19 @@ compares a run with and without the fast paths.
 
 from __future__ import annotations
 
+import keyword
 from collections.abc import Mapping
 
-from knowledge_base.expert import VERSION, Fact, ReteMatcher, freeze, rete_token
+from knowledge_base.expert import (
+    VERSION,
+    Activation,
+    Fact,
+    FactList,
+    ReteMatcher,
+    freeze,
+    rete_token,
+    watchers,
+)
 from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_mixins as mixins
@@ -41,6 +51,7 @@ _tuple_new = tuple.__new__
 _VALID = Token.TagType.VALID
 _INVALID = Token.TagType.INVALID
 _installed: dict[str, object] = {}
+_FACTS = watchers.FACTS
 
 
 def _token(tag, data: set, context: dict) -> Token:
@@ -176,15 +187,173 @@ def _children_for(self, fact_type) -> list:
 
 
 def _bus_add(self, fact):
-    token = _token(_VALID, {fact}, {})
-    for child in _children_for(self, type(fact)):
-        child.callback(token)
+    _alpha_for(self, type(fact))(_VALID, fact)
 
 
 def _bus_remove(self, fact):
-    token = _token(_INVALID, {fact}, {})
-    for child in _children_for(self, type(fact)):
-        child.callback(token)
+    _alpha_for(self, type(fact))(_INVALID, fact)
+
+
+# ------------------------------------------------- compiled alpha network
+#
+# Below the bus node, each fact class has a tree of feature tests (one node per
+# test, each a Python call that copies the token where it binds a variable).  For
+# each fact class the tree is compiled once into one generated function: every test
+# is an inline ``if``, the variables bound on the way are local variables, and a
+# token is built only for a node with a child outside the tree (a join, a not
+# node, a conflict set node), with the context experta's copies would have had (the
+# same keys in the same order).  Children are called in experta's order, so the
+# same tokens reach the same nodes in the same order.  What the compiler does not
+# know (a nested field path, a negated or composite constraint, a node class of its
+# own) stays a call to that node, which runs as before.
+
+_MISSING = object()
+# Types whose values always equal themselves (x != x is False): experta's binding
+# test ``context.get(key, value) != value`` refuses a value unequal to itself (a
+# NaN), so for other types the generated code asks the same question.
+_SELF_EQUAL = frozenset({int, str, bool, type(None)})
+
+
+def _alpha_for(self, fact_type):
+    table = self.__dict__.get("_alpha")
+    if table is None or self.__dict__.get("_alpha_n") != len(self.children):
+        table = {}
+        self._alpha = table
+        self._alpha_n = len(self.children)
+    fn = table.get(fact_type)
+    if fn is None:
+        fn = table[fact_type] = _compile_alpha(_children_for(self, fact_type), fact_type)
+    return fn
+
+
+def _inline_kind(child, fact_type):
+    """How the compiler inlines ``child`` (a ChildNode), or None: call it as it is."""
+    node = child.node
+    if type(node) is not nodes.FeatureTesterNode:
+        return None
+    cb = child.callback
+    if getattr(cb, "__self__", None) is not node or getattr(cb, "__func__", None) is not (
+            _feature_activate):
+        return None
+    m = node.matcher
+    if type(m) is check.TypeCheck:
+        return "type"
+    if type(m) is check.FactCapture:
+        return "capture"
+    if type(m) is not check.FeatureCheck:
+        return None
+    what = m.what
+    if isinstance(what, str) and ("__" in what or what.isnumeric()):
+        return None
+    name = getattr(m.check, "__name__", "")
+    kinds = {"equal_literal": "literal", "wildcard_match": "wild",
+             "match_predicate": "predicate"}
+    kind = kinds.get(name)
+    if kind is None or m.check.__module__ != check.__name__:
+        return None
+    return kind
+
+
+def _compile_alpha(children, fact_type):
+    consts: dict[str, object] = {"_T": _tuple_new, "_Token": Token, "_MISSING": _MISSING,
+                                 "_SELF_EQUAL": _SELF_EQUAL}
+    lines = ["def alpha(tag, fact):", "    data = {fact}"]
+    fields: dict = {}      # field -> local variable holding fact[field] (or _MISSING)
+    counter = [0]
+
+    def const(value) -> str:
+        name = f"c{len(consts)}"
+        consts[name] = value
+        return name
+
+    def fresh(prefix: str) -> str:
+        counter[0] += 1
+        return f"{prefix}{counter[0]}"
+
+    def field_var(what) -> str:
+        var = fields.get(what)
+        if var is None:
+            var = fields[what] = fresh("f")
+        return var
+
+    body: list[str] = []
+
+    def emit(kids, env: list, pad: str) -> None:
+        token = None
+        for child in kids:
+            kind = _inline_kind(child, fact_type)
+            if kind is None:
+                if token is None:
+                    token = fresh("t")
+                    ctx = ", ".join(f"{const(k)}: {v}" for k, v in env)
+                    body.append(f"{pad}{token} = _T(_Token, (tag, data, {{{ctx}}}))")
+                body.append(f"{pad}{const(child.callback)}({token})")
+                continue
+            node = child.node
+            m = node.matcher
+            if kind == "type":
+                if m.fact_type is fact_type:
+                    emit(node.children, env, pad)
+                # else: never passes (the bus hands a fact to its own class's test only)
+                continue
+            if kind == "capture":
+                bind_value(m.bind, "fact", node, env, pad, same=fact_equal)
+                continue
+            var = field_var(m.what)
+            exp = m.expected
+            bind = exp.__bind__
+            if kind == "literal":
+                test = f"{const(exp.value)} == {var}"
+            elif kind == "predicate":
+                test = f"{const(exp.match)}({var})"
+            else:
+                test = None
+            cond = f"{var} is not _MISSING" + (f" and {test}" if test else "")
+            body.append(f"{pad}if {cond}:")
+            mark = len(body)
+            if bind is None:
+                emit(node.children, env, pad + "    ")
+            else:
+                bind_value(bind, var, node, env, pad + "    ")
+            if len(body) == mark:
+                body.append(f"{pad}    pass")
+
+    # A fact equals itself (Fact.__eq__ is dict equality, which takes identical
+    # values as equal), unless its class says otherwise.
+    fact_equal = fact_type.__eq__ is Fact.__eq__ and fact_type.__ne__ is dict.__ne__
+
+    def bind_value(key, value: str, node, env: list, pad: str, same: bool = False) -> None:
+        # experta: refused if context.get(key, value) != value; else the context gains
+        # key = value (in its place if it was bound already).
+        keys = [k for k, _ in env]
+        if key in keys:
+            i = keys.index(key)
+            test = f"not ({env[i][1]} != {value})"
+            new_env = env[:i] + [(key, value)] + env[i + 1:]
+        else:
+            test = None if same else (
+                f"(type({value}) in _SELF_EQUAL or not ({value} != {value}))")
+            new_env = env + [(key, value)]
+        inner = pad
+        if test is not None:
+            body.append(f"{pad}if {test}:")
+            inner = pad + "    "
+        mark = len(body)
+        emit(node.children, new_env, inner)
+        if len(body) == mark and test is not None:
+            body.append(f"{inner}pass")
+
+    emit(children, [], "    ")
+    for what, var in fields.items():
+        lines += ["    try:", f"        {var} = fact[{const(what)}]",
+                  "    except (IndexError, KeyError, TypeError):", f"        {var} = _MISSING"]
+    lines += body
+    source = "\n".join(lines) + "\n"
+    namespace = dict(consts)
+    exec(compile(source, f"<alpha network of {fact_type.__name__}>", "exec"), namespace)
+    fn = namespace["alpha"]
+    fn.source = source
+    return fn
 
 
 # -------------------------------------------------------- ordinary join
@@ -239,12 +408,15 @@ def _join(self, token, side: int):
     mem, other = ((self.left_memory, self.right_memory) if side == 0
                   else (self.right_memory, self.left_memory))
     valid = token.tag is _VALID
+    # A token's context is never changed once made (a node that binds copies it), so
+    # the memory keeps the context itself.
     if valid:
-        stored = dict(context)
-        mem[info] = stored
+        mem[info] = context
+        stored = context
     else:
         stored = mem.pop(info, None)
     index = self._index
+    key = None
     if index is not _OFF:
         keys = self._keys[side]
         if keys is None:
@@ -267,8 +439,10 @@ def _join(self, token, side: int):
                             del index[side][key]
             except (TypeError, KeyError):
                 self._index = index = _OFF
+                key = None
     if index:
-        candidates = index[1 - side].get(_bucket_key(context, self._shared))
+        candidates = index[1 - side].get(
+            key if key is not None else _bucket_key(context, self._shared))
         if not candidates:
             return
     else:
@@ -279,13 +453,15 @@ def _join(self, token, side: int):
     tag = token.tag
     data = token.data
     children = self.children
-    mine = {k: v for k, v in context.items() if isinstance(k, str)}
+    mine = None
     for other_info, other_context in candidates.items():
         if side == 0:
             match = matcher(context, other_context)
         else:
             match = matcher(other_context, context)
         if match:
+            if mine is None:
+                mine = {k: v for k, v in context.items() if isinstance(k, str)}
             newcontext = dict(mine)
             for k, v in other_context.items():
                 if not isinstance(k, tuple):
@@ -306,7 +482,7 @@ def _join_right(self, token):
 # ------------------------------------------------------------- not node
 #
 # The same counting as experta's NotNode, with the right memory as a dict (removal
-# O(1) instead of a list search) and contexts kept as dicts.  When the two ports
+# O(1) instead of a list search) and contexts kept as they are.  When the two ports
 # share no variable (``NOT(Candidate(well_tested=True))`` under an Episode), every
 # right token matches every left one, so the count is the right memory's size.
 
@@ -347,7 +523,7 @@ def _not_left(self, token):
     if not right:
         if token.tag is _VALID:
             self.left_memory[info] = 0
-            self._left_ctx[info] = dict(context)
+            self._left_ctx[info] = context
         else:
             del self.left_memory[info]
             self._left_ctx.pop(info, None)
@@ -367,7 +543,7 @@ def _not_left(self, token):
             for child in self.children:
                 child.callback(token)
         self.left_memory[info] = count
-        self._left_ctx[info] = dict(context)
+        self._left_ctx[info] = context
     else:
         count = 0
         if _not_trivial(self):
@@ -389,7 +565,7 @@ def _not_right(self, token):
     info = _info(token)
     _not_see(self, 1, context)
     if token.tag is _VALID:
-        self.right_memory[info] = dict(context)
+        self.right_memory[info] = context
         inc = 1
     else:
         inc = -1
@@ -408,6 +584,98 @@ def _not_right(self, token):
                     newtoken = _token(_INVALID, set(left.data), dict(left.context))
                 for child in self.children:
                     child.callback(newtoken)
+
+
+# ------------------------------------------------------ conflict set node
+#
+# experta builds a TokenInfo and an Activation for every token that reaches a rule's
+# conflict set node, and hashes the activation (two frozensets) at every set
+# operation.  Here the activation is built only when the node's memory changes, and
+# its hash, experta's formula, is computed once.
+
+class _Activation(Activation):
+    """experta's Activation with its hash computed once (its rule, facts and context
+    never change once it is made)."""
+
+    def __hash__(self):
+        h = self.__dict__.get("_h")
+        if h is None:
+            h = self._h = hash((self.rule, frozenset(self.facts),
+                                frozenset(self.context.items())))
+        return h
+
+
+def _activation(rule, info) -> _Activation:
+    act = _Activation.__new__(_Activation)
+    act.rule = rule
+    act.facts = set(info.data)
+    act.key = None
+    act.context = {k: v for k, v in info.context if isinstance(k, str)}
+    return act
+
+
+def _csn_activate(self, token):
+    info = _info(token)
+    if token.tag is _VALID:
+        memory = self.memory
+        if info not in memory:
+            memory.add(info)
+            activation = _activation(self.rule, info)
+            if activation in self.removed:
+                self.removed.remove(activation)
+            else:
+                self.added.add(activation)
+    else:
+        try:
+            self.memory.remove(info)   # experta: a set; KeyError if absent, as there
+        except ValueError:
+            pass
+        else:
+            activation = _activation(self.rule, info)
+            if activation in self.added:
+                self.added.remove(activation)
+            else:
+                self.removed.add(activation)
+
+
+# ------------------------------------------------------------- where node
+#
+# A TEST's function is called with the context's values of its parameters; experta
+# builds the keyword dict at every call.  Here a function generated once per test
+# passes them directly, by keyword, as experta does.
+
+_WHERE: dict = {}
+
+
+def _where_function(test, parameters):
+    fn = _WHERE.get(test)
+    if fn is None:
+        names = list(parameters)
+        if all(n.isidentifier() and not keyword.iskeyword(n) for n in names):
+            args = ", ".join(f"{n}=ctx_get({n!r})" for n in names)
+            source = f"def where(ctx):\n    ctx_get = ctx.get\n    return test({args})\n"
+            namespace = {"test": test}
+            exec(compile(source, "<where test>", "exec"), namespace)
+            fn = namespace["where"]
+        else:
+            def fn(ctx, test=test, names=names):
+                return test(**{k: ctx.get(k) for k in names})
+        _WHERE[test] = fn
+    return fn
+
+
+def _where_activate(self, token):
+    fn = self.__dict__.get("_test")
+    if fn is None:
+        m = self.matcher
+        if type(m) is check.WhereCheck:
+            fn = _where_function(m.test, m.parameters)
+        else:
+            fn = m
+        self._test = fn
+    if fn(token.context):
+        for child in self.children:
+            child.callback(token)
 
 
 # ------------------------------------------------------- matcher, facts
@@ -448,6 +716,37 @@ def _fact_setitem(self, key, value):
         raise RuntimeError("A fact can't be modified after declaration.")
 
 
+# experta's fact list identifies a fact by a frozenset of its class and items, built at
+# its declare and again at its retract; a declared fact never changes, so the one made
+# at its declare is kept for its retract.
+
+def _fact_id(fact):
+    got = fact.__dict__.get("_fact_id")
+    if got is not None:
+        return got
+    return frozenset([fact.__class__] + [(k, v) for k, v in fact.items()
+                                         if not (isinstance(k, str) and k.startswith("__")
+                                                 and k.endswith("__"))])
+
+
+def _factlist_declare(self, fact):
+    if not isinstance(fact, Fact):
+        raise ValueError('The fact must descend the Fact class.')
+    fact.validate()
+    fact_id = _fact_id(fact)
+    if self.duplication or fact_id not in self.reference_counter:
+        idx = self.last_index
+        fact.__factid__ = idx
+        self[idx] = fact
+        self.last_index += 1
+        self.added.append(fact)
+        self.reference_counter[fact_id] += 1
+        fact.__dict__["_fact_id"] = fact_id
+        _FACTS.info(" ==> %s: %r", fact, fact)
+        return fact
+    return None
+
+
 def install() -> None:
     """Put the fast paths in place (idempotent); refuse an experta they were not written for."""
     if _installed:
@@ -467,6 +766,8 @@ def install() -> None:
         (nodes.NotNode, "_reset", _not_reset),
         (nodes.NotNode, "_activate_left", _not_left),
         (nodes.NotNode, "_activate_right", _not_right),
+        (nodes.ConflictSetNode, "_activate", _csn_activate),
+        (nodes.WhereNode, "_activate", _where_activate),
         (mixins.AnyChild, "add_child", _add_child),
         (check.TypeCheck, "__call__", _type_call),
         (check.FeatureCheck, "__call__", _feature_call),
@@ -475,6 +776,8 @@ def install() -> None:
         (Token, "copy", _copy),
         (ReteMatcher, "changes", _matcher_changes),
         (Fact, "__setitem__", _fact_setitem),
+        (FactList, "declare", _factlist_declare),
+        (FactList, "_get_fact_id", staticmethod(_fact_id)),
     ]
     for cls, name, fn in patches:
         _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
@@ -489,10 +792,11 @@ def uninstall() -> None:
                                        mixins.AnyChild,
                                        nodes.FeatureTesterNode, nodes.BusNode,
                                        nodes.OrdinaryMatchNode, nodes.NotNode,
+                                       nodes.ConflictSetNode, nodes.WhereNode,
                                        check.TypeCheck,
                                        check.FeatureCheck, check.WhereCheck,
                                        check.FactCapture, Token, ReteMatcher,
-                                       Fact)}[cls_name]
+                                       Fact, FactList)}[cls_name]
         if fn is None:
             delattr(cls, name)
         else:
