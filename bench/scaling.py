@@ -167,11 +167,143 @@ class VirtualRunner:
         return max([self.now, *self.free])
 
 
-def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict:
+class IdleLedger:
+    """``--why``: where the workers' idle time went, by what the driver was doing.
+
+    While the run goes, every stretch of the driver's thread is stamped with what it
+    was: a rule's firing (the cheap rules of the test cycle by name, the rest as
+    generation and bookkeeping), the match after it, the run loop's store and fold
+    calls, or waiting in the runner.  Each stretch is charged the worker-seconds idle
+    during it (width minus tests in flight, a test in flight from its submission to
+    its arrival back in the driver).  Idle while the driver waits is the width's
+    share (a stage's last round, ordered hand-back); idle while a rule runs is that
+    rule's.  The stamps cost the driver a little time themselves.
+    """
+
+    CYCLE = {"fold_result", "decide_test", "run_test", "carry_out_advance", "decide_generate"}
+
+    def __init__(self, runner):
+        from engine.inference import host
+        from engine.run import tuning
+
+        self.runner, self.host, self.tuning = runner, host, tuning
+        self.stretches: list[tuple[float, float, str]] = []
+        self.flight: list[tuple[float, int]] = []
+        self._saved = []
+        self._last = "loop"
+
+    def __enter__(self):
+        pc, stretches, ledger = time.perf_counter, self.stretches, self
+        engine, tuner = self.host.TeacherEngine, self.tuning.Tuner
+
+        def patch(owner, name, make):
+            self._saved.append((owner, name, owner.__dict__[name]))
+            setattr(owner, name, make(owner.__dict__[name]))
+
+        def fire(orig):
+            def _fire(eng, activation):
+                name = activation.rule._wrapped.__name__
+                name = name if name in self.CYCLE else "generation, bookkeeping"
+                t = pc()
+                try:
+                    return orig(eng, activation)
+                finally:
+                    stretches.append((t, pc(), name))
+                    ledger._last = name
+            return _fire
+
+        def timed(label):
+            def make(orig):
+                def call(*args, **kw):
+                    t = pc()
+                    try:
+                        return orig(*args, **kw)
+                    finally:
+                        stretches.append((t, pc(), label() if callable(label) else label))
+                return call
+            return make
+
+        patch(engine, "_fire", fire)
+        patch(engine, "get_activations", timed(lambda: "match after " + ledger._last))
+        patch(tuner, "_record", timed("store the results (loop)"))
+        patch(tuner, "_commit", timed("assert a Result (loop)"))
+        patch(type(self.runner), "completed", timed("runner: waiting, hand-back"))
+        start, arrived = type(self.runner)._start, type(self.runner)._arrived
+
+        def _start(run, *args):
+            out = start(run, *args)
+            self.flight.append((pc(), 1))
+            return out
+
+        def _arrived(run, future):
+            self.flight.append((pc(), -1))
+            return arrived(run, future)
+
+        self._saved += [(type(self.runner), "_start", start),
+                        (type(self.runner), "_arrived", arrived)]
+        type(self.runner)._start, type(self.runner)._arrived = _start, _arrived
+        self.t0 = pc()
+        return self
+
+    def __exit__(self, *exc):
+        self.t1 = time.perf_counter()
+        for owner, name, orig in reversed(self._saved):
+            setattr(owner, name, orig)
+
+    def table(self, width: int, start: float, end: float) -> list[tuple[str, float, float]]:
+        """(what the driver did, worker-seconds idle meanwhile, driver seconds), most idle
+        first, over the run from ``start`` to ``end`` (perf_counter: the run's clock, up to
+        its last result)."""
+        import bisect
+
+        flight = sorted(self.flight)
+        times = [t for t, _ in flight]
+        level, n = [], 0
+        for _, d in flight:
+            n += d
+            level.append(n)
+
+        def idle(a: float, b: float) -> float:
+            i = bisect.bisect_right(times, a)
+            n, t, tot = (level[i - 1] if i else 0), a, 0.0
+            while i < len(times) and times[i] < b:
+                tot += (width - n) * (times[i] - t)
+                t, n = times[i], level[i]
+                i += 1
+            return tot + (width - n) * (b - t)
+
+        lost: dict[str, list[float]] = {}
+        t = start
+        if flight and flight[0][0] > start:
+            lost["setting up, to the first test"] = [idle(start, flight[0][0]),
+                                                     flight[0][0] - start]
+            t = flight[0][0]
+        for a, b, label in sorted(self.stretches):
+            a, b = max(a, t), min(b, end)
+            if b <= a:
+                continue
+            if a > t:
+                row = lost.setdefault("run loop, other", [0.0, 0.0])
+                row[0] += idle(t, a)
+                row[1] += a - t
+            row = lost.setdefault(label, [0.0, 0.0])
+            row[0] += idle(a, b)
+            row[1] += b - a
+            t = b
+        return sorted(((k, v[0], v[1]) for k, v in lost.items()), key=lambda r: -r[1])
+
+
+def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
+            why: bool = False) -> dict:
     tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
                   runner=runner)
+    ledger = IdleLedger(runner) if why and isinstance(runner, ExecutorRunner) else None
     cpu0, main0 = time.process_time(), time.thread_time()
-    out = tuner.run()
+    if ledger is not None:
+        with ledger:
+            out = tuner.run()
+    else:
+        out = tuner.run()
     cpu, main = time.process_time() - cpu0, time.thread_time() - main0
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
@@ -200,6 +332,8 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int) -> dict
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
+        "why": None if ledger is None else ledger.table(
+            runner.width, tuner.started, tuner.started + out.summary["wall_seconds"]),
     }
 
 
@@ -215,6 +349,8 @@ def main(argv=None) -> int:
     ap.add_argument("--width-factor", type=float, default=1.0,
                     help="width = factor x workers (tests decided ahead of results)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--why", action="store_true",
+                    help="print where the workers' idle time went, by what the driver did")
     args = ap.parse_args(argv)
     counts = [int(x) for x in args.workers.split(",")]
     times = [parse_duration(x) for x in args.times.split(",")]
@@ -279,7 +415,7 @@ def main(argv=None) -> int:
                                                  burst=name != "dask-inproc")
                         tests = max(args.min_tests, args.per_worker * w)
                         width = max(1, round(args.width_factor * w))
-                        r = one_run(runner, ev, store, tests, width, args.seed)
+                        r = one_run(runner, ev, store, tests, width, args.seed, args.why)
                         rows.append((name, w, t, r))
                         print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
                               f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
@@ -330,6 +466,19 @@ def main(argv=None) -> int:
             own = statistics.median(r["runner_per_test"] for r in mine) * 1e3
             print(f"  {name:11} engine thread {main:6.2f} ms (runner calls {own:5.2f}), "
                   f"other threads {rest:6.2f} ms")
+    if args.why:
+        print()
+        print("workers' idle time by what the driver did meanwhile (--why): share of all "
+              "worker time, and the driver's seconds")
+        for name, w, t, r in rows:
+            if not r["why"]:
+                continue
+            total = w * r["wall"]
+            idle = sum(x for _, x, _ in r["why"])
+            print(f"  {name} {w} x {t * 1e3:g} ms: idle {idle / total:.1%} of worker time")
+            for label, x, secs in r["why"]:
+                if x / total >= 0.001:
+                    print(f"    {label:34} {x / total:6.1%}   driver {secs:6.2f} s")
     fails = sum(r["failures"] for *_, r in rows)
     print(f"failed tests in all runs: {fails}; load average after {os.getloadavg()[0]:.2f}")
     return 0
