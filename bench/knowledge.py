@@ -134,11 +134,16 @@ def acceptance(paths: list[str]) -> int:
     counts: dict[str, list[int]] = {r: [] for r in TABLE_RULES}
     generated = following = structural = rule6 = 0
     yields: dict[tuple[str, str], list[float]] = {}
-    print(f"{'store':<28}{'run':>4}{'gen':>5}{'r6':>4}{'struct':>7}  firings of rules 1-7")
+    # wt@: the test at which the run's first candidate became well-tested (when rules
+    # 1-6 got material to reason from; "-": never)
+    print(f"{'store':<22}{'run':>4}{'wt@':>5}{'gen':>5}{'r6':>4}{'struct':>7}  "
+          "firings of rules 1-7")
     for path in paths:
         store = Store.open(path, create=False)
         run = store.latest_run()
         per: dict[str, int] = {}
+        first = store.firings(run.run, rule_prefix="raise_well_tested")
+        wt_at = str(first[0].tests) if first else "-"
         for f in store.firings(run.run, rule_prefix="rule"):
             per[f.rule] = per.get(f.rule, 0) + 1
         cands = {c.cid: c for c in store.candidates(run.run)}
@@ -157,7 +162,7 @@ def acceptance(paths: list[str]) -> int:
             acc = yields.setdefault((y["group"], y["rule"]), [0, 0, 0, 0.0])
             for i, k in enumerate(("made", "tested", "better", "gain")):
                 acc[i] += y[k]
-        print(f"{Path(path).name:<28}{run.run:>4}{len(gen):>5}{r6:>4}{st:>7}  "
+        print(f"{Path(path).name:<22}{run.run:>4}{wt_at:>5}{len(gen):>5}{r6:>4}{st:>7}  "
               + " ".join(f"{per.get(r, 0):>3}" for r in TABLE_RULES))
         store.close()
     n = len(paths)
