@@ -23,6 +23,8 @@ ledger are bench/_problem.py's: the work timer, every subtest charged):
     rr/resid, min-risk/resid   rr and min-risk with --plan-noise residual (the default
                 since session 3): the stages planned with the noise the blocked scores
                 see (the image effects make the raw one ~3x larger here)
+    min-risk/all  the default with the look-ahead over the whole pool instead of its
+                128 contenders (MinimumRisk.contenders = None; issue 14)
 
 The selection rule acts only once, at the end, on the last stage's pool, so
 every run is also scored under each rule of ``engine.guidance.SELECTIONS``
@@ -40,7 +42,8 @@ t half-width; Δ rr = mean paired difference against rr ± its 95% half-width
 (and how many seeds were better / equal / worse).  The diagnostics table says
 what the runs had to choose from: candidates in the pool, how many were
 generated, the tests of the most-tested candidate, and the presample's
-estimates (μ0, σ0, σ) that plan the stages.
+estimates (μ0, σ0, σ) that plan the stages, and the largest pool a minimum-risk
+decision saw (above 128 it decides over its contenders).
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ ARMS: dict[str, dict] = {
     "f=0.5": {"split": 0.5, "plan_noise": "raw"},
     "rr/resid": {"strategy": "round-robin", "plan_noise": "residual"},
     "min-risk/resid": {"strategy": "minimum-risk", "plan_noise": "residual"},
+    # the default with Eq 4.19 over the whole pool, not its 128 contenders (issue 14)
+    "min-risk/all": {"strategy": "minimum-risk", "plan_noise": "residual", "contenders": None},
 }
 STRATEGY_ARMS = tuple(ARMS)
 
@@ -117,20 +122,34 @@ def run_arm(arm: str, budget: int, seed: int) -> Outcome:
     """One TEACHER run of ``arm`` on the shared problem, scored on the held-back tiles."""
     from engine.run.tuning import TuneConfig, Tuner
     from engine.statistics import planning
+    from engine.statistics.guidance import MinimumRisk
     from knowledge_base.store import Store
 
     problem = _problem()
     ledger = problem.ledger(budget)
-    cfg = TuneConfig(budget=budget, seed=seed, **ARMS[arm])
+    settings = dict(ARMS[arm])
+    k = settings.pop("contenders", MinimumRisk.contenders)
+    cfg = TuneConfig(budget=budget, seed=seed, **settings)
+    saved, inner = MinimumRisk.contenders, MinimumRisk._look_ahead
+    largest = [0]
+
+    def look_ahead(self, n, mean, var):
+        largest[0] = max(largest[0], n.shape[-1])
+        return inner(self, n, mean, var)
+
+    MinimumRisk.contenders, MinimumRisk._look_ahead = k, look_ahead
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="teacher-guidance-") as d:
-        store = Store.open(os.path.join(d, "teacher.db"))
-        tuner = Tuner(cfg, ledger, store)
-        out = tuner.run()
-        picks = selections(tuner)
-        results = store.results(out.run)
-        cands = store.candidates(out.run)
-        store.close()
+    try:
+        with tempfile.TemporaryDirectory(prefix="teacher-guidance-") as d:
+            store = Store.open(os.path.join(d, "teacher.db"))
+            tuner = Tuner(cfg, ledger, store)
+            out = tuner.run()
+            picks = selections(tuner)
+            results = store.results(out.run)
+            cands = store.candidates(out.run)
+            store.close()
+    finally:
+        MinimumRisk.contenders, MinimumRisk._look_ahead = saved, inner
     wall = time.perf_counter() - t0
     if out.text is None:
         raise RuntimeError(f"{arm} budget {budget} seed {seed}: no candidate selected")
@@ -152,7 +171,8 @@ def run_arm(arm: str, budget: int, seed: int) -> Outcome:
     extra = {"selection": {rule: {"text": t, "test": problem.test_score(t),
                                   "tests": len(ledger.log.get(
                                       problem.space.format(problem.space.parse(t)), {}))}
-                           for rule, t in picks.items()}}
+                           for rule, t in picks.items()},
+             "lookahead_pool": largest[0]}
     return Outcome(
         arm=arm, budget=budget, seed=seed, text=text, test=problem.test_score(text),
         tune_score=float(np.mean(list(mine.values()))) if mine else math.nan,
@@ -239,8 +259,8 @@ def table(rows: list[Outcome], arms, base: str, title: str) -> str:
 def diagnostics(rows: list[Outcome]) -> str:
     lines = ["## What the runs had to choose from (means over seeds)", "",
              "| arm | budget | cands | generated | most tests | answer tests | distinct answers"
-             " | plan (first seed) | μ0 | σ0 | σ | wall s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             " | plan (first seed) | μ0 | σ0 | σ | look-ahead pool | wall s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for arm in ARMS:
         for b in sorted({o.budget for o in rows}):
             rs = [o for o in rows if o.arm == arm and o.budget == b]
@@ -254,6 +274,7 @@ def diagnostics(rows: list[Outcome]) -> str:
                 f"{np.mean([o.answer_tests for o in rs]):.0f} | {len({o.text for o in rs})} | "
                 f"{rs[0].plan} | {np.mean([o.mu0 for o in rs]):.4f} | "
                 f"{np.mean([o.sigma0 for o in rs]):.4f} | {np.mean([o.sigma for o in rs]):.4f} | "
+                f"{max(o.extra.get('lookahead_pool', 0) for o in rs)} | "
                 f"{np.mean([o.wall for o in rs]):.1f} |")
     return "\n".join(lines)
 
@@ -279,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="start at seed K (K..S-1): add seeds to a logged grid")
     ap.add_argument("--arms", default=",".join(ARMS), help=f"subset of {','.join(ARMS)}")
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    ap.add_argument("--base", default="rr", help="the arm the Δ column is paired against")
     ap.add_argument("--data", default=None, metavar="DIR",
                     help=f"the shared scenes (default {DATA})")
     ap.add_argument("--out", default=None, help="also write the tables (Markdown) here")
@@ -340,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         f"seeds {args.first_seed}..{args.seeds - 1}, work timer; best table 6.1 seed on the held-back tiles: "
         f"{best_seed} {base:.4f}; {time.perf_counter() - started:.0f} s wall",
         "",
-        table(rows, [a for a in STRATEGY_ARMS if a in arms], "rr",
+        table(rows, [a for a in STRATEGY_ARMS if a in arms], args.base,
               "Guidance strategies and the planner (held-back objective)"),
         "",
         "\n\n".join(

@@ -50,6 +50,7 @@ __all__ = [
     "Guidance",
     "MinimumRisk",
     "RoundRobin",
+    "contenders",
     "SELECTIONS",
     "expected_loss",
     "get_guidance",
@@ -390,10 +391,20 @@ class MinimumRisk(_Batched):
     candidate j the risk after one more test of j is evaluated with j's sample
     mean and variance held and n_j + 1 (Eq 4.19); the candidate giving the
     smallest risk is tested, ties to the lowest index.
+
+    In a pool larger than ``contenders`` the look-ahead is taken over the
+    ``contenders`` candidates with the highest upper bounds (``contenders()``),
+    the others' c.d.f. taken as 1 on the grid: they are far enough below to
+    have little chance of being best, and a decision then costs the same in a
+    pool of 2,000 as in one of 128.
     """
 
     name = "minimum-risk"
     min_samples = 4
+    # The look-ahead runs over at most this many candidates of a larger pool: those
+    # with the highest upper bounds (``contenders``), the others' c.d.f. taken as 1.
+    # None: every candidate (Eq 4.19 as written, a cost that grows with the pool).
+    contenders: int | None = 128
 
     def choose_many(self, n, mean, var, *, rng, remaining):
         n, mean, var = _as_pool(n, mean, var)
@@ -433,7 +444,38 @@ class MinimumRisk(_Batched):
         return weighted / np.where(total > 0, total, 1.0)
 
     def _look_ahead(self, n, mean, var):
-        return np.argmin(self.risk_after(n, mean, var), axis=-1)
+        k = self.contenders
+        if k is None or n.shape[-1] <= k:
+            return np.argmin(self.risk_after(n, mean, var), axis=-1)
+        at = contenders(n, mean, var, k)
+        risk = self.risk_after(np.take_along_axis(n, at, axis=-1),
+                               np.take_along_axis(mean, at, axis=-1),
+                               np.take_along_axis(var, at, axis=-1))
+        return np.take_along_axis(at, np.argmin(risk, axis=-1)[..., None], axis=-1)[..., 0]
+
+
+_UPPER_LEVEL = 0.999  # one-sided level of the upper bound that ranks contenders
+
+
+@lru_cache(maxsize=1)
+def _upper_quantiles() -> np.ndarray:
+    """t quantile at _UPPER_LEVEL by dof 1.._T_DOF_MAX, then the normal one."""
+    dof = np.arange(1, _T_DOF_MAX + 1, dtype=float)
+    return np.append(special.stdtrit(dof, _UPPER_LEVEL), special.ndtri(_UPPER_LEVEL))
+
+
+def contenders(n: np.ndarray, mean: np.ndarray, var: np.ndarray, k: int) -> np.ndarray:
+    """Indices (ascending, shape (..., k)) of the k candidates with the highest upper
+    bounds xbar_i + t_{n_i-1, 0.999} s_i/sqrt(n_i), on the scale the look-ahead uses:
+    the candidates whose population mean can still be the highest.  Ties go to the
+    lower index.  O(m log m) for a pool of m, against the look-ahead's O(m G)."""
+    n4 = np.maximum(n, 4)
+    se = _standard_errors(n4, var)
+    dof = np.minimum(np.maximum(n4 - 1, 1), _T_DOF_MAX + 1) - 1
+    upper = mean + _upper_quantiles()[dof] * se
+    upper = np.where(np.isfinite(upper), upper, -np.inf)
+    order = np.argsort(-upper, axis=-1, kind="stable")[..., :k]
+    return np.sort(order, axis=-1)
 
 
 def _gain(z: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from engine.statistics.guidance import (
     MinimumRisk,
     RoundRobin,
     Screening,
+    contenders,
     get_guidance,
     goodness,
     probability_best,
@@ -189,6 +190,48 @@ def test_minimum_risk_decides_over_200_candidates_the_same_way_twice():
     picks = [MinimumRisk().choose(n, mean, var, rng=np.random.default_rng(1), remaining=10)
              for _ in range(2)]
     assert picks[0] == picks[1] and 0 <= int(picks[0]) < 200
+
+
+def test_contenders_are_the_highest_upper_bounds_in_stage_order():
+    """xbar + t_{0.999} s/sqrt(n): a wide candidate below the leaders can be a contender,
+    a narrow one just as far below is not; ties go to the lower index."""
+    n = np.array([20, 20, 4, 20, 20, 20])
+    mean = np.array([1.0, 0.0, 0.0, 0.0, 0.9, 1.0])
+    var = np.array([1.0, 1.0, 4.0, 1.0, 1.0, 1.0])
+    assert contenders(n, mean, var, 3).tolist() == [0, 2, 5]
+    assert contenders(n, mean, var, 4).tolist() == [0, 2, 4, 5]
+    assert contenders(n, mean, var, 5).tolist() == [0, 1, 2, 4, 5]
+
+
+def test_minimum_risk_in_a_large_pool_decides_over_its_contenders():
+    """Above ``contenders`` candidates, the pick is Eq 4.19's over the contenders alone
+    (the others' c.d.f. taken as 1), mapped back to the pool; at or below it, over all."""
+    n, mean, var = _pool(np.random.default_rng(3), 300, low=4, high=30)
+    mean = 0.2 * mean
+    mr = MinimumRisk()
+    assert mr.contenders == 128
+    top = contenders(n, mean, var, 128)
+    pick = mr.choose(n, mean, var, rng=np.random.default_rng(0), remaining=10)
+    assert pick == top[int(np.argmin(MinimumRisk.risk_after(n[top], mean[top], var[top])))]
+    small = top[:100]
+    assert mr.choose(n[small], mean[small], var[small], rng=np.random.default_rng(0),
+                     remaining=10) == int(np.argmin(MinimumRisk.risk_after(
+                         n[small], mean[small], var[small])))
+    mr.contenders = None
+    assert mr.choose(n, mean, var, rng=np.random.default_rng(0), remaining=10) == \
+        int(np.argmin(MinimumRisk.risk_after(n, mean, var)))
+
+
+def test_minimum_risk_never_tests_a_candidate_far_below_a_large_pool():
+    """A candidate whose upper bound is below 128 others' is not tested, however wide."""
+    n, mean, var = _pool(np.random.default_rng(4), 400, low=6, high=12)
+    mean = 0.1 * mean
+    n[7], mean[7], var[7] = 6, -50.0, 2.0
+    picks = MinimumRisk().choose_many(np.stack([n, n]), np.stack([mean, mean]),
+                                      np.stack([var, var]), rng=np.random.default_rng(0),
+                                      remaining=10)
+    assert picks.tolist()[0] == picks.tolist()[1] != 7
+    assert picks[0] in contenders(n, mean, var, 128)
 
 
 # ---------------------------------------------------------------- goodness, screening
