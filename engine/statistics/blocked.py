@@ -120,11 +120,13 @@ def pool_scores(results, cids, rounds: int = RESULT_ROUNDS) -> tuple[np.ndarray,
 
 
 def candidate_variances(cand: np.ndarray, image: np.ndarray, q: np.ndarray, mu: np.ndarray,
-                        beta: np.ndarray) -> np.ndarray:
+                        beta: np.ndarray, count: np.ndarray | None = None) -> np.ndarray:
     """Each candidate's residual variance under the model: the spread of its own
-    residuals, one degree of freedom going to its mean (nan below two tests)."""
+    residuals, one degree of freedom going to its mean (nan below two tests).
+    ``count`` = each candidate's number of results, if the caller keeps it."""
     resid = q - beta[image] - mu[cand]
-    count = np.bincount(cand, minlength=len(mu)).astype(float)
+    if count is None:
+        count = np.bincount(cand, minlength=len(mu)).astype(float)
     ss = np.bincount(cand, weights=resid**2, minlength=len(mu))
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count >= 2, ss / np.maximum(count - 1, 1), np.nan)
@@ -160,8 +162,20 @@ class BlockedScores:
     """The run's additive model, refitted as results arrive.
 
     Results are kept in numpy arrays that grow by doubling, and each refit
-    starts from the previous image effects, so a refit costs a few bincounts
-    over the results, whatever the run's length.
+    starts from the previous image effects.  A round of backfitting is
+    linear in the image effects beta:
+
+        mu   = (S - N beta) / n                       (per candidate)
+        beta = (T - N' mu) / m = (T - u + A beta) / m  (per image)
+
+    with N the candidate x image count matrix, S and n each candidate's sum
+    and number of results, T and m each image's, u = N' (S / n) and
+    A = N' diag(1/n) N.  So the sums are kept up to date as results arrive
+    (A changes in one candidate's row and column of outer products), a round
+    costs an images x images product whatever the run's length, and only the
+    last round's mu, and the residual variances, pass over the results.  The
+    fit is the one the rounds over every result give (fit_additive), up to
+    rounding.
     """
 
     images: list[str]
@@ -177,6 +191,14 @@ class BlockedScores:
 
     def __post_init__(self) -> None:
         self._image_index = {name: i for i, name in enumerate(self.images)}
+        g = len(self.images)
+        self._counts = np.zeros((16, g))     # N: results of each candidate on each image
+        self._sum = np.zeros(16)             # S
+        self._tests = np.zeros(16)           # n
+        self._image_sum = np.zeros(g)        # T
+        self._image_tests = np.zeros(g)      # m
+        self._gram = np.zeros((g, g))        # A = N' diag(1/n) N
+        self._cross = np.zeros(g)            # u = N' (S / n)
 
     def add(self, cid: int, image: str, quality: float) -> None:
         idx = self._cids.setdefault(cid, len(self._cids))
@@ -185,11 +207,34 @@ class BlockedScores:
             self._cand = np.resize(self._cand, grow)
             self._image = np.resize(self._image, grow)
             self._q = np.resize(self._q, grow)
+        i = self._image_index[image]
+        q = float(quality)
         self._cand[self._n] = idx
-        self._image[self._n] = self._image_index[image]
-        self._q[self._n] = float(quality)
+        self._image[self._n] = i
+        self._q[self._n] = q
         self._n += 1
         self._dirty = True
+        if idx == len(self._sum):
+            grow = 2 * len(self._sum)
+            self._counts = np.vstack([self._counts, np.zeros_like(self._counts)])
+            self._sum = np.resize(self._sum, grow)
+            self._sum[idx:] = 0.0
+            self._tests = np.resize(self._tests, grow)
+            self._tests[idx:] = 0.0
+        row = self._counts[idx]
+        n = self._tests[idx]
+        if n:
+            # the candidate's old terms leave A and u ...
+            self._gram -= np.multiply.outer(row, row / n)
+            self._cross -= row * (self._sum[idx] / n)
+        row[i] += 1.0
+        n = self._tests[idx] = n + 1.0
+        self._sum[idx] += q
+        # ... and its new ones come in
+        self._gram += np.multiply.outer(row, row / n)
+        self._cross += row * (self._sum[idx] / n)
+        self._image_sum[i] += q
+        self._image_tests[i] += 1.0
 
     def _refit(self) -> None:
         if not self._dirty:
@@ -198,10 +243,21 @@ class BlockedScores:
         cand, image, q = self._cand[:k], self._image[:k], self._q[:k]
         n_c = len(self._cids)
         rounds = ROUNDS if self._beta is None else WARM_ROUNDS
-        mu, beta = fit_additive(cand, image, q, n_cand=n_c, n_image=len(self.images),
-                                rounds=rounds, start=self._beta)
+        beta = np.zeros(len(self.images)) if self._beta is None else self._beta
+        seen = self._image_tests > 0
+        per_image = np.maximum(self._image_tests, 1.0)
+        shift = 0.0
+        for _ in range(rounds):
+            last = beta
+            beta = (self._image_sum - self._cross + self._gram @ last) / per_image
+            shift = beta[seen].mean()
+            beta[seen] -= shift
+            beta[~seen] = 0.0
+        n = self._tests[:n_c]
+        mu = (self._sum[:n_c] - np.bincount(cand, weights=last[image], minlength=n_c)) / n
+        mu += shift
         self._mu, self._beta = mu, beta
-        self._resid_var = candidate_variances(cand, image, q, mu, beta)
+        self._resid_var = candidate_variances(cand, image, q, mu, beta, n)
         self._dirty = False
 
     def paired(self, a: int, b: int) -> np.ndarray:

@@ -6,7 +6,15 @@ import math
 
 import numpy as np
 
-from engine.statistics.blocked import fit_additive, residual_variance, score_half_width
+from engine.statistics.blocked import (
+    ROUNDS,
+    WARM_ROUNDS,
+    BlockedScores,
+    candidate_variances,
+    fit_additive,
+    residual_variance,
+    score_half_width,
+)
 
 
 def _design(noise: float, tests=(40, 40, 1), images: int = 40, seed: int = 0):
@@ -45,3 +53,36 @@ def test_no_interval_without_spare_results():
     mu, beta = fit_additive(cand, image, q, n_cand=3, n_image=2)
     var, df = residual_variance(cand, image, q, mu, beta)
     assert df < 1 and math.isnan(var) and math.isnan(score_half_width(var, df, 3))
+
+
+def test_the_running_model_is_the_warm_started_backfit_over_every_result():
+    """BlockedScores keeps the sums a round of backfitting needs (an images x images
+    product per round); its fit after each burst of results is the one the rounds
+    over every result give, warm-started from the last fit, up to rounding."""
+    rng = np.random.default_rng(5)
+    images = [f"img{i}" for i in range(12)]
+    effect = rng.normal(0, 0.3, 12)
+    model = BlockedScores(images)
+    cand, image, q = [], [], []
+    beta, tested = None, {}
+    for step in range(400):
+        c = int(rng.integers(0, 40))
+        i = tested.get(c, 0) % 12           # each candidate walks the image order
+        tested[c] = tested.get(c, 0) + 1
+        value = 0.5 + 0.01 * c + effect[i] + rng.normal(0, 0.05)
+        model.add(c, images[i], value)
+        cand.append(model._cids[c])
+        image.append(i)
+        q.append(value)
+        if step % 7 == 3 or step == 399:    # refits at irregular bursts of results
+            k = len(model._cids)
+            arrays = np.array(cand), np.array(image), np.array(q)
+            mu, beta = fit_additive(*arrays, n_cand=k, n_image=12,
+                                    rounds=ROUNDS if beta is None else WARM_ROUNDS, start=beta)
+            var = candidate_variances(*arrays, mu, beta)
+            cids = list(tested)
+            got_mu, got_var = model.arrays(cids, [np.nan] * len(cids), [np.nan] * len(cids))
+            order = [model._cids[c] for c in cids]
+            assert np.allclose(got_mu, mu[order], rtol=0, atol=1e-12)
+            assert np.allclose(model._beta, beta, rtol=0, atol=1e-12)
+            assert np.allclose(got_var, var[order], rtol=1e-9, atol=1e-15, equal_nan=True)
