@@ -274,10 +274,12 @@ def test_the_scheduler_killed_gives_one_line_and_a_run_that_resumes(tmp_path, cl
 
 def _local_tune(tmp_path, results: int):
     """``teacher tune --dask local:2`` in a process group of its own, as a terminal would
-    start it, once ``results`` results are in: the process and its descendants."""
+    start it, once ``results`` results are in: the process and its descendants.  The
+    budget is far more than the test waits for, so a loaded machine cannot finish the run
+    before the signal comes (the callers stop it after ``results`` results)."""
     psutil = pytest.importorskip("psutil")
     cmd = [sys.executable, "-m", "engine.cli", "tune", "--algorithm", "sleep:100ms",
-           "--budget", str(BUDGET), "--seed", "3", "--store", str(tmp_path / "l.db"),
+           "--budget", "5000", "--seed", "3", "--store", str(tmp_path / "l.db"),
            "--json", "--dask", "local:2"]
     tune = subprocess.Popen(cmd, env=ENV, text=True, cwd=tmp_path, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
