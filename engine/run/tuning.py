@@ -9,7 +9,9 @@ ends when a rule selects a candidate and halts.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import math
 import time
 from collections import deque
@@ -200,6 +202,33 @@ class RunOutcome:
     summary: dict
 
 
+
+# Young objects the cyclic garbage collector lets pile up before it looks (CPython's
+# default is 700).  A run allocates many short-lived facts, tokens and dicts a test; at
+# the default the collector ran ~330 times in 2,000 zero-cost tests.
+RUN_GC_THRESHOLD = 10_000
+
+
+@contextlib.contextmanager
+def collector_for_a_run():
+    """Run the loop with the garbage collector set for it, then put it back as it was.
+
+    What exists when the loop starts (the rules, the images, the space, the imports)
+    lives as long as the run, so it is frozen out of the collector's scans; and the
+    youngest generation is collected less often.  Both change only when memory is
+    reclaimed, never what the rules see: seeded firings are the same either way.
+    Measured (bench/engine.py's one_run, 2,000 zero-cost tests, alternating, 3 repeats
+    each): the engine's CPU per test 3.16-3.20 ms with CPython's defaults, 2.84-3.06
+    with a frozen start and a higher threshold."""
+    old = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(RUN_GC_THRESHOLD, *old[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*old)
+        gc.unfreeze()
+
 class Tuner:
     """One tuning run: builds the engine, injects its services and drives it."""
 
@@ -337,7 +366,8 @@ class Tuner:
                                 "seeds": len(self.seed_params), "presample_tests": ps.tests})
         status = "failed"
         try:
-            self._loop(eng)
+            with collector_for_a_run():
+                self._loop(eng)
             status = "finished"
         except KeyboardInterrupt:
             status = "interrupted"
