@@ -404,13 +404,20 @@ def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
         def value(*args, **kw):  # a coarser grid is plenty for comparing plans
             return two_stage_rr_value(*args, points=61, **kw)
 
+    # Each plan is valued once: the searches below ask for some plans again (the best n2
+    # of an n1 after its search, the best n1 of an r after its search).
+    valued: dict[tuple[float, int, int], float] = {}
+
     def best_for_r(r_: float) -> tuple[float, int, int]:
         top1 = max(2, int(r_ * T))
         def top2_of(n1: int) -> int:
             return max(1, min(n1 - 1, int((1 - r_) * T)))
 
         def v(n1: int, n2: int) -> float:
-            return value(T, r_, n1, n2, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)
+            key = (r_, n1, n2)
+            if key not in valued:
+                valued[key] = value(T, r_, n1, n2, sigma0_sq=sigma0_sq, sigma_sq=sigma_sq)
+            return valued[key]
 
         best_n2: dict[int, int] = {}
 
