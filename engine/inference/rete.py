@@ -171,19 +171,11 @@ def _fact_capture_call(self, fact):
 # ------------------------------------------------------------------ bus
 
 def _children_for(self, fact_type) -> list:
-    """The bus node's children that can pass a fact of ``fact_type`` on."""
-    table = self.__dict__.get("_by_type")
-    if table is None or self.__dict__.get("_by_type_n") != len(self.children):
-        table = {}
-        self._by_type = table
-        self._by_type_n = len(self.children)
-    got = table.get(fact_type)
-    if got is None:
-        got = [c for c in self.children
-               if not (isinstance(getattr(c.node, "matcher", None), check.TypeCheck)
-                       and c.node.matcher.fact_type != fact_type)]
-        table[fact_type] = got
-    return got
+    """The bus node's children that can pass a fact of ``fact_type`` on (read once per
+    fact class, when _alpha_for compiles its function)."""
+    return [c for c in self.children
+            if not (isinstance(getattr(c.node, "matcher", None), check.TypeCheck)
+                    and c.node.matcher.fact_type != fact_type)]
 
 
 def _bus_add(self, fact):
