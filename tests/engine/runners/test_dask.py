@@ -314,7 +314,7 @@ def test_local_cluster_runs_apart_and_a_ctrl_c_ends_it_all(tmp_path):
     tune, kids = _local_tune(tmp_path, 2)
     os.killpg(tune.pid, signal.SIGINT)
     err = tune.stderr.read()
-    assert tune.wait(timeout=60) == 128 + signal.SIGINT
+    assert tune.wait(timeout=60) == 128 + signal.SIGINT, err[-1500:]
     assert "interrupted by SIGINT" in err.strip().splitlines()[-1], err[-500:]
     assert _gone(kids, 20) == []
 
