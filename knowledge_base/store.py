@@ -512,8 +512,10 @@ class Store:
         firings, self._pending_firings = self._pending_firings, []
         events, self._pending_events = self._pending_events, []
         try:
-            c.execute("BEGIN IMMEDIATE")
             try:
+                # BEGIN inside the try: an interruption just after it still rolls back,
+                # rather than leaving a transaction open for the next write to trip on.
+                c.execute("BEGIN IMMEDIATE")
                 for sql, args in statements:
                     cur = c.execute(sql, args)
                 for row in firings:
