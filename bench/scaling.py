@@ -42,8 +42,10 @@ CPU/test = the driver process's CPU seconds per test (split by thread at the
 end: the engine's thread, and the runner's threads); core = the share of one
 core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
 from a result's arrival in the driver to the next submission; same = the run
-recorded the same tests as the threads run of that width.  From CPU/test, the
-driver saturates at about (test time) / (CPU per test) workers: that is printed
+recorded the same tests as the threads run of that width; plan = the wall time of
+the plan search at the presample's barrier, every worker idle meanwhile (the
+planning caches are emptied before each run, as in a fresh process).  From
+CPU/test, the driver saturates at about (test time) / (CPU per test) workers: that is printed
 per runner and test time.  Not a test: the numbers depend on the machine and
 its other load, which is printed before and after.
 """
@@ -293,17 +295,50 @@ class IdleLedger:
         return sorted(((k, v[0], v[1]) for k, v in lost.items()), key=lambda r: -r[1])
 
 
+class PlanTimer:
+    """The plan search at the presample's barrier (engine/run/planner.py): its wall and
+    thread CPU seconds.  On entry the planning module's caches are emptied, so that
+    every run pays what a fresh process pays: a run of the same budget and seed after
+    another (50 ms tests, then 500 ms) would otherwise find its plan cached."""
+
+    def __enter__(self):
+        from engine.run import planner
+        from engine.statistics import planning
+
+        for f in vars(planning).values():
+            if callable(getattr(f, "cache_clear", None)):  # the functools.lru_cache ones
+                f.cache_clear()
+        self.owner, self.orig = planner.StagePlanner, planner.StagePlanner._plan_after_presample
+        self.wall = self.cpu = 0.0
+        orig, timer = self.orig, self
+
+        def timed(planner_, *args):
+            w, c = time.perf_counter(), time.thread_time()
+            try:
+                return orig(planner_, *args)
+            finally:
+                timer.wall += time.perf_counter() - w
+                timer.cpu += time.thread_time() - c
+
+        self.owner._plan_after_presample = timed
+        return self
+
+    def __exit__(self, *exc):
+        self.owner._plan_after_presample = self.orig
+
+
 def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
             why: bool = False) -> dict:
     tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
                   runner=runner)
     ledger = IdleLedger(runner) if why and isinstance(runner, ExecutorRunner) else None
     cpu0, main0 = time.process_time(), time.thread_time()
-    if ledger is not None:
-        with ledger:
+    with PlanTimer() as plan:
+        if ledger is not None:
+            with ledger:
+                out = tuner.run()
+        else:
             out = tuner.run()
-    else:
-        out = tuner.run()
     cpu, main = time.process_time() - cpu0, time.thread_time() - main0
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
@@ -332,6 +367,8 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
         "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
+        # the plan search at the presample's barrier, while every worker waits
+        "plan_wall": plan.wall, "plan_cpu": plan.cpu,
         "why": None if ledger is None else ledger.table(
             runner.width, tuner.started, tuner.started + out.summary["wall_seconds"]),
     }
@@ -421,7 +458,9 @@ def main(argv=None) -> int:
                               f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
                               f"{r['main_per_test'] * 1e3:.2f}, of which runner "
-                              f"{r['runner_per_test'] * 1e3:.2f}), driver got "
+                              f"{r['runner_per_test'] * 1e3:.2f}), plan search "
+                              f"{r['plan_wall'] * 1e3:.0f} ms (CPU {r['plan_cpu'] * 1e3:.0f}), "
+                              "driver got "
                               f"{r['cpu_per_test'] * r['rate']:.0%} of a core, close "
                               f"{r['close']:.1f} s"
                               + (f", {r['tests'] / r['bursts']:.1f} tests a burst, "
@@ -436,14 +475,16 @@ def main(argv=None) -> int:
     threads = {(w, t): r for n, w, t, r in rows if n == "threads"}
     print()
     print(f"{'runner':11} {'workers':>7} {'test':>6} {'tests':>5} {'tests/s':>8} {'ideal':>7} "
-          f"{'eff':>5} {'CPU/test':>9} {'core':>5} {'gap p50 (p90)':>15} {'same':>5}")
+          f"{'eff':>5} {'CPU/test':>9} {'core':>5} {'gap p50 (p90)':>15} {'plan':>6} "
+          f"{'same':>5}")
     for name, w, t, r in rows:
         ref = threads.get((w, t))
         same = "-" if ref is None or name == "threads" else str(r["record"] == ref["record"])
         print(f"{name:11} {w:7d} {t * 1e3:4g}ms {r['tests']:5d} {r['rate']:8.1f} "
               f"{r['ideal']:7.1f} {r['rate'] / r['ideal']:5.2f} "
               f"{r['cpu_per_test'] * 1e3:7.2f}ms {r['cpu_per_test'] * r['rate']:5.0%} "
-              f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms {same:>5}")
+              f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms "
+              f"{r['plan_wall'] * 1e3:4.0f}ms {same:>5}")
     print()
     print("driver saturation: workers = test time / driver CPU per test "
           "(median over the runner's configurations of that test time)")
