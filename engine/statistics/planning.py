@@ -45,6 +45,7 @@ __all__ = [
     "shrunk_estimate",
     "single_stage_rr_value",
     "tests_to_well_tested",
+    "two_stage_rr_cells",
     "two_stage_rr_value",
     "upper_bound_expectation",
     "upper_bound_pdf",
@@ -294,6 +295,62 @@ def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0
     return mu0 + np.sqrt(sigma0_sq) * float((mu * f_sel).sum() * dmu)
 
 
+@lru_cache(maxsize=512)
+def _stage_one_cells(tau: float, s1: float, points: int):
+    """``_stage_one`` as ``two_stage_rr_cells`` reads it: the mu grid, P(xbar1 above its
+    cell) for the top-k weight, and prior(mu) P(xbar1 in cell | mu) (read-only arrays)."""
+    mu, _, cdf1, like, prior = _stage_one(tau, s1, points)
+    upper = np.clip(1.0 - cdf1, 0.0, 1.0)
+    joint = prior[:, None] * like
+    for a in (upper, joint):
+        a.flags.writeable = False
+    return mu, upper, joint
+
+
+def two_stage_rr_cells(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0,
+                       sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
+                       points: int = 61, cells: int = 2) -> float:
+    """E[mu(selected)] of Eq 4.14, as ``two_stage_rr_value``, with its second stage on cells.
+
+    What the plan search values plans with.  Stage 1 is ``two_stage_rr_value``'s: the
+    survivors' population means follow g_mu(n2:n1) on the mu grid.  In stage 2 each
+    survivor's mean over its s1 + s2 tests falls in a cell of a grid ``cells`` times
+    finer than mu's with the normal c.d.f.'s difference over that cell, and the one
+    selected is the best of n2 such draws (a draw in a cell beats the others in it at
+    random).  The cells are the mu grid's own, so the cell probabilities depend only on
+    the offset between a survivor's mu and the cell: one kernel of about 14 sd / cell
+    entries, and a convolution and a correlation with it, instead of the normal c.d.f.
+    and density on a mu x x grid.  Mass is kept whatever sd is: the point density of
+    ``two_stage_rr_value`` on its x grid is no density when sd is below that grid's step
+    (few tests' noise small against the pool's spread), and its value can then be
+    above the best mu on the grid.  Fractional tests per candidate are allowed.
+    """
+    tau = _tau(sigma0_sq, sigma_sq)
+    s1, s2 = r * T / n1, (1 - r) * T / n2
+    mu, upper, joint = _stage_one_cells(tau, s1, points)
+    # g_mu(n2:n1) of Eq 4.14 up to a constant: prior x P(xbar1 in the top n2 of n1)
+    g = joint @ special.bdtr(n2 - 1, n1 - 1, upper)
+    if n2 == 1:
+        return mu0 + np.sqrt(sigma0_sq) * float(mu @ g / g.sum())
+    sd = max(tau / np.sqrt(s1 + s2), 1e-9)
+    step = (mu[1] - mu[0]) / cells
+    reach = int(7.0 * sd / step) + 2
+    edges = special.ndtr(np.arange(-reach - 0.5, reach + 1.0) * (step / sd))
+    kernel = edges[1:] - edges[:-1]
+    if cells > 1:
+        spread = np.zeros(cells * (points - 1) + 1)
+        spread[::cells] = g
+    else:
+        spread = g
+    mass = np.convolve(spread, kernel)        # the survivors' xbar, cell by cell
+    cdf = mass.cumsum()
+    below = (cdf / cdf[-1]) ** n2             # P(the best of n2 is in or below the cell)
+    below[1:] -= below[:-1].copy()            # P(it is in the cell)
+    beat = np.divide(below, mass, out=np.zeros(len(mass)), where=mass > 0)
+    f_sel = g * np.correlate(beat, kernel, "valid")[::cells]
+    return mu0 + np.sqrt(sigma0_sq) * float(mu @ f_sel / f_sel.sum())
+
+
 def _bin_kernel(centre: np.ndarray, sd: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """P(x' in bin b | centre) for x' ~ N(centre, sd^2): c.d.f. differences, mass-conserving."""
     z = (edges - centre[..., None]) / np.maximum(sd, 1e-12)[..., None]
@@ -393,7 +450,8 @@ def best_two_stage(T: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
 
     ``r`` is searched over 0.05..0.95 in steps of 0.05 (or fixed if given); for
     each r, n1 over 2..rT and, for each n1, n2 over 1..min(n1 - 1, (1 - r)T).
-    ``value(T, r, n1, n2, sigma0_sq=, sigma_sq=)`` defaults to Eq 4.14.
+    ``value(T, r, n1, n2, sigma0_sq=, sigma_sq=)`` defaults to Eq 4.14 with its second
+    stage on cells (``two_stage_rr_cells``, 61 mu points).
     """
     return _best_two_stage(int(T), float(sigma0_sq), float(sigma_sq), r, value)
 
@@ -401,8 +459,7 @@ def best_two_stage(T: int, *, sigma0_sq: float = 1.0, sigma_sq: float = 1.0,
 @lru_cache(maxsize=256)
 def _best_two_stage(T, sigma0_sq, sigma_sq, r, value) -> tuple[float, int, int]:
     if value is None:
-        def value(*args, **kw):  # a coarser grid is plenty for comparing plans
-            return two_stage_rr_value(*args, points=61, **kw)
+        value = two_stage_rr_cells
 
     # Each plan is valued once: the searches below ask for some plans again (the best n2
     # of an n1 after its search, the best n1 of an r after its search).

@@ -266,7 +266,9 @@ def test_no_candidate_repeats_an_image_it_has_seen(space, store):
 
     ev = AnalyticEvaluator(space, n_images=6)
     # the raw plan noise: few candidates with many tests each, so some reach all 6 images
-    out = Tuner(TuneConfig(budget=160, seed=1, plan_noise="raw"), ev, store).run()
+    # (seed 0: with seed 1 the plan search's cells valuation gives the last stage three
+    # candidates for its 7 tests, and none of them reaches all 6 images)
+    out = Tuner(TuneConfig(budget=160, seed=0, plan_noise="raw"), ev, store).run()
     pairs = Counter((r.cid, r.image) for r in store.results(out.run))
     assert max(pairs.values()) == 1
     assert len(store.results(out.run)) <= 160

@@ -49,6 +49,29 @@ def test_two_stage_round_robin_analysis_agrees_with_monte_carlo(T, t1, n1, t2, n
     assert abs(approx - exact) < 0.03 * exact
 
 
+@pytest.mark.parametrize("T, r, n1, n2, tau", [(500, 0.5, 250, 25, 1.0), (200, 0.6, 60, 8, 0.7),
+                                             (460, 0.75, 345, 14, 2.0), (100, 0.75, 75, 1, 1.0)])
+def test_cells_valuation_agrees_with_eq_4_14_where_its_grid_resolves_the_tests(T, r, n1, n2, tau):
+    fine = planning.two_stage_rr_value(T, r, n1, n2, sigma_sq=tau**2, points=241)
+    assert planning.two_stage_rr_cells(T, r, n1, n2, sigma_sq=tau**2) == pytest.approx(
+        fine, abs=0.01)
+    assert planning.two_stage_rr_cells(T, r, n1, n2, mu0=2.0, sigma0_sq=4.0,
+                                       sigma_sq=4 * tau**2) == pytest.approx(
+        2.0 + 2.0 * planning.two_stage_rr_cells(T, r, n1, n2, sigma_sq=tau**2))
+
+
+@pytest.mark.parametrize("T, r, n1, n2, tau", [(720, 0.5, 338, 97, 0.05), (1881, 0.1, 23, 15, 0.036),
+                                             (172, 0.75, 129, 2, 0.2)])
+def test_cells_valuation_keeps_its_mass_when_the_tests_are_precise(T, r, n1, n2, tau):
+    # sd of stage 2 far below the mu grid's step: Eq 4.14's point density on its x grid is
+    # no density there, and its 61-point value can be far above the best of the n1
+    value = planning.two_stage_rr_cells(T, r, n1, n2, sigma_sq=tau**2)
+    assert value <= planning.upper_bound_expectation(n1) + 0.02
+    exact = planning.multistage_rr_value(T, [r, 1 - r], [n1, n2], sigma_sq=tau**2,
+                                         points=241)                            # Eq 4.13
+    assert value == pytest.approx(exact, abs=0.02)
+
+
 def test_multistage_value_with_one_stage_is_eq_4_11():
     assert planning.multistage_rr_value(100, [1.0], [20]) == pytest.approx(
         planning.single_stage_rr_value(100, 20), abs=2e-3)
@@ -79,9 +102,9 @@ def test_two_stage_search_with_fixed_r_matches_an_exhaustive_grid():
     _, n1, n2 = planning.best_two_stage(T, r=r)
     grid = max(((a, b) for a in range(2, int(r * T) + 1) for b in range(1, a)
                 if b <= (1 - r) * T),
-               key=lambda ab: planning.two_stage_rr_value(T, r, *ab))
-    found = planning.two_stage_rr_value(T, r, n1, n2)
-    assert found == pytest.approx(planning.two_stage_rr_value(T, r, *grid), abs=1e-9)
+               key=lambda ab: planning.two_stage_rr_cells(T, r, *ab))
+    found = planning.two_stage_rr_cells(T, r, n1, n2)  # the search's valuation
+    assert found == pytest.approx(planning.two_stage_rr_cells(T, r, *grid), abs=1e-9)
 
 
 def test_two_stage_plan_for_the_thesis_setting():
