@@ -32,6 +32,7 @@ import argparse
 import math
 import multiprocessing
 import os
+import re
 import statistics
 import sys
 import tempfile
@@ -166,6 +167,7 @@ def acceptance(paths: list[str]) -> int:
               + " ".join(f"{per.get(r, 0):>3}" for r in TABLE_RULES))
         store.close()
     n = len(paths)
+    rule3_census(paths)
     print(f"\nTable 5.2 rules: runs (of {n}) in which each fired, and firings per run")
     for r in TABLE_RULES:
         ok = "ok" if fired[r] >= max(1, n - 1) else "MISSED"
@@ -180,6 +182,44 @@ def acceptance(paths: list[str]) -> int:
         mean = f"{gain / tested:+.4f}" if tested else "-"
         print(f"  {g:<16}{r:<34}{made:>5}{tested:>6}{better:>7}{mean:>10}")
     return 0
+
+
+RULE3_CASES = (("fired", "C_ref = incumbent"), ("C_ref is the incumbent", "is the incumbent"),
+               ("no neighbour to judge", "no neighbourhood to judge"),
+               ("a neighbour in the top 2/3", "is in the top two thirds"))
+_PLACE = re.compile(r"the best is no\. (\d+) of the (\d+) well-tested")
+
+
+def rule3_census(paths: list[str]) -> None:
+    """Rule 3's turns in the runs, by what held (its notes and those of the step it passes),
+    and where the best neighbour of C_ref stood among the pool's well-tested by score:
+    rule 3 fires only when it stands below the top two thirds."""
+    cases = {c: 0 for c, _ in RULE3_CASES}
+    places: list[float] = []
+    for path in paths:
+        store = Store.open(path, create=False)
+        run = store.latest_run().run
+        for f in store.firings(run, rule_prefix="rule3") + [
+                f for f in store.firings(run, rule_prefix="episode_step_passes")
+                if f.note.startswith("rule 3")]:
+            case = next((c for c, says in RULE3_CASES if says in f.note), None)
+            if case is not None:
+                cases[case] += 1
+            m = _PLACE.search(f.note)
+            if m and case in ("fired", "a neighbour in the top 2/3"):
+                places.append((int(m[1]) - 1) / int(m[2]))
+        store.close()
+    print(f"\nrule 3's turns: {sum(cases.values())}; "
+          + ", ".join(f"{c} {k}" for c, k in cases.items()))
+    if places:
+        thirds = [sum(lo <= p < hi for p in places) for lo, hi in
+                  ((0, 1 / 3), (1 / 3, 2 / 3), (2 / 3, 2))]
+        qs = statistics.quantiles(places, n=10, method="inclusive") if len(places) > 1 \
+            else places * 9
+        print(f"  best neighbour's place among the well-tested (share above it; 0 = top), "
+              f"{len(places)} turns judged: top third {thirds[0]}, middle {thirds[1]}, "
+              f"bottom {thirds[2]}; median {statistics.median(places):.2f}, "
+              f"90th percentile {qs[8]:.2f}, max {max(places):.2f}")
 
 
 def main() -> int:

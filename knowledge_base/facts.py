@@ -409,7 +409,10 @@ class Survey(Checked):
     ``incumbent`` the best well-tested candidate C_inc of the pool;
     ``transforms`` the children of the Transform facts with an end in the
     neighbourhood (C_ref or a member); ``remembered`` how many Transform
-    facts the run holds.
+    facts the run holds.  ``ranked``: how many well-tested candidates the pool
+    holds (the two-thirds cut is the score of the ceil(2 ranked / 3)-th);
+    ``place``: the best judged neighbour's place among them by score (1 + how many
+    score higher; 0 with none judged), which rule 3's notes give.
     """
 
     eid = Field(int, mandatory=True)
@@ -421,6 +424,8 @@ class Survey(Checked):
     incumbent = Field(int, mandatory=True)
     transforms = Field(tuple, default=())
     remembered = Field(int, default=0)
+    ranked = Field(int, default=0)
+    place = Field(int, default=0)
 
     def __init__(self, *args, **kwargs):
         # experta freezes lists into its own frozenlist; hand it tuples.

@@ -84,7 +84,12 @@ NEWS_GROWTH = 1.0
 MIN_TESTS_EACH = 4
 # Rule 3's neighbourhood: "tested" (every neighbour with a score, well-tested or not,
 # alive or cut) or "well-tested" (only the well-tested neighbours, the ones rules 2 and 4
-# read).
+# read).  Rule 3 seldom holds under any reading: C_ref is drawn from the top third and
+# children are made near the top third, so the top third lies together (in the five
+# acceptance runs of session 6, 192 of the 218 turns with C_ref not the incumbent had
+# another top-third candidate within the radius, and the best neighbour stood in the top
+# third in 196 of 202 judged turns); after rule 2 the old C_ref, itself top third, is a
+# neighbour of the new one, so rule 3 cannot hold there at all.
 RULE3_NEIGHBOURS = "tested"
 # Channel parameters whose random steps (rule 7) are relative: a step of one scale
 # multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
@@ -129,7 +134,14 @@ def _pass_rule3(s) -> str:
         return "rule 3: C_ref is the incumbent; C_ref kept"
     cid, score, how = max(s["judged"], key=lambda m: (m[1], -m[0]))
     return (f"rule 3: neighbour C{cid} of C{s['ref']} ({how}, score {score:.4g}) is in the "
-            f"top two thirds (score ≥ {s['two_thirds']:.4g}); C_ref kept")
+            f"top two thirds (score ≥ {s['two_thirds']:.4g}; {_standing(s)}); C_ref kept")
+
+
+def _standing(s) -> str:
+    """Where rule 3's best judged neighbour stands among the pool's well-tested, and the cut."""
+    n = s["ranked"]
+    return (f"by score the best is no. {s['place']} of the {n} well-tested in the pool, "
+            f"the cut no. {max(1, math.ceil(2 * n / 3))}")
 
 
 def _pass_rule4(s) -> str:
@@ -235,12 +247,15 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     k = max(1, math.ceil(2 * len(alive) / 3))
     two_thirds = score[alive[k - 1]["cid"]] if alive else -math.inf
     incumbent = alive[0]["cid"] if alive else ref
+    best = max((m[1] for m in judged), default=None)
+    place = 1 + sum(score[c["cid"]] > best for c in alive) if best is not None else 0
     near = {ref} | {m[0] for m in members}
     local = sorted(f["child"] for f in engine.all_facts(Transform)
                    if f["parent"] in near or f["child"] in near)
     return Survey(eid=eid, ref=ref, ref_mean=score[ref], members=tuple(members),
                   judged=judged, two_thirds=float(two_thirds), incumbent=int(incumbent),
-                  transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)))
+                  transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)),
+                  ranked=len(alive), place=int(place))
 
 
 def _transform_of(engine, child: int):
@@ -486,9 +501,11 @@ class Generation:
         more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""
         self.change(ep, ref=inc, step="widest")
         kind = "well-tested" if RULE3_NEIGHBOURS == "well-tested" else "tested"
+        survey = next((s for s in self.all_facts(Survey) if s["eid"] == eid), None)
+        where = f"; {_standing(survey)}" if survey is not None else ""
         self.note(f"rule 3: none of C{ref}'s {len(judged)} {kind} neighbours reaches the top "
-                  f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}): {how}{more}; "
-                  f"C_ref = incumbent C{inc}",
+                  f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}{where}): "
+                  f"{how}{more}; C_ref = incumbent C{inc}",
                   cids=[ref, inc, *(m[0] for m in judged[:4])], episode=eid)
 
     @Rule(

@@ -79,6 +79,9 @@ def test_rule3_falls_back_to_the_incumbent(space):
     eng.run(steps=2)
     assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
     assert eng.one_fact(Episode)["ref"] == 4
+    # its note says where the best neighbour stands: C6 (0.30) has four better, of six
+    notes = " ".join(n for f in eng.firings for n in f.notes)
+    assert "the best is no. 5 of the 6 well-tested in the pool, the cut no. 4" in notes
 
 
 def test_rule3_does_not_fire_when_a_neighbour_is_in_the_top_two_thirds(space):
@@ -86,6 +89,9 @@ def test_rule3_does_not_fire_when_a_neighbour_is_in_the_top_two_thirds(space):
     eng.assert_fact(Episode(eid=1, step="fallback", ref=1))
     eng.run(steps=3)
     assert "rule3_fall_back_to_incumbent" not in _fired(eng)
+    notes = " ".join(n for f in eng.firings for n in f.notes)
+    assert "neighbour C2 of C1" in notes
+    assert "the best is no. 2 of the 6 well-tested in the pool, the cut no. 4" in notes
 
 
 def test_rules_4_5_6_follow_the_basis_into_open_space(space):
