@@ -558,6 +558,10 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     # session 5: rule 3 judges only C_ref's well-tested neighbours
     "teacher-r3wt": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"generation.RULE3_NEIGHBOURS": "well-tested"}),
+    # session 6: "well-tested" read on the blocked model's residual (score and residual
+    # variance, image effects removed) instead of the raw sample mean and variance
+    "teacher-wtres": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"well_tested.READING": "residual"}),
     # session 4: without prune and re-tune (rules/prune.py, built in since it paid)
     "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("prune",)),

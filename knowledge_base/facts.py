@@ -289,6 +289,11 @@ class Candidate(Checked):
     (another test would repeat one).  A candidate's score, its quality on the average
     image (engine/statistics/blocked.py), is not kept here: it moves with every result
     of every candidate, so rules read it from the model (the host's pool_statistics).
+    ``score`` and ``rvar`` are only a snapshot of that score and of the candidate's
+    residual variance (its qualities with the image effects removed) as they stood when
+    its last result was folded, with the image effects as last fitted: what
+    rules/well_tested.py's residual reading of "well-tested" reads (nan before the first
+    result).
     """
 
     cid = Field(int, mandatory=True)
@@ -305,6 +310,8 @@ class Candidate(Checked):
     alive = Field(bool, default=True)
     diagnostics = Field(object, default=None)
     exhausted = Field(bool, default=False)
+    score = Field(_NUMBER, default=math.nan)
+    rvar = Field(_NUMBER, default=math.nan)
     _checks = {"cid": (lambda v: v >= 1, ">= 1"), "n": (_nonneg, ">= 0"),
                "mean": (_finite, "finite")}
 

@@ -68,7 +68,8 @@ class Evaluation:
                 old = values.get(key, v)
                 values[key] = old + (v - old) / k
         self.scores.add(cid, image, q)
-        self.change(cand, n=n, mean=mean, m2=m2, var=var,
+        score, rvar = self.scores.own(cid)  # read only: no refit (rules/well_tested.py)
+        self.change(cand, n=n, mean=mean, m2=m2, var=var, score=score, rvar=rvar,
                     failures=cand["failures"] + (1 if failure else 0),
                     diagnostics=values or None, exhausted=n >= len(self.images))
 

@@ -8,6 +8,13 @@ of freedom) reaches gamma; delta and gamma are the run's Policy.  The flag
 comes down again if more tests widen the doubt clearly (below gamma minus a
 margin, so that it does not flap from one test to the next).
 
+Which mean and spread (READING): "raw", the candidate's sample mean and
+variance over the images it has seen; or "residual", its score and the spread
+of its qualities once the blocked design's image effects are removed
+(engine/statistics/blocked.py: the quantity stage cuts, guidance and
+selection compare), so that on tiles that differ widely a candidate is
+well-tested when its score is known within the confidence, not its raw mean.
+
 Also held here: when a candidate and the one it was made from are both
 well-tested, the outcome of the transform between them is known (a
 Transform fact, paired on their common tiles), which is what Table 5.2's
@@ -15,6 +22,8 @@ rules 4-7 and the turns of rules/turns.py reason from.
 """
 
 from __future__ import annotations
+
+import math
 
 from knowledge_base import transforms as tf
 from knowledge_base.confidence import is_well_tested, mean_confidence
@@ -35,28 +44,50 @@ from knowledge_base.ranks import rank
 HYSTERESIS = 0.1
 # Transform facts kept at most (experta's joins are unindexed: ../shared/EXPERTA.md).
 MAX_TRANSFORMS = 64
+# "raw" (sample mean and variance) or "residual" (score and residual variance).
+READING = "raw"
+
+
+def reading(mean: float, var: float, score: float, rvar: float) -> tuple[float, float]:
+    """The (mean, variance) the flag reads under READING (the raw ones while a residual
+    reading has no score yet)."""
+    if READING == "residual" and math.isfinite(score):
+        return score, rvar
+    return mean, var
+
+
+def trusted(n: int, mean: float, var: float, score: float, rvar: float, delta: float,
+            gamma: float) -> bool:
+    return is_well_tested(n, *reading(mean, var, score, rvar), delta, gamma)
 
 
 class WellTested:
     @Rule(
         AS.cand << Candidate(well_tested=False, n=MATCH.n, mean=MATCH.mean, var=MATCH.var),
         Policy(delta=MATCH.delta, gamma=MATCH.gamma),
-        TEST(lambda n, mean, var, delta, gamma: is_well_tested(n, mean, var, delta, gamma)),
+        # score and rvar are read off the fact, not bound: a NaN never binds (experta)
+        TEST(lambda cand, n, mean, var, delta, gamma:
+             trusted(n, mean, var, cand["score"], cand["rvar"], delta, gamma)),
         salience=rank("raise_well_tested"),
     )
     def raise_well_tested(self, cand, n, mean, var, delta, gamma):
-        """Raise the flag once the sample mean is within delta of the truth with confidence gamma."""
+        """Raise the flag once the mean (READING) is within delta of the truth with
+        confidence gamma."""
         self.change(cand, well_tested=True)
         self.assert_fact(NewlyWellTested(cid=cand["cid"]))
-        conf = mean_confidence(n, mean, var, delta)
+        score, rvar = cand["score"], cand["rvar"]
+        conf = mean_confidence(n, *reading(mean, var, score, rvar), delta)
+        of = (f"; x̄ = score {score:.4g}, image effects removed"
+              if READING == "residual" and math.isfinite(score) else "")
         self.note(f"C{cand['cid']} well-tested after {n} tests "
-                  f"(P(|x̄-μ| < {delta:g}|x̄|) = {conf:.2f} ≥ {gamma:g})", cids=[cand["cid"]])
+                  f"(P(|x̄-μ| < {delta:g}|x̄|) = {conf:.2f} ≥ {gamma:g}{of})",
+                  cids=[cand["cid"]])
 
     @Rule(
         AS.cand << Candidate(well_tested=True, n=MATCH.n, mean=MATCH.mean, var=MATCH.var),
         Policy(delta=MATCH.delta, gamma=MATCH.gamma),
-        TEST(lambda n, mean, var, delta, gamma:
-             not is_well_tested(n, mean, var, delta, gamma - HYSTERESIS)),
+        TEST(lambda cand, n, mean, var, delta, gamma:
+             not trusted(n, mean, var, cand["score"], cand["rvar"], delta, gamma - HYSTERESIS)),
         salience=rank("lower_well_tested"),
     )
     def lower_well_tested(self, cand, n, mean, var, delta, gamma):

@@ -284,6 +284,24 @@ class BlockedScores:
         order = np.argsort(self._image[:k][mine], kind="stable")
         return self._q[:k][mine][order]
 
+    def own(self, cid: int) -> tuple[float, float]:
+        """(score, residual variance) of ``cid`` from its own results with the image effects
+        as last fitted, without refitting (so reading it changes no later fit): the score
+        is the mean of its qualities less their images' effects, the variance their spread
+        about it (nan below two results).  Before any fit the effects are 0 and this is
+        the raw sample mean and variance; (nan, nan) for an untested candidate."""
+        i = self._cids.get(cid)
+        if i is None:
+            return math.nan, math.nan
+        k = self._n
+        mine = self._cand[:k] == i
+        q = self._q[:k][mine]
+        if self._beta is not None:
+            q = q - self._beta[self._image[:k][mine]]
+        mean = float(q.mean())
+        var = float(q.var(ddof=1)) if len(q) >= 2 else math.nan
+        return mean, var
+
     def _lookup(self) -> np.ndarray:
         """cid -> model index (-1 if untested), rebuilt when a candidate is new."""
         got = self.__dict__.get("_lookup_array")

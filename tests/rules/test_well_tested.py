@@ -90,3 +90,39 @@ def test_a_transform_with_both_ends_well_tested_is_known_paired(cls):
     assert t["kind"] == "move" and t["half"] > 0
     y = next(iter(eng.all_facts(Yield)))
     assert (y["tested"], y["better"]) == (1, 1) and y["gain"] == pytest.approx(t["gain"])
+
+
+def _well_tested_globals(cls) -> dict:
+    """The globals the loaded well-tested rules read (the loader's own copy of the file)."""
+    wt = next(k for k in cls.__mro__ if k.__name__ == "WellTested")
+    return wt.raise_well_tested._wrapped.__globals__
+
+
+@pytest.mark.parametrize("reading, trusted", [("raw", False), ("residual", True)])
+def test_the_residual_reading_trusts_a_score_known_despite_tiles_that_differ(
+        cls, monkeypatch, reading, trusted):
+    # The tiles differ widely (0.1 to 0.9 for C1 and C2); C3 sits 0.05 above C1 on each of
+    # them, so its raw mean is uncertain but its score (image effects removed) is not.
+    monkeypatch.setitem(_well_tested_globals(cls), "READING", reading)
+    eng = engine(cls)
+    tiles = [0.10, 0.90, 0.30, 0.70]
+    for cid in (1, 2):
+        for image, q in zip(IMAGES, tiles):
+            eng.scores.add(cid, image, q + (0.01 if cid == 2 else 0.0))
+    eng.scores.arrays([1, 2], [0.5, 0.5], [0.1, 0.1])   # the model fits the image effects
+    p = eng.space.parse("1.0-2.0-5.0")
+    cand = eng.assert_fact(Candidate(cid=3, params=p, text=eng.space.format(p),
+                                     origin="seed"))
+    for k, (image, q) in enumerate(zip(IMAGES, tiles), start=1):
+        eng.scores.add(3, image, q + 0.05 + (0.002 if k % 2 else -0.002))
+        score, rvar = eng.scores.own(3)
+        got = np.array(tiles[:k]) + 0.05
+        cand = eng.change(cand, n=k, mean=float(got.mean()),
+                          var=float(got.var(ddof=1)) if k > 1 else float("nan"),
+                          score=score, rvar=rvar)
+    assert score == pytest.approx(0.55, abs=0.01) and rvar < 1e-4
+    eng.run()
+    assert eng.candidate(3)["well_tested"] is trusted
+    if trusted:
+        notes = " ".join(n for f in eng.firings for n in f.notes)
+        assert "image effects removed" in notes
