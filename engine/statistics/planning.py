@@ -298,8 +298,9 @@ def two_stage_rr_value(T: float, r: float, n1: int, n2: int, *, mu0: float = 0.0
 @lru_cache(maxsize=512)
 def _stage_one_cells(tau: float, s1: float, points: int):
     """``_stage_one`` as ``two_stage_rr_cells`` reads it: the mu grid, P(xbar1 above its
-    cell) for the top-k weight, and prior(mu) P(xbar1 in cell | mu) (read-only arrays)."""
-    mu, _, cdf1, like, prior = _stage_one(tau, s1, points)
+    cell) for the top-k weight, and prior(mu) P(xbar1 in cell | mu) (read-only arrays).
+    ``_stage_one``'s arrays are made afresh, not cached a second time."""
+    mu, _, cdf1, like, prior = _stage_one.__wrapped__(tau, s1, points)
     upper = np.clip(1.0 - cdf1, 0.0, 1.0)
     joint = prior[:, None] * like
     for a in (upper, joint):
