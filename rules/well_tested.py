@@ -44,7 +44,13 @@ from knowledge_base.ranks import rank
 HYSTERESIS = 0.1
 # Transform facts kept at most (experta's joins are unindexed: ../shared/EXPERTA.md).
 MAX_TRANSFORMS = 64
-# "raw" (sample mean and variance) or "residual" (score and residual variance).
+# "raw" (sample mean and variance) or "residual" (score and residual variance).  Raw stays
+# the default: in session 6's bench/peers.py arm teacher-wtres the residual reading ended
+# the 2005 scenes' starvation (well-tested by test 9-20 in every seed) but lost, paired
+# over seeds: 2005 scenes -0.0045 +- 0.0056 at 400 (10 seeds), +0.0015 +- 0.0098 at 800;
+# 2001 split -0.0089 +- 0.0130 at 400, -0.0096 +- 0.0200 at 800 (5 seeds).  With delta
+# relative to |score| and a residual sd far below the tiles' spread, a candidate is
+# well-tested after 2-3 tests, and rules 1-6 then reason from 3-tile scores.
 READING = "raw"
 
 
