@@ -36,6 +36,7 @@ from knowledge_base.expert import (
     FactList,
     ReteMatcher,
     freeze,
+    frozendict,
     rete_token,
     watchers,
 )
@@ -43,6 +44,7 @@ from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_mixins as mixins
 from knowledge_base.expert import rete_nodes as nodes
+from knowledge_base.space import Params
 
 Token = rete_token.Token
 TokenInfo = rete_token.TokenInfo
@@ -96,6 +98,9 @@ def _add_child(self, node, callback):
     inner = _ENTRY.get(getattr(getattr(callback, "__func__", None), "__name__", ""))
     if inner is not None and getattr(callback, "__self__", None) is node:
         callback = getattr(node, inner)
+        if inner == "_activate" and type(node) is nodes.WhereNode and (
+                type(node).__dict__.get("_activate") is _where_activate):
+            callback = _where_callback(node)
     if node not in self.children:
         self.children.append(mixins.ChildNode(node, callback))
 
@@ -204,6 +209,12 @@ _MISSING = object()
 # test ``context.get(key, value) != value`` refuses a value unequal to itself (a
 # NaN), so for other types the generated code asks the same question.
 _SELF_EQUAL = frozenset({int, str, bool, type(None)})
+# For the alpha network's question (is a value unequal to *itself*?) also the values a
+# Candidate binds: a Params (a frozen dataclass: equal when its field tuples are, and a
+# tuple equals itself element by element, by identity first) and a frozendict (Mapping
+# equality of two dicts made of the same keys and the very same values).  Their ``!=``
+# is Python code (for a frozendict, two dicts built per call).
+_SELF_EQUAL_ALPHA = _SELF_EQUAL | {frozendict, Params}
 
 
 def _alpha_for(self, fact_type):
@@ -248,7 +259,7 @@ def _inline_kind(child, fact_type):
 
 def _compile_alpha(children, fact_type):
     consts: dict[str, object] = {"_T": _tuple_new, "_Token": Token, "_MISSING": _MISSING,
-                                 "_SELF_EQUAL": _SELF_EQUAL}
+                                 "_SELF_EQUAL": _SELF_EQUAL_ALPHA}
     lines = ["def alpha(tag, fact):", "    data = {fact}"]
     fields: dict = {}      # field -> local variable holding fact[field] (or _MISSING)
     counter = [0]
@@ -363,12 +374,19 @@ def _compile_alpha(children, fact_type):
 _OFF = False
 
 
+# A join's memories are keyed by the token's facts alone: at a given node a token's
+# context is a function of its facts (bound from them along the one path that leads
+# there), so the facts identify it as experta's (facts, context) TokenInfo does,
+# without hashing its context (values such as Params, whose hash is Python code).
+
 def _join_reset(self):
-    self.left_memory = {}    # TokenInfo -> context (a dict, built once)
+    self.left_memory = {}    # frozenset of the token's facts -> context (built once)
     self.right_memory = {}
     self._keys = [None, None]   # the context keys of each port, once seen
     self._shared = None         # the shared variables, () if none
     self._index = None          # [left index, right index], or _OFF
+    self._fast = False          # True: _join_fast serves this node (see there)
+    self._plain = [True, True]  # every key indexed on that port plain (_SELF_EQUAL)
 
 
 def _bucket_key(context, shared):
@@ -381,7 +399,9 @@ def _index_on(self):
     shared = tuple(sorted(k for k in left & right if isinstance(k, str)))
     self._shared = shared
     if not shared:
+        # No index to keep: every pair matches (when no port binds a negated variable).
         self._index = _OFF
+        self._fast = all(isinstance(k, str) for k in left | right)
         return
     try:
         idx = [{}, {}]
@@ -392,11 +412,16 @@ def _index_on(self):
         self._index = _OFF
         return
     self._index = idx
+    # The fast path needs no negated binding on either port (SameContextCheck then
+    # compares the shared variables only, which the index has already matched).
+    self._fast = all(isinstance(k, str) for k in left | right)
+    self._plain = [all(type(v) in _SELF_EQUAL for key in idx[side] for v in key)
+                   for side in (0, 1)]
 
 
 def _join(self, token, side: int):
     context = token.context
-    info = _info(token)
+    info = frozenset(token.data)
     mem, other = ((self.left_memory, self.right_memory) if side == 0
                   else (self.right_memory, self.left_memory))
     valid = token.tag is _VALID
@@ -415,6 +440,7 @@ def _join(self, token, side: int):
             self._keys[side] = frozenset(context)
         elif keys != context.keys():
             self._index = index = _OFF
+            self._fast = False
         if index is None and self._keys[1 - side] is not None:
             _index_on(self)
             index = self._index
@@ -431,6 +457,7 @@ def _join(self, token, side: int):
                             del index[side][key]
             except (TypeError, KeyError):
                 self._index = index = _OFF
+                self._fast = False
                 key = None
     if index:
         candidates = index[1 - side].get(
@@ -446,7 +473,7 @@ def _join(self, token, side: int):
     data = token.data
     children = self.children
     mine = None
-    for other_info, other_context in candidates.items():
+    for other_facts, other_context in candidates.items():
         if side == 0:
             match = matcher(context, other_context)
         else:
@@ -458,17 +485,126 @@ def _join(self, token, side: int):
             for k, v in other_context.items():
                 if not isinstance(k, tuple):
                     newcontext[k] = v
-            newtoken = _token(tag, data | other_info.data, newcontext)
+            newtoken = _token(tag, data | other_facts, newcontext)
             for child in children:
                 child.callback(newtoken)
 
 
+# Once a node's index is on and neither port binds a negated variable, a token
+# takes the fast path: the same memories, index and children's tokens, in the same
+# order, with less Python.  A token the index cannot take (another set of context
+# keys, an unhashable value) goes back to _join, which turns the index off as before.
+# SameContextCheck is asked only where the index's answer could differ from it: the
+# index matched the shared values by ``==`` (tuple equality), and for values whose
+# types are all _SELF_EQUAL on both ports ``==`` and SameContextCheck's ``!=`` agree;
+# every key a port has indexed is remembered as plain or not (_plain).  With no
+# negated key anywhere, the new context is experta's: the token's own context, then
+# the other's values (in the token's key order, shared keys taking the other's value).
+
+def _join_fast(self, token, side: int):
+    context = token.context
+    if context.keys() != self._keys[side]:
+        self._fast = False
+        return _join(self, token, side)
+    if not self._shared:
+        _join_cross(self, token, side)
+        return
+    try:
+        key = tuple([context[k] for k in self._shared])
+        hash(key)
+    except TypeError:
+        self._fast = False
+        return _join(self, token, side)
+    info = frozenset(token.data)
+    index = self._index
+    plain = True
+    for v in key:
+        if type(v) not in _SELF_EQUAL:
+            plain = False
+            break
+    if side == 0:
+        mem = self.left_memory
+    else:
+        mem = self.right_memory
+    mine = index[side]
+    if token.tag is _VALID:
+        mem[info] = context
+        bucket = mine.get(key)
+        if bucket is None:
+            mine[key] = {info: context}
+        else:
+            bucket[info] = context
+        if not plain:
+            self._plain[side] = False
+    elif mem.pop(info, None) is not None:
+        bucket = mine.get(key)
+        if bucket is not None:
+            bucket.pop(info, None)
+            if not bucket:
+                del mine[key]
+    candidates = index[1 - side].get(key)
+    if not candidates:
+        return
+    tag = token.tag
+    data = token.data
+    children = self.children
+    if plain and self._plain[1 - side]:
+        for other_facts, other_context in candidates.items():
+            newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                          {**context, **other_context}))
+            for child in children:
+                child.callback(newtoken)
+        return
+    matcher = self.matcher
+    for other_facts, other_context in candidates.items():
+        if side == 0:
+            match = matcher(context, other_context)
+        else:
+            match = matcher(other_context, context)
+        if match:
+            newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                          {**context, **other_context}))
+            for child in children:
+                child.callback(newtoken)
+
+
+def _join_cross(self, token, side: int):
+    """_join_fast for ports that share no variable: each token matches every token of
+    the other memory (SameContextCheck compares nothing), in its insertion order."""
+    context = token.context
+    info = frozenset(token.data)
+    if side == 0:
+        mem, other = self.left_memory, self.right_memory
+    else:
+        mem, other = self.right_memory, self.left_memory
+    if token.tag is _VALID:
+        mem[info] = context
+    else:
+        mem.pop(info, None)
+    if not other:
+        return
+    tag = token.tag
+    data = token.data
+    children = self.children
+    for other_facts, other_context in other.items():
+        newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                      {**context, **other_context}))
+        for child in children:
+            child.callback(newtoken)
+
+
 def _join_left(self, token):
-    _join(self, token, 0)
+    if self._fast:
+        _join_fast(self, token, 0)
+    else:
+        _join(self, token, 0)
 
 
 def _join_right(self, token):
-    _join(self, token, 1)
+    if self._fast:
+        _join_fast(self, token, 1)
+    else:
+        _join(self, token, 1)
 
 
 # ------------------------------------------------------------- not node
@@ -668,6 +804,20 @@ def _where_function(test, parameters):
                 return test(**{k: ctx.get(k) for k in names})
         _WHERE[test] = fn
     return fn
+
+
+def _where_callback(node):
+    """A WHERE node's entry, its test fetched once: test the token's context, and pass
+    the token on to the node's children (read at each call: they are wired later)."""
+    m = node.matcher
+    test = _where_function(m.test, m.parameters) if type(m) is check.WhereCheck else m
+
+    def where(token):
+        if test(token.context):
+            for child in node.children:
+                child.callback(token)
+
+    return where
 
 
 def _where_activate(self, token):

@@ -84,3 +84,65 @@ def test_alpha_network_corners_match_as_experta_does():
     assert fast == sorted(_matches(False))
     assert ("same", 2) in fast and ("echoed", 3) in fast and ("big_a", 5) in fast
     assert not any(v != v for _, v in fast)   # experta never binds a NaN to a variable
+
+
+class _Left(Fact):
+    pass
+
+
+class _Right(Fact):
+    pass
+
+
+def _joins(fast: bool) -> list:
+    """What a few join corners fire: a shared variable whose values are of mixed types
+    (1, True, 1.0, a frozen dict, a tuple), a join with no shared variable (every pair),
+    a negated binding on the right port, and retractions on both ports."""
+
+    class Joins(KnowledgeEngine):
+        @Rule(_Left(k=MATCH.k, tag=MATCH.tag), _Right(k=MATCH.k, name=MATCH.name))
+        def shared(self, k, tag, name):
+            self.seen.append(("shared", repr(k), tag, name))
+
+        @Rule(_Left(tag=MATCH.tag), _Right(name=MATCH.name), TEST(lambda tag: tag != "x"))
+        def cross(self, tag, name):
+            self.seen.append(("cross", tag, name))
+
+        @Rule(_Left(k=MATCH.k, tag=MATCH.tag), _Right(k=~MATCH.k, name=MATCH.name))
+        def unequal(self, k, tag, name):
+            self.seen.append(("unequal", repr(k), tag, name))
+
+    if not fast:
+        rete.uninstall()
+    try:
+        eng = Joins()
+        eng.seen = []
+        eng.reset()
+        values = (1, True, 1.0, {"a": 1}, (2, 3), "s", None)
+        for i, v in enumerate(values):
+            eng.declare(_Left(k=v, tag=f"l{i}"))
+        eng.run()
+        for i, v in enumerate(values):
+            eng.declare(_Right(k=v, name=f"r{i}"))
+        eng.run()
+        eng.seen.append("--")
+        eng.retract(eng.facts[1])        # the first _Left
+        eng.retract(eng.facts[len(values) + 2])   # the second _Right
+        eng.declare(_Left(k=1, tag="x"))
+        eng.declare(_Right(k=(2, 3), name="again"))
+        eng.run()
+        return eng.seen
+    finally:
+        if not fast:
+            rete.install()
+
+
+def test_join_corners_match_as_experta_does():
+    fast = _joins(True)
+    slow = _joins(False)
+    cut_fast, cut_slow = fast.index("--"), slow.index("--")
+    assert sorted(fast[:cut_fast]) == sorted(slow[:cut_slow])
+    assert sorted(fast[cut_fast:], key=repr) == sorted(slow[cut_slow:], key=repr)
+    assert ("shared", "1", "l0", "r2") in fast      # 1 joins 1.0 (equal, and unequal types)
+    assert ("shared", "(2, 3)", "x", "again") not in fast
+    assert any(s[0] == "cross" for s in fast) and any(s[0] == "unequal" for s in fast)
