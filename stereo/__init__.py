@@ -28,7 +28,14 @@ from stereo.database import (
 )
 from stereo.edgels import Edgels, detect_edgels
 from stereo.errors import StereoInputError
-from stereo.matching import ChannelDiagnostics, Matches, MatchResult, match_pair, nearest_fill
+from stereo.matching import (
+    ChannelDiagnostics,
+    Matches,
+    MatchResult,
+    match_pair,
+    nearest_fill,
+    prepare,
+)
 from stereo.objective import Objective, TileScore, accuracy, objective, penalty, quality
 
 __all__ = [
@@ -54,6 +61,7 @@ __all__ = [
     "nearest_fill",
     "objective",
     "penalty",
+    "prepare",
     "quality",
     "read_disparity",
     "read_image",

@@ -38,7 +38,7 @@ WORK_MODEL = "2"
 # The matcher's code the scale was measured with: a faster (or slower) matcher
 # does the same work in other seconds, so a calibration of other code is measured
 # again too.  A digest of the modules a match runs, read as bytes.
-_MATCHER_FILES = ("edgels.py", "matching.py")
+_MATCHER_FILES = ("edgels.py", "matching.py", "_kernels.py")
 
 
 def _matcher_digest() -> str:

@@ -4,8 +4,9 @@ Per channel the image is blurred with a Gaussian of width sigma, differentiated,
 thinned by non-maximum suppression along the gradient, and thresholded with
 hysteresis between a low and a high gradient magnitude.  Every surviving pixel
 is an *edgel* that keeps what the matcher needs: a sub-pixel position, its x and
-y gradient, and the chain (8-connected contour) it belongs to.  Everything is
-whole-array numpy/OpenCV; there is no loop over edgels or rows.
+y gradient, and the chain (8-connected contour) it belongs to.  Filtering,
+thinning, hysteresis and chains are OpenCV's; what is gathered per edgel is one
+compiled pass (``stereo._kernels.edgel_points``).
 """
 
 from __future__ import annotations
@@ -18,9 +19,6 @@ import cv2
 import numpy as np
 
 from stereo.errors import StereoInputError
-
-# tan(22.5 deg): splits gradient directions into the four NMS neighbour axes.
-_TAN_22_5 = 0.41421356
 
 
 @dataclass(frozen=True)
@@ -202,13 +200,20 @@ def detect_channels(
     return [(found[i], found[i + 1]) for i in range(0, len(found), 2)]
 
 
+def kernels():
+    """The compiled kernels (``stereo._kernels``), imported on first use.
+
+    Importing them starts numba and loads (on a fresh checkout: compiles, some
+    seconds, cached beside the module) every kernel; a process that never matches
+    does not pay that.  :func:`stereo.prepare` does it ahead of a timed match.
+    """
+    import stereo._kernels as compiled
+
+    return compiled
+
+
 _Job = tuple[np.ndarray, float, float, float, "tuple[int, int, int, int] | None", bool]
 _CANVAS = threading.local()
-
-# The NMS axis of an edgel, by code 0 horizontal, 1 vertical, 2 falling diagonal,
-# 3 rising diagonal: the step (sx, sy) towards the neighbour after it.
-_AXIS_SX = np.array([1.0, 0.0, 1.0, -1.0])
-_AXIS_SY = np.array([0.0, 1.0, 1.0, 1.0])
 
 
 def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
@@ -280,125 +285,30 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             # Columns left of c0 hold no edges: label only the filtered part.
             cv2.connectedComponents(edges[r0:r0 + h, c0:w], labels=labels[r0:r0 + h, c0:w],
                                     connectivity=8, ltype=cv2.CV_32S)
-    for gray, _, _, _, roi, r0, _, _ in bands:
-        if roi is not None:
-            # Chains are labelled over the whole context; only the box's edgels are kept.
-            h, w = gray.shape
-            x0, y0, x1, y1 = (int(v) for v in roi)
-            edges[r0:r0 + max(y0, 0), :w] = 0
-            edges[r0 + min(y1, h):r0 + h, :w] = 0
-            edges[r0:r0 + h, :max(x0, 0)] = 0
-            edges[r0:r0 + h, min(x1, w):w] = 0
-    # Flat indices in raster order (a bool mask's nonzero beats findNonZero).
-    np.not_equal(edges, 0, out=mask)
-    at = mask.ravel().nonzero()[0]
-    # Row and column: floor((at + 0.5) / width) in float64 is exact (the error of
-    # the product is far below 0.5 / width) and much cheaper than int64 division.
-    y = at + 0.5
-    y *= 1.0 / width
-    y = y.astype(np.int32)
-    xs = (at - y * width).astype(np.int32)
-    # Points come band after band: per-band constants are applied to slices.
-    bounds = y.searchsorted([b[5] for b in bands] + [shape[0]])
-    spans = [(int(bounds[k]), int(bounds[k + 1])) for k in range(len(bands))]
-    local_x = xs.copy()  # column in the cropped image a job's edgels were found in
-    for (a, b), band in zip(spans, bands):
-        y[a:b] -= band[5]
-        if band[6]:
-            local_x[a:b] -= band[6]
-    # One take() per gathered quantity: several times cheaper than (row, column) indexing.
-    dxf, dyf = dx.ravel(), dy.ravel()
-    gx = dxf.take(at).astype(np.float32)
-    gy = dyf.take(at).astype(np.float32)
-    mag = gx * gx
-    mag += gy * gy
-    np.sqrt(mag, out=mag)
-    # The NMS axis of each edgel (code into _AXIS_*): 0 if horizontal, else 1 if
-    # vertical, else 2 falling, 3 rising; as uint8 arithmetic on the three tests.
-    ax, ay = np.abs(gx), np.abs(gy)
-    code = np.less_equal(ax, ay * _TAN_22_5).view(np.uint8)  # vertical
-    np.bitwise_xor(code, 1, out=code)
-    rising = np.less_equal(gx * gy, 0).view(np.uint8)
-    rising += 1
-    code *= rising
-    code += 1
-    code *= np.greater(ay, ax * _TAN_22_5).view(np.uint8)  # not horizontal
-    code = code.astype(np.intp)
-    sx, sy = _AXIS_SX.take(code), _AXIS_SY.take(code)
-    step = np.array([1, width, width + 1, width - 1]).take(code)
-    # The magnitudes before and after each edgel along its axis, in one gather.
-    around = np.empty(2 * at.size, dtype=np.intp)
-    np.subtract(at, step, out=around[:at.size])
-    np.add(at, step, out=around[at.size:])
-    around = _magnitude_at(dxf, dyf, around)
-    before, after = around[:at.size], around[at.size:]
-    s = _parabola_peak(before, mag, after)
-    # The contour through (x + s sx, y + s sy) crosses row y at x + s (sx + sy gy / gx).
-    slope = gy / np.where(ax > 1e-3, gx, np.float32(1e-3))
-    np.minimum(np.maximum(slope, -2.0, out=slope), 2.0, out=slope)
-    dxrow = sy * slope
-    dxrow += sx
-    dxrow *= s
-    np.minimum(np.maximum(dxrow, -1.0, out=dxrow), 1.0, out=dxrow)
-    flat_blur = blurred.ravel()
-    x = (local_x + dxrow).astype(np.float32)
-    for (a, b), band in zip(spans, bands):
-        if band[6]:
-            x[a:b] += np.float32(band[6])  # (right bands: c0 = 0, x + 0 is x)
-    y_sub = s * sy
-    y_sub += y
-    y_sub = y_sub.astype(np.float32)
-    orientation = np.arctan2(gy, gx)
-    np.degrees(orientation, out=orientation)
-    gx /= _FIXED
-    gy /= _FIXED
-    mag /= _FIXED
-    chain = np.full(at.size, -1, dtype=np.int32)
-    flat_labels = labels.ravel()
-    for (a, b), band in zip(spans, bands):
-        if band[7]:
-            chain[a:b] = flat_labels.take(at[a:b])
-    # Both sides in one gather, as (left, right) pairs: complex64 for the matcher.
-    counts = np.diff(bounds)
-    reach = np.repeat(np.array([int(np.ceil(b[1])) + 1 for b in bands], np.int32), counts)
-    last = {b[0].shape[1] for b in bands}  # the last column of each band's image
-    last = last.pop() - 1 if len(last) == 1 else np.repeat(
-        np.array([b[0].shape[1] - 1 for b in bands], np.int32), counts)
-    around = np.empty((at.size, 2), dtype=np.intp)
-    np.subtract(at, np.minimum(local_x, reach), out=around[:, 0])
-    np.add(at, np.minimum(last - xs, reach), out=around[:, 1])
-    sides = flat_blur.take(around)
+    # Everything per edgel in one compiled pass over the bands, in raster order:
+    # position, sub-pixel fit, gradient, chain and sides (stereo._kernels).  Only
+    # the box's edgels are kept (chains were labelled over the whole context);
+    # the band's outer rows and columns hold none.
+    params = []
+    for gray, sigma, _, _, roi, r0, c0, chains in bands:
+        h, w = gray.shape
+        x0, y0, x1, y1 = (0, 0, w, h) if roi is None else (int(v) for v in roi)
+        params.append((r0, w, c0, chains, int(np.ceil(sigma)) + 1, max(y0, 1), min(y1, h - 1),
+                       max(x0, c0 + 1), min(x1, w - 1)))
+    params = np.array(params, np.int64).T.copy()
+    x, y, xs, y_sub, gx, gy, mag, orientation, chain, sides, bounds = kernels().edgel_points(
+        edges, dx, dy, blurred, labels, *params, cv2.countNonZero(edges))
+    # Both sides as (left, right) pairs: complex64 for the matcher.
     side_left, side_right = sides[:, 0], sides[:, 1]
     sides = sides.view(np.complex64).reshape(-1)
-    gx_out, gy_out, mag_out = gx, gy, mag
     out = []
     for k, band in enumerate(bands):
         a, b = bounds[k], bounds[k + 1]
         out.append(Edgels(
-            x=x[a:b], y=y[a:b], col=xs[a:b], y_sub=y_sub[a:b], gx=gx_out[a:b], gy=gy_out[a:b],
-            magnitude=mag_out[a:b], orientation=orientation[a:b], chain=chain[a:b],
+            x=x[a:b], y=y[a:b], col=xs[a:b], y_sub=y_sub[a:b], gx=gx[a:b], gy=gy[a:b],
+            magnitude=mag[a:b], orientation=orientation[a:b], chain=chain[a:b],
             side_left=side_left[a:b], side_right=side_right[a:b], shape=band[0].shape,
             sides=sides[a:b],
         ))
     return out
 
-
-def _magnitude_at(dx: np.ndarray, dy: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Gradient magnitude (1/16 intensity/pixel) at flat indices ``at`` of raveled dx, dy."""
-    gx = dx.take(at).astype(np.float32)
-    gy = dy.take(at).astype(np.float32)
-    gx *= gx
-    gy *= gy
-    gx += gy
-    return np.sqrt(gx, out=gx)
-
-
-def _parabola_peak(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Offset (pixels, within +-0.5) of the peak of the parabola through (-1,a), (0,b), (1,c)."""
-    denom = a - 2.0 * b + c
-    num = a - c
-    num *= 0.5
-    off = np.zeros_like(denom)
-    np.divide(num, denom, out=off, where=denom < 0)
-    np.maximum(off, -0.5, out=off)
-    return np.minimum(off, 0.5, out=off)

@@ -39,7 +39,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from stereo.edgels import Edgels, as_gray, detect_channels
+from stereo.edgels import Edgels, as_gray, detect_channels, kernels
 from stereo.errors import StereoInputError
 
 # Work-count weights (see MatchResult.work): nominal seconds per elementary
@@ -153,6 +153,16 @@ class MatchResult:
         All NaN when nothing matched.
         """
         return nearest_fill(self.disparity)
+
+
+def prepare() -> None:
+    """Load the matcher's compiled kernels now (numba; a few seconds to compile them
+    on a fresh checkout, then cached), so that the first match is not charged for it.
+
+    The first :func:`match_pair` of a process does this by itself; call it before
+    timing one.  Later calls cost nothing.
+    """
+    kernels()
 
 
 def nearest_fill(sparse: np.ndarray) -> np.ndarray:
@@ -350,45 +360,9 @@ def _prediction(
     one wrong coarse match does not steer its neighbours.  Where nothing is
     near, the prediction is +inf.
     """
-    n = len(le)
-    base = le.y * stride  # (int32 times a Python float: float64)
-    base += le.x
-    # The six neighbours of every edgel in one pass: rows above, own, below (one
-    # search), and on each row the nearest key before and the one after
-    # (take's mode="clip" keeps both inside the keys).
-    q = np.empty(3 * n)
-    np.subtract(base, stride, out=q[:n])
-    q[n:2 * n] = base
-    np.add(base, stride, out=q[2 * n:])
-    idx = np.empty(6 * n, dtype=np.intp)
-    right = keys.searchsorted(q)
-    np.subtract(right, 1, out=idx[:3 * n])
-    idx[3 * n:] = right
-    gap = keys.take(idx, mode="clip")
-    halves = gap.reshape(2, 3 * n)
-    halves -= q
-    near = np.abs(gap, out=gap) <= reach
-    # Missing votes are +inf, so they sort last.
-    votes = np.where(near, kd.take(idx, mode="clip"), np.float32(np.inf)).reshape(6, n)
-    count = np.add.reduce(near.view(np.uint8).reshape(6, n), axis=0, dtype=np.uint8)
-    # The lower median, vote (count - 1) // 2 of the sorted ones: the three
-    # smallest votes in order from an optimal 6-sorting network, without the
-    # comparators that only order the three largest.
-    v = list(votes)
-    for i, j, need in _SELECT3:
-        lo = np.minimum(v[i], v[j])
-        if need:
-            v[j] = np.maximum(v[i], v[j])
-        v[i] = lo
-    middle = np.where(count >= 3, np.where(count >= 5, v[2], v[1]), v[0])
-    return middle, count > 0
-
-
-# The optimal sorting network for 6 values (12 comparators, depth 5: (0,5) (1,3)
-# (2,4) | (1,2) (3,4) | (0,3) (2,5) | (0,1) (2,3) (4,5) | (1,2) (3,4)) less what
-# only orders positions 3-5; ``need`` says whether the larger output is read.
-_SELECT3 = ((0, 5, True), (1, 3, True), (2, 4, True), (1, 2, True), (3, 4, False),
-            (0, 3, True), (2, 5, False), (0, 1, True), (2, 3, False), (1, 2, True))
+    # One compiled pass (stereo._kernels.predict); the three rows' searches start
+    # from the previous edgel's answers, edgels being in raster order.
+    return kernels().predict(keys, kd, le.y, le.x, float(reach), float(stride))
 
 
 def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
@@ -405,24 +379,6 @@ def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndar
     return keys.take(order), d.take(order)
 
 
-def _own_row_pairs(
-    keys: np.ndarray, le: Edgels, lo: np.ndarray, hi: np.ndarray, stride: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(left index, right index) of every right edgel in each left edgel's window on its row."""
-    row = le.y * stride
-    row += le.x
-    s = keys.searchsorted(row - hi, side="left")
-    count = keys.searchsorted(row - lo, side="right")
-    count -= s
-    np.maximum(count, 0, out=count)
-    li = np.arange(len(le)).repeat(count)
-    # Pair k of window j is right edgel s[j] + (k - first pair of window j).
-    first = count.cumsum()
-    first -= count
-    s -= first
-    ri = np.arange(li.size)
-    ri += s.repeat(count)
-    return li, ri
 
 
 def _candidate_pairs(
@@ -432,7 +388,7 @@ def _candidate_pairs(
     """(left index, right index, row offset) of every right edgel in the windows of ``subset``.
 
     The row offset is None when ``rows`` holds only the edgel's own row
-    (:func:`_own_row_pairs` is the fast path for all edgels on their own row).
+    (``stereo._kernels.own_row_pairs`` is the fast path for all edgels on their own row).
     """
     starts, counts, lefts, offsets = [], [], [], []
     x, y, a, b = lx[subset], ly[subset], lo[subset], hi[subset]
@@ -530,20 +486,8 @@ def _angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs(u, out=u)
 
 
-def _run_heads(a: np.ndarray) -> np.ndarray:
-    """Start index of each run of equal values in ``a``."""
-    change = np.empty(a.size, dtype=bool)
-    change[:1] = True
-    np.not_equal(a[1:], a[:-1], out=change[1:])
-    return change.nonzero()[0]
 
 
-def _run_sizes(heads: np.ndarray, size: int) -> np.ndarray:
-    """Lengths of the runs starting at ``heads`` in an array of ``size`` elements."""
-    sizes = np.empty_like(heads)
-    np.subtract(heads[1:], heads[:-1], out=sizes[:-1])
-    sizes[-1:] = size - heads[-1:]
-    return sizes
 
 
 def _filled(n: int, value, dtype) -> np.ndarray:
@@ -569,10 +513,11 @@ def _match_channel(
     keys += re.x
     # The edgel's own row first; the vertical tolerance is spent only on edgels
     # that find no similar partner there.
-    li, ri = _own_row_pairs(keys, le, lo, hi, stride)
-    dv = None
-    total = li.size
-    li, ri, d, cost = _similar(le, re, li, ri, dv, gradient, orientation, intensity)
+    f32 = np.float32
+    li, ri, d, cost, total = kernels().own_row_pairs(
+        le.x, le.y, lo, hi, keys, stride, _side_pairs(le), _side_pairs(re), le.orientation,
+        re.orientation, le.magnitude, re.magnitude, re.x, f32(gradient), f32(orientation),
+        f32(intensity))
     if vertical:
         found = np.zeros(n, dtype=bool)
         found[li] = True
@@ -587,128 +532,16 @@ def _match_channel(
         d, cost = np.concatenate([d, d2]), np.concatenate([cost, cost2])
     if li.size == 0:
         return disp, status, total, 0
-
-    # Per left edgel, by scatter (ufunc.at): the first cheapest pair and the
-    # spread of its partners' disparities.
-    owners, best = _cheapest(li, cost, n)
-    unique = _spread(li, d, n).take(owners) <= SAME_FEATURE_PX
-    # Uniqueness from the right view too: a right edgel acceptable to left
-    # edgels at different disparities cannot vouch for any of them.
-    r_amb = _spread(ri, d, len(re)) > SAME_FEATURE_PX
-    partner = _filled(n, -1, np.int64)
-    best_ri = ri.take(best)
-    partner[owners] = best_ri
-    unique &= ~r_amb.take(best_ri)
-    disp[owners.compress(unique)] = d.take(best.compress(unique))
-    # _MATCHED (1) where unique, else _AMBIGUOUS (2).
-    status[owners] = 2 - unique.view(np.int8)
-
-    resolved = 0
-    if continuity:
-        resolved = _continuity(le, li, ri, d, cost, disp, status, partner)
-    _enforce_one_to_one(le, re, disp, status, partner)
+    # Per left edgel its first cheapest pair, unique if its partners' disparities
+    # (and those of the left edgels its partner is acceptable to) agree; figural
+    # continuity; one right edgel per left row (stereo._kernels.decide).
+    disp, status, resolved = kernels().decide(li, ri, d, cost, le.chain, le.y, re.y, len(re),
+                                    f32(SAME_FEATURE_PX), continuity)
     return disp, status, total, resolved
 
 
-_NONE = np.iinfo(np.int64).max
-
-
-def _cheapest(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The owners (ascending) among 0..n-1 and each one's first cheapest member.
-
-    Costs are non-negative floats, whose bit patterns order like the floats: one
-    scattered minimum over (cost bits, index) packed into int64 finds the first
-    cheapest member of every owner, whatever the order of the members.
-    """
-    packed = np.left_shift(cost.view(np.int32), 32, dtype=np.int64)
-    packed |= np.arange(cost.size)
-    first = _filled(n, _NONE, np.int64)
-    np.minimum.at(first, owner, packed)
-    owners = (first != _NONE).nonzero()[0]
-    best = first.take(owners)
-    best &= 0xFFFFFFFF
-    return owners, best
-
-
-def _spread(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none)."""
-    top = _filled(n, -np.inf, values.dtype)
-    np.maximum.at(top, owner, values)
-    bottom = _filled(n, np.inf, values.dtype)
-    np.minimum.at(bottom, owner, values)
-    top -= bottom
-    return top
-
-
-def _continuity(
-    le: Edgels, li: np.ndarray, ri: np.ndarray, d: np.ndarray, cost: np.ndarray,
-    disp: np.ndarray, status: np.ndarray, partner: np.ndarray,
-) -> int:
-    """Figural continuity: settle ambiguous edgels by their chain's median disparity."""
-    amb_pair = (status.take(li) == _AMBIGUOUS).nonzero()[0]
-    if amb_pair.size == 0:
-        return 0
-    matched = (status == _MATCHED).nonzero()[0]
-    if matched.size == 0:
-        return 0
-    chains = le.chain.take(matched)
-    dm = disp.take(matched)
-    # Disparities lie in 0..search (< 1024 px): one float key sorts by chain, then disparity.
-    order = (chains * 1024.0 + dm).argsort()
-    cs, ds = chains.take(order), dm.take(order)
-    heads = _run_heads(cs)
-    sizes = _run_sizes(heads, cs.size)
-    sizes //= 2
-    sizes += heads
-    medians = ds.take(sizes)
-    chain_ids = cs.take(heads)
-    # Median disparity of each ambiguous pair's chain (NaN if the chain has none),
-    # from a table indexed by chain id (ids are contour labels, small and >= 0).
-    pl, pr, pd, pc = li.take(amb_pair), ri.take(amb_pair), d.take(amb_pair), cost.take(amb_pair)
-    pchain = le.chain.take(pl)
-    if pchain.size and int(pchain.min()) >= 0 and int(chain_ids[0]) >= 0:
-        table = np.full(max(int(pchain.max()), int(chain_ids[-1])) + 1, np.nan, np.float32)
-        table[chain_ids] = medians
-        gap = table.take(pchain)
-        gap -= pd
-        near = (np.abs(gap, out=gap) <= SAME_FEATURE_PX).nonzero()[0]
-    else:
-        pos = chain_ids.searchsorted(pchain)
-        np.minimum(pos, chain_ids.size - 1, out=pos)
-        has = chain_ids.take(pos) == pchain
-        gap = medians.take(pos)
-        gap -= pd
-        has &= np.abs(gap, out=gap) <= SAME_FEATURE_PX
-        near = has.nonzero()[0]
-    if near.size == 0:
-        return 0
-    pl, pr, pd, pc = pl.take(near), pr.take(near), pd.take(near), pc.take(near)
-    n = len(le)
-    owners, best = _cheapest(pl, pc, n)
-    good = (_spread(pl, pd, n).take(owners) <= SAME_FEATURE_PX).nonzero()[0]
-    owners = owners.take(good)
-    best = best.take(good)
-    disp[owners] = pd.take(best)
-    status[owners] = _MATCHED
-    partner[owners] = pr.take(best)
-    return int(good.size)
-
-
-def _enforce_one_to_one(
-    le: Edgels, re: Edgels, disp: np.ndarray, status: np.ndarray, partner: np.ndarray
-) -> None:
-    """A right edgel claimed by two left edgels of one row goes to neither (uniqueness)."""
-    matched = (status == _MATCHED).nonzero()[0]
-    if matched.size < 2:
-        return
-    claimed = partner.take(matched)
-    # (partner, left row) as one small integer: the left row is within the
-    # vertical tolerance of the partner's row.
-    rows = le.y.take(matched) - re.y.take(claimed)
-    low = int(rows.min())
-    key = claimed * (int(rows.max()) - low + 1)
-    key += rows
-    key -= low
-    clash = matched.compress(np.bincount(key).take(key) > 1)
-    status[clash] = _AMBIGUOUS
-    disp[clash] = np.nan
+def _side_pairs(e: Edgels) -> np.ndarray:
+    """(n, 2) float32: each edgel's left and right side intensity."""
+    if e.sides is not None:
+        return e.sides.view(np.float32).reshape(-1, 2)
+    return np.stack([e.side_left, e.side_right], axis=1).astype(np.float32)

@@ -20,7 +20,7 @@ from engine.algorithms.registry import stereo_space
 from knowledge_base.errors import UsageError
 from knowledge_base.evaluator import Measurement
 from knowledge_base.space import ParameterSpace, Params
-from stereo import Database, Objective, StereoInputError, match_pair
+from stereo import Database, Objective, StereoInputError, match_pair, prepare
 from stereo.database import TILE
 
 # The objective's defaults (Eq 5.1-5.3); why these values: engine/cli/options.py.
@@ -170,6 +170,7 @@ class StereoEvaluator(TiledEvaluator):
         except StereoInputError as exc:
             raise UsageError(str(exc)) from None
         options = {"search": views.search, **self.matcher}
+        prepare()  # the matcher's compiled kernels, loaded once per process, not timed
         wall0, cpu0 = time.perf_counter(), time.process_time()
         try:
             result = match_pair(views.left, views.right, channels=params.channels,

@@ -1,0 +1,521 @@
+"""Compiled loops (numba) of the edgel detector and the matcher.
+
+Each kernel does in one pass what the whole-array numpy code it replaced did
+in dozens of calls, with the same arithmetic in the same precision and order,
+so that every output is bit for bit what that code gave (numpy 2 computes a
+float32 array with a Python float in float32: the kernels take such constants
+as float32 to do the same).  Compiled once per machine and cached beside this
+file (``cache=True``); nothing here imports the rest of TEACHER.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _mag(dx, dy, at):
+    gx = np.float32(dx[at])
+    gy = np.float32(dy[at])
+    gx = gx * gx
+    gy = gy * gy
+    return np.sqrt(gx + gy)
+
+
+@njit(cache=True, nogil=True)
+def edgel_points(edges, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, y0s, y1s, x0s,
+                 x1s, n):
+    """The edgels of every band of the canvas (raster order): what edgels._detect gathers.
+
+    edges, dx, dy, blurred, labels : the canvas arrays (2-D, C order)
+    r0s, ws, c0s, chains, reaches : per band, first canvas row, image width,
+        first filtered column, whether chains are labelled, side reach (px)
+    y0s, y1s, x0s, x1s : per band, the rows [y0, y1) (of the band) and columns
+        [x0, x1) whose edges are edgels
+    n : at least the number of edgels (nonzero edges)
+
+    Returns x, y, col, y_sub, gx, gy, mag (intensity/px), orientation (degrees),
+    chain, sides (n, 2) and the first edgel of each band (bounds, bands + 1).
+    """
+    nb = r0s.size
+    W = edges.shape[1]
+    fe = edges.ravel()
+    fdx = dx.ravel()
+    fdy = dy.ravel()
+    fbl = blurred.ravel()
+    flab = labels.ravel()
+    x = np.empty(n, np.float32)
+    y = np.empty(n, np.int32)
+    col = np.empty(n, np.int32)
+    y_sub = np.empty(n, np.float32)
+    gxo = np.empty(n, np.float32)
+    gyo = np.empty(n, np.float32)
+    mago = np.empty(n, np.float32)
+    ori = np.empty(n, np.float32)
+    chain = np.empty(n, np.int32)
+    sides = np.empty((n, 2), np.float32)
+    bounds = np.empty(nb + 1, np.int64)
+    half = np.float32(0.5)
+    two = np.float32(2.0)
+    tiny = np.float32(1e-3)
+    # tan(22.5 deg), as float32 (numpy multiplied a float32 array by the Python float).
+    tan = np.float32(0.41421356)
+    # numpy's degrees() of a float32: times 180f / pi_f, in float32.
+    deg = np.float32(180.0) / np.float32(3.141592653589793)
+    # numpy divided by 16; times 1/16 is the same, exactly.
+    sixteenth = np.float32(0.0625)
+    k = 0
+    for b in range(nb):
+        bounds[b] = k
+        r0 = r0s[b]
+        c0 = c0s[b]
+        last = ws[b] - 1
+        reach = reaches[b]
+        for r in range(r0 + y0s[b], r0 + y1s[b]):
+            base = r * W
+            for c in range(x0s[b], x1s[b]):
+                at = base + c
+                if fe[at] == 0:
+                    continue
+                gx = np.float32(fdx[at])
+                gy = np.float32(fdy[at])
+                mag = np.sqrt(gx * gx + gy * gy)
+                ax = abs(gx)
+                ay = abs(gy)
+                # The NMS axis: 0 horizontal, 1 vertical, 2 falling, 3 rising diagonal.
+                if not (ay > ax * tan):
+                    sx, sy, step = 1.0, 0.0, 1
+                elif ax <= ay * tan:
+                    sx, sy, step = 0.0, 1.0, W
+                elif gx * gy <= 0:
+                    sx, sy, step = -1.0, 1.0, W - 1
+                else:
+                    sx, sy, step = 1.0, 1.0, W + 1
+                before = _mag(fdx, fdy, at - step)
+                after = _mag(fdx, fdy, at + step)
+                denom = before - two * mag + after
+                s = np.float32(0.0)
+                if denom < 0:
+                    s = ((before - after) * half) / denom
+                s = min(max(s, -half), half)
+                slope = gy / (gx if ax > tiny else tiny)
+                slope = min(max(slope, -two), two)
+                dxrow = sy * np.float64(slope)
+                dxrow += sx
+                dxrow *= np.float64(s)
+                dxrow = min(max(dxrow, -1.0), 1.0)
+                lx = c - c0
+                xv = np.float32(np.float64(lx) + dxrow)
+                if c0:
+                    xv = xv + np.float32(c0)
+                x[k] = xv
+                yy = r - r0
+                y[k] = yy
+                col[k] = c
+                y_sub[k] = np.float32(np.float64(s) * sy + np.float64(yy))
+                ori[k] = np.arctan2(gy, gx) * deg
+                gxo[k] = gx * sixteenth
+                gyo[k] = gy * sixteenth
+                mago[k] = mag * sixteenth
+                chain[k] = flab[at] if chains[b] else -1
+                sides[k, 0] = fbl[at - min(lx, reach)]
+                sides[k, 1] = fbl[at + min(last - c, reach)]
+                k += 1
+    bounds[nb] = k
+    return (x[:k], y[:k], col[:k], y_sub[:k], gxo[:k], gyo[:k], mago[:k], ori[:k], chain[:k],
+            sides[:k], bounds)
+
+
+
+@njit(cache=True, nogil=True)
+def _first_true(a, v, p, right):
+    """First index of non-decreasing ``a`` with ``a[i] > v`` (``right``) or ``a[i] >= v``,
+    searched outwards from ``p`` (cheap when ``p``, the previous answer, is close)."""
+    n = a.size
+    p = min(max(p, 0), n)
+    if p < n and ((a[p] <= v) if right else (a[p] < v)):
+        lo = p + 1
+        hi = lo
+        step = 1
+        while hi < n and ((a[hi] <= v) if right else (a[hi] < v)):
+            lo = hi + 1
+            hi += step
+            step *= 2
+        hi = min(hi, n)
+    else:
+        hi = p
+        lo = p
+        step = 1
+        while lo > 0 and ((a[lo - 1] > v) if right else (a[lo - 1] >= v)):
+            hi = lo - 1
+            lo -= step
+            step *= 2
+        lo = max(lo, 0)
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if (a[mid] <= v) if right else (a[mid] < v):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _replay(keys, v, last, prev, right, top, bottom, hints):
+    """One query of numpy's ``searchsorted`` (npy_binsearch) in a run of queries.
+
+    The right edgels' keys are only almost sorted (a sub-pixel x may cross its
+    neighbour's), and numpy starts each query of a run from the bounds the
+    previous one ended with: [prev, len) after a smaller query ``last``, else
+    [0, prev + 1).  Where a query lands can depend on that, so this returns
+    exactly what numpy returns.  Fast path: with ``top`` the running maximum
+    and ``bottom`` the running minimum from the end of the keys, the keys
+    holding at least ``v`` (more than ``v``, ``right``) form one run at the end
+    exactly when both envelopes cross ``v`` at the same index T; then any
+    binary search over [lo, hi) returns T clipped to [lo, hi].  Otherwise
+    numpy's search is replayed step by step.  ``hints`` (2,) keeps the two
+    envelope answers of the previous query to search outwards from.
+    """
+    n = keys.size
+    if (last <= v) if right else (last < v):
+        lo, hi = prev, n
+    else:
+        lo, hi = 0, min(prev + 1, n)
+    t = _first_true(top, v, hints[0], right)
+    hints[0] = t
+    u = _first_true(bottom, v, hints[1], right)
+    hints[1] = u
+    if t == u:
+        return min(max(t, lo), hi)
+    while lo < hi:
+        mid = lo + ((hi - lo) >> 1)
+        if (keys[mid] <= v) if right else (keys[mid] < v):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides, lori, rori, lmag, rmag, rx,
+                  gradient, orientation, intensity):
+    """The similar pairs of every left edgel with the right edgels in its window on its row.
+
+    What matching._own_row_pairs then matching._similar computed: pairs in order of
+    left edgel, then right edgel; ``keys`` are the right edgels' ``y * stride + x``;
+    ``lsides``/``rsides`` are (n, 2) left and right side intensities; thresholds
+    are float32 (``intensity`` 0 skips the side test).
+
+    Returns left index, right index, disparity, cost (of the similar pairs) and the
+    number of pairs compared.
+    """
+    n = lx.size
+    cap = 4 * n + 16
+    li = np.empty(cap, np.int64)
+    ri = np.empty(cap, np.int64)
+    dd = np.empty(cap, np.float32)
+    cc = np.empty(cap, np.float32)
+    k = 0
+    total = 0
+    f180 = np.float32(180.0)
+    f360 = np.float32(360.0)
+    sides = intensity > 0
+    # numpy's two searchsorted runs (window starts, window ends), replayed: the
+    # envelopes of the keys, and each run's previous query and answer.
+    nk = keys.size
+    top = np.empty(nk)
+    bottom = np.empty(nk)
+    m = -np.inf
+    for i in range(nk):
+        m = max(m, keys[i])
+        top[i] = m
+    m = np.inf
+    for i in range(nk - 1, -1, -1):
+        m = min(m, keys[i])
+        bottom[i] = m
+    s_hints = np.zeros(2, np.int64)
+    e_hints = np.zeros(2, np.int64)
+    s_last, s = 0.0, nk
+    e_last, e = 0.0, nk
+    for j in range(n):
+        row = np.float64(ly[j]) * stride
+        row += np.float64(lx[j])
+        qs = row - np.float64(hi[j])
+        qe = row - np.float64(lo[j])
+        if j == 0:
+            # The first query of a run searches all keys: [0, len).
+            s_last, e_last = qs, np.inf
+        s = _replay(keys, qs, s_last, s, False, top, bottom, s_hints)
+        e = _replay(keys, qe, e_last, e, True, top, bottom, e_hints)
+        s_last, e_last = qs, qe
+        if e <= s:
+            continue
+        total += e - s
+        if k + (e - s) > cap:
+            cap = 2 * cap + (e - s)
+            li2 = np.empty(cap, np.int64)
+            ri2 = np.empty(cap, np.int64)
+            dd2 = np.empty(cap, np.float32)
+            cc2 = np.empty(cap, np.float32)
+            li2[:k] = li[:k]
+            ri2[:k] = ri[:k]
+            dd2[:k] = dd[:k]
+            cc2[:k] = cc[:k]
+            li, ri, dd, cc = li2, ri2, dd2, cc2
+        ls0 = lsides[j, 0]
+        ls1 = lsides[j, 1]
+        lo_j = lori[j]
+        lm = lmag[j]
+        x = lx[j]
+        # Every pair is written and kept (k advances) only if it passes: no branch
+        # on the tests.
+        for r in range(s, e):
+            ok = True
+            if sides:
+                ok = (abs(ls0 - rsides[r, 0]) <= intensity) & (abs(ls1 - rsides[r, 1]) <= intensity)
+            u = lo_j - rori[r]
+            u += f180
+            u = u - f360 if u >= f360 else u
+            u = u + f360 if u < 0 else u
+            u -= f180
+            dang = abs(u)
+            dmag = abs(lm - rmag[r])
+            ok = ok & (dang <= orientation) & (dmag <= gradient)
+            li[k] = j
+            ri[k] = r
+            dd[k] = x - rx[r]
+            cc[k] = dmag / gradient + dang / orientation
+            k += ok
+    return li[:k], ri[:k], dd[:k], cc[:k], total
+
+
+@njit(cache=True, nogil=True)
+def _first_cheapest(owner, cost, n):
+    """Per owner 0..n-1, the index of its first cheapest member (-1 where none)."""
+    best = np.full(n, -1, np.int64)
+    for p in range(owner.size):
+        o = owner[p]
+        b = best[o]
+        if b < 0 or cost[p] < cost[b]:
+            best[o] = p
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _spread(owner, values, n):
+    """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none), float32."""
+    top = np.full(n, -np.inf, np.float32)
+    bottom = np.full(n, np.inf, np.float32)
+    for p in range(owner.size):
+        o = owner[p]
+        v = values[p]
+        if v > top[o]:
+            top[o] = v
+        if v < bottom[o]:
+            bottom[o] = v
+    for o in range(n):
+        top[o] = top[o] - bottom[o]
+    return top
+
+
+@njit(cache=True, nogil=True)
+def decide(li, ri, d, cost, chain, ly, ry, nr, same, continuity):
+    """Disparity and status of every left edgel from its similar pairs, and how many
+    ambiguities figural continuity resolved: matching._match_channel after the pairs.
+
+    chain, ly : the left edgels' chain ids and rows; ry : the right edgels' rows;
+    nr : number of right edgels; same : SAME_FEATURE_PX as float32.
+    Status 0 dissimilar, 1 matched, 2 ambiguous.
+    """
+    n = chain.size
+    disp = np.full(n, np.nan, np.float32)
+    status = np.zeros(n, np.int8)
+    partner = np.full(n, -1, np.int64)
+    best = _first_cheapest(li, cost, n)
+    spread = _spread(li, d, n)
+    r_spread = _spread(ri, d, nr)
+    for o in range(n):
+        b = best[o]
+        if b < 0:
+            continue
+        pr = ri[b]
+        partner[o] = pr
+        if spread[o] <= same and not (r_spread[pr] > same):
+            disp[o] = d[b]
+            status[o] = 1
+        else:
+            status[o] = 2
+    resolved = 0
+    if continuity:
+        resolved = _continuity(li, ri, d, cost, chain, disp, status, partner, same)
+    _one_to_one(ly, ry, disp, status, partner)
+    return disp, status, resolved
+
+
+@njit(cache=True, nogil=True)
+def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
+    n = chain.size
+    namb = 0
+    for p in range(li.size):
+        if status[li[p]] == 2:
+            namb += 1
+    if namb == 0:
+        return 0
+    nm = 0
+    for o in range(n):
+        if status[o] == 1:
+            nm += 1
+    if nm == 0:
+        return 0
+    # Median disparity (the upper of two middles) of each chain's matched edgels:
+    # the matched disparities grouped by chain (a counting sort), each group sorted.
+    cmin = chain.min()
+    nc = chain.max() - cmin + 1
+    table = np.full(nc, np.nan, np.float32)
+    first = np.zeros(nc + 1, np.int64)
+    for o in range(n):
+        if status[o] == 1:
+            first[chain[o] - cmin + 1] += 1
+    for c in range(nc):
+        first[c + 1] += first[c]
+    fill = first[:nc].copy()
+    md = np.empty(nm, np.float32)
+    for o in range(n):
+        if status[o] == 1:
+            c = chain[o] - cmin
+            md[fill[c]] = disp[o]
+            fill[c] += 1
+    for c in range(nc):
+        a, b = first[c], first[c + 1]
+        if b > a:
+            group = np.sort(md[a:b])
+            table[c] = group[(b - a) // 2]
+    # The ambiguous pairs whose disparity agrees with their chain's median.
+    near = np.empty(namb, np.int64)
+    k = 0
+    for p in range(li.size):
+        if status[li[p]] == 2 and abs(table[chain[li[p]] - cmin] - d[p]) <= same:
+            near[k] = p
+            k += 1
+    if k == 0:
+        return 0
+    near = near[:k]
+    pl = li[near]
+    pc = cost[near]
+    pd = d[near]
+    best = _first_cheapest(pl, pc, n)
+    spread = _spread(pl, pd, n)
+    good = 0
+    for o in range(n):
+        b = best[o]
+        if b >= 0 and spread[o] <= same:
+            disp[o] = pd[b]
+            status[o] = 1
+            partner[o] = ri[near[b]]
+            good += 1
+    return good
+
+
+@njit(cache=True, nogil=True)
+def _one_to_one(ly, ry, disp, status, partner):
+    """A right edgel claimed by two left edgels of one row goes to neither."""
+    n = status.size
+    nm = 0
+    low = 0
+    high = 0
+    for o in range(n):
+        if status[o] == 1:
+            row = ly[o] - ry[partner[o]]
+            if nm == 0:
+                low = high = row
+            else:
+                low = min(low, row)
+                high = max(high, row)
+            nm += 1
+    if nm < 2:
+        return
+    span = high - low + 1
+    top = 0
+    for o in range(n):
+        if status[o] == 1:
+            top = max(top, partner[o] * span + ly[o] - ry[partner[o]] - low)
+    count = np.zeros(top + 1, np.int64)
+    for o in range(n):
+        if status[o] == 1:
+            count[partner[o] * span + ly[o] - ry[partner[o]] - low] += 1
+    for o in range(n):
+        if status[o] == 1 and count[partner[o] * span + ly[o] - ry[partner[o]] - low] > 1:
+            status[o] = 2
+            disp[o] = np.nan
+
+
+
+@njit(cache=True, nogil=True)
+def predict(keys, kd, y, x, reach, stride):
+    """matching._prediction: the lower median of the nearest coarser matches before and
+    after each edgel on its row and the rows above and below (within ``reach``), +inf
+    and False where none is near.  ``keys`` (sorted) and ``kd`` are the matches'
+    ``row * stride + x`` and disparities.
+    """
+    n = y.size
+    nk = keys.size
+    pred = np.empty(n, np.float32)
+    near = np.empty(n, np.bool_)
+    votes = np.empty(6, np.float32)
+    # Per row (above, own, below) the answer for the previous edgel: the edgels
+    # come in raster order, so each walks a few keys from there (exactly
+    # keys.searchsorted(q), the keys being sorted).
+    hint = np.zeros(3, np.int64)
+    for j in range(n):
+        base = np.float64(y[j]) * stride
+        base += np.float64(x[j])
+        count = 0
+        for t in range(3):
+            q = base + stride if t == 2 else (base - stride if t == 0 else base)
+            r = hint[t]
+            while r < nk and keys[r] < q:
+                r += 1
+            while r > 0 and keys[r - 1] >= q:
+                r -= 1
+            hint[t] = r
+            for c in (r - 1, r):
+                c = min(max(c, 0), nk - 1)
+                if abs(keys[c] - q) <= reach:
+                    # Insert in order: votes[:count] stays sorted.
+                    v = kd[c]
+                    k = count
+                    while k > 0 and votes[k - 1] > v:
+                        votes[k] = votes[k - 1]
+                        k -= 1
+                    votes[k] = v
+                    count += 1
+        if count:
+            pred[j] = votes[(count - 1) // 2]
+            near[j] = True
+        else:
+            pred[j] = np.inf
+            near[j] = False
+    return pred, near
+
+
+def _warm_up() -> None:
+    """Call every kernel once on tiny inputs, so that loading (or, on a fresh checkout,
+    compiling) them happens at import and not inside the first timed match."""
+    canvas = np.zeros((5, 6), np.uint8)
+    canvas[2, 2] = 255
+    grad = np.ones((5, 6), np.int16)
+    one = np.ones(1, np.int64)
+    edgel_points(canvas, grad, grad, np.zeros((5, 6), np.float32), np.zeros((5, 6), np.int32),
+                 0 * one, 6 * one, 0 * one, one, 2 * one, one, 4 * one, one, 5 * one, 1)
+    f = np.ones(2, np.float32)
+    y = np.zeros(2, np.int32)
+    f32 = np.float32
+    li, ri, d, cost, _ = own_row_pairs(f, y, f - 1, f, np.zeros(2), 8.0, np.ones((2, 2), np.float32),
+                                       np.ones((2, 2), np.float32), f, f, f, f, f - 1,
+                                       f32(6), f32(10), f32(6))
+    decide(li, ri, d, cost, y, y, y, 2, f32(1), True)
+    predict(np.arange(3.0), f, y, f, 12.0, 8.0)
+
+
+_warm_up()
