@@ -173,7 +173,13 @@ def test_second_writer_through_a_symlink_is_refused(reference, tmp_path):
     link.symlink_to(store.name)
     proc = _start(store)
     _wait_for_results(store, 5, proc)
-    second = _teacher(*ARGS, "--store", str(link))
+    # The first run is held still while the second tries, so that it cannot finish its
+    # 90 tests before the second has started (a fast matcher on a quiet machine did).
+    os.kill(proc.pid, signal.SIGSTOP)
+    try:
+        second = _teacher(*ARGS, "--store", str(link))
+    finally:
+        os.kill(proc.pid, signal.SIGCONT)
     _one_line(second, 1, "locked by a live run", f"pid {proc.pid}")
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
