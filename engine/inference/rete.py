@@ -509,19 +509,26 @@ def _join_fast(self, token, side: int):
     if not self._shared:
         _join_cross(self, token, side)
         return
+    shared = self._shared
     try:
-        key = tuple([context[k] for k in self._shared])
-        hash(key)
+        if len(shared) == 1:
+            v = context[shared[0]]
+            key = (v,)
+            hash(key)
+            plain = type(v) in _SELF_EQUAL
+        else:
+            key = tuple([context[k] for k in shared])
+            hash(key)
+            plain = True
+            for v in key:
+                if type(v) not in _SELF_EQUAL:
+                    plain = False
+                    break
     except TypeError:
         self._fast = False
         return _join(self, token, side)
     info = frozenset(token.data)
     index = self._index
-    plain = True
-    for v in key:
-        if type(v) not in _SELF_EQUAL:
-            plain = False
-            break
     if side == 0:
         mem = self.left_memory
     else:
@@ -617,7 +624,7 @@ def _join_right(self, token):
 def _not_reset(self):
     self.left_memory = {}    # TokenInfo -> count of matching right tokens
     self._left_ctx = {}      # TokenInfo -> context
-    self.right_memory = {}   # TokenInfo -> context
+    self.right_memory = {}   # frozenset of the token's facts -> context
     self._keys = [None, None]
     self._trivial = None     # True: no shared or negated variable between the ports
 
@@ -690,7 +697,7 @@ def _not_left(self, token):
 
 def _not_right(self, token):
     context = token.context
-    info = _info(token)
+    info = frozenset(token.data)   # the facts identify the token (see _join_reset)
     _not_see(self, 1, context)
     if token.tag is _VALID:
         self.right_memory[info] = context
