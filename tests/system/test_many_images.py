@@ -70,7 +70,7 @@ def test_more_tiles_than_the_database_has_is_refused(nested):
 
 
 def test_every_shared_scene_at_64_px():
-    data = REPO.parent.parent / "shared" / "data"
+    data = REPO.parent / "shared" / "data"
     if not (data / "middlebury").is_dir():
         pytest.skip("no shared scenes beside the repository")
     db = DatabaseSpec(str(data), tile_size=64).open()
