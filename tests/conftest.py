@@ -35,3 +35,14 @@ def store(tmp_path):
     s = Store.open(tmp_path / "teacher.db")
     yield s
     s.close()
+
+
+def pytest_sessionstart(session):
+    """Load the matcher's compiled kernels once, in the first process, before any test
+    process or subprocess starts: on a fresh checkout this compiles them (numba, ~17 s of
+    CPU) and caches them beside stereo/, so that the processes the tests start load them
+    from the cache instead of each compiling them at the same time."""
+    if not hasattr(session.config, "workerinput"):  # xdist's controller, or a plain run
+        import stereo
+
+        stereo.prepare()
