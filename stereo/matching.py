@@ -379,8 +379,6 @@ def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndar
     return keys.take(order), d.take(order)
 
 
-
-
 def _candidate_pairs(
     keys: np.ndarray, lx: np.ndarray, ly: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     stride: float, rows: Sequence[int], subset: np.ndarray,
@@ -484,10 +482,6 @@ def _angle_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     np.add(u, np.float32(360.0), out=u, where=u < 0.0)
     u -= np.float32(180.0)
     return np.abs(u, out=u)
-
-
-
-
 
 
 def _filled(n: int, value, dtype) -> np.ndarray:
