@@ -17,3 +17,18 @@ class UsageError(TeacherError):
     """A bad argument, file or value given by the user; exit status 2."""
 
     exit_status = 2
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP: the run ends as if interrupted from the keyboard (resumable)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+# Termination signals received while a command runs.  The command line's handler raises
+# Terminated wherever the signal lands; where the code there swallows it (an extension
+# that clears the error it finds, say), the run loop raises it again before its next
+# step (engine/run/tuning.py), so a signal always ends the run.
+PENDING_SIGNALS: list[int] = []

@@ -15,7 +15,7 @@ import sqlite3
 import sys
 import threading
 
-from knowledge_base.errors import TeacherError
+from knowledge_base.errors import PENDING_SIGNALS, TeacherError, Terminated
 
 # Subcommand modules, in the order `teacher --help` lists them.
 COMMAND_MODULES = (
@@ -54,17 +54,10 @@ def _starting(argv: list[str] | None) -> None:
         sys.stderr.flush()
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP: the run ends as if interrupted from the keyboard (resumable)."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
 def _terminate(signum, frame) -> None:
     # A second signal of the same kind ends the process at once.
     signal.signal(signum, signal.SIG_DFL)
+    PENDING_SIGNALS.append(signum)
     raise Terminated(signum)
 
 
@@ -90,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        PENDING_SIGNALS.clear()
 
 
 def _run(args) -> int:

@@ -32,7 +32,7 @@ from engine.runners.executors import (
 )
 from engine.statistics.blocked import ROUNDS, BlockedScores, result_scores
 from engine.statistics.guidance import DEFAULT_SELECTION, get_guidance, get_selection
-from knowledge_base.errors import TeacherError, UsageError
+from knowledge_base.errors import PENDING_SIGNALS, TeacherError, Terminated, UsageError
 from knowledge_base.evaluator import Evaluator
 from knowledge_base.facts import Action, Deadline, Policy, Pool, Result, Selected, Shape, Stage
 from knowledge_base.host import Services
@@ -412,6 +412,8 @@ class Tuner:
         deadline_s = self.config.deadline_seconds
         backlog: deque[Finished] = deque()
         while True:
+            if PENDING_SIGNALS:  # a SIGTERM/SIGHUP whose exception was swallowed
+                raise Terminated(PENDING_SIGNALS[-1])
             if deadline_s is not None:
                 self._update_clock(eng)
             eng.run()
