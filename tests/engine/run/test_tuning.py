@@ -290,3 +290,20 @@ def test_same_seed_and_width_give_the_same_tests_whatever_runs_them(space, tmp_p
                          out.selected))
         store.close()
     assert outcomes[0][0] and outcomes[0] == outcomes[1] == outcomes[2]
+
+
+def test_a_signal_whose_exception_was_swallowed_still_ends_the_run(analytic, store):
+    # The CLI's SIGTERM/SIGHUP handler records the signal before raising; if the code it
+    # landed in swallowed the exception, the loop raises it again before its next step.
+    import signal
+
+    from knowledge_base.errors import PENDING_SIGNALS, Terminated
+
+    PENDING_SIGNALS.append(signal.SIGHUP)
+    try:
+        with pytest.raises(Terminated) as got:
+            Tuner(TuneConfig(budget=100, seed=1), analytic, store).run()
+    finally:
+        PENDING_SIGNALS.clear()
+    assert got.value.signum == signal.SIGHUP
+    assert store.latest_run().status == "interrupted"
