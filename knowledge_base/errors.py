@@ -20,7 +20,7 @@ class UsageError(TeacherError):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP: the run ends as if interrupted from the keyboard (resumable)."""
+    """SIGTERM, SIGHUP or SIGINT: the run ends as if interrupted from the keyboard (resumable)."""
 
     def __init__(self, signum: int):
         super().__init__(signum)

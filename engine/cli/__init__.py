@@ -55,7 +55,7 @@ def _starting(argv: list[str] | None) -> None:
 
 
 def _terminate(signum, frame) -> None:
-    # A second signal of the same kind ends the process at once.
+    # A second signal of the same kind ends the process at once (a second Ctrl-C, say).
     signal.signal(signum, signal.SIG_DFL)
     PENDING_SIGNALS.append(signum)
     raise Terminated(signum)
@@ -63,7 +63,10 @@ def _terminate(signum, frame) -> None:
 
 def _on_signals() -> dict:
     previous = {}
-    for name in ("SIGTERM", "SIGHUP"):
+    # SIGINT (Ctrl-C) too: Python's own handler raises KeyboardInterrupt where the signal
+    # lands and records nothing, so code there that swallows the exception would let the
+    # run go on; recorded, the run loop raises it again before its next step.
+    for name in ("SIGTERM", "SIGHUP", "SIGINT"):
         sig = getattr(signal, name, None)
         if sig is not None and threading.current_thread() is threading.main_thread():
             previous[sig] = signal.signal(sig, _terminate)

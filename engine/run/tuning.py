@@ -412,7 +412,7 @@ class Tuner:
         deadline_s = self.config.deadline_seconds
         backlog: deque[Finished] = deque()
         while True:
-            if PENDING_SIGNALS:  # a SIGTERM/SIGHUP whose exception was swallowed
+            if PENDING_SIGNALS:  # a SIGTERM/SIGHUP/SIGINT whose exception was swallowed
                 raise Terminated(PENDING_SIGNALS[-1])
             if deadline_s is not None:
                 self._update_clock(eng)

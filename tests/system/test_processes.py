@@ -5,6 +5,10 @@
 - SIGTERM of `teacher tune | cat`: the run is marked interrupted with one line
   saying how to resume, the pipeline ends, and the run resumes.
 - SIGHUP marks the run interrupted too.
+- Ctrl-C (SIGINT to the process group, workers included) of `teacher tune | cat` with a
+  process pool: one line, the run interrupted, no process left; the CLI's handler
+  records SIGINT as it does SIGTERM and SIGHUP, so a swallowed KeyboardInterrupt still
+  ends the run.
 - Worker counts beyond what the machine can run are capped with one line.
 - With workers, the summary's engine time is the driver's own, never negative.
 """
@@ -138,6 +142,43 @@ def test_sighup_marks_the_run_interrupted(tmp_path):
     assert proc.returncode == 128 + signal.SIGHUP, err
     assert err.strip().count("\n") == 0 and "interrupted by SIGHUP" in err
     assert _status(store) == "interrupted"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_ctrl_c_of_a_pool_run_marks_it_interrupted_and_leaves_no_process(tmp_path):
+    store = tmp_path / "int.db"
+    proc = _pipeline(store)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C
+    _, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.splitlines() if ln.startswith("teacher:")]
+    assert lines and "interrupted by SIGINT" in lines[-1] and "--resume" in lines[-1], err
+    assert "Traceback" not in err
+    assert _status(store) == "interrupted"
+    end = time.monotonic() + 10
+    while _alive_in_group(proc.pid) and time.monotonic() < end:
+        time.sleep(0.1)
+    assert _alive_in_group(proc.pid) == []
+
+
+def test_the_cli_records_sigint_like_the_termination_signals():
+    # Python's own SIGINT handler raises KeyboardInterrupt and records nothing, so a run
+    # whose code swallowed it would go on; ours records it for the run loop to raise again
+    # (engine/run/tuning.py), and a second Ctrl-C ends the process at once.
+    from engine.cli import _on_signals
+    from knowledge_base.errors import PENDING_SIGNALS, Terminated
+
+    previous = _on_signals()
+    try:
+        assert signal.SIGINT in previous
+        with pytest.raises(Terminated) as got:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs at the next bytecode; never reached
+        assert got.value.signum == signal.SIGINT and PENDING_SIGNALS == [signal.SIGINT]
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_DFL
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        PENDING_SIGNALS.clear()
 
 
 def test_a_thousand_workers_are_capped_with_one_line(capsys):
