@@ -285,8 +285,15 @@ class EventRecord:
 
 
 def _json(value) -> str:
-    # json.dumps(value, sort_keys=True, default=_jsonable), with its encoder made once.
-    return _ENCODER.encode(value)
+    # json.dumps(value, sort_keys=True, default=_jsonable): the C encoder json.dumps
+    # uses, called directly (json.JSONEncoder.encode builds it anew at every call, in
+    # Python), with the same arguments, so the text is the same.
+    if _C_ENCODER is None:
+        return _ENCODER.encode(value)
+    if isinstance(value, str):
+        return _ASCII(value)
+    return "".join(_C_ENCODER({}, _jsonable, _ASCII, None, ": ", ", ", True, False, True)(
+        value, 0))
 
 
 def _json_list(items: list) -> str:
@@ -320,6 +327,12 @@ def _jsonable(value):
 
 
 _ENCODER = json.JSONEncoder(sort_keys=True, default=_jsonable)
+_C_ENCODER = json.encoder.c_make_encoder
+_ASCII = json.encoder.encode_basestring_ascii
+
+_INSERT_FIRING = ("INSERT INTO firings (run, fire, tests, rule, cids, episode, facts, bindings, "
+                  "note) VALUES (?,?,?,?,?,?,?,?,?)")
+_INSERT_EVENT = "INSERT OR REPLACE INTO events VALUES (?,?,?,?,?,?,?,?,?)"
 
 
 class Store:
@@ -518,11 +531,12 @@ class Store:
                 c.execute("BEGIN IMMEDIATE")
                 for sql, args in statements:
                     cur = c.execute(sql, args)
-                for row in firings:
-                    c.execute("INSERT INTO firings (run, fire, tests, rule, cids, episode, "
-                              "facts, bindings, note) VALUES (?,?,?,?,?,?,?,?,?)", row)
-                for row in events:
-                    c.execute("INSERT OR REPLACE INTO events VALUES (?,?,?,?,?,?,?,?,?)", row)
+                # The buffered rows in one statement each (rows and row ids as one insert
+                # per row would give them).
+                if firings:
+                    c.executemany(_INSERT_FIRING, firings)
+                if events:
+                    c.executemany(_INSERT_EVENT, events)
                 c.execute("COMMIT")
             except BaseException:
                 if c.in_transaction:

@@ -22,7 +22,14 @@ from knowledge_base.expert import Strategy
 
 
 def _identity(act) -> tuple:
-    facts = tuple(sorted(f["__factid__"] for f in act.facts))
+    return _identity_of(act, tuple(sorted([f["__factid__"] for f in act.facts])))
+
+
+def _identity_of(act, facts: tuple) -> tuple:
+    """``_identity(act)``, its sorted fact ids given."""
+    if act.__dict__.get("_by_facts"):
+        # Its rule's tokens are identified by their facts (engine/inference/rete.py).
+        return (id(act.rule), facts)
     try:
         # The conflict set node's activations carry their context's frozenset
         # (engine/inference/rete.py); it is the same set as built here.
@@ -68,11 +75,13 @@ class TotalOrderStrategy(Strategy):
                 del self._idents[i]
                 del acts[i]
         for act in added:
-            ident = _identity(act)
+            ids = sorted([f["__factid__"] for f in act.facts])
+            ident = _identity_of(act, tuple(ids))
             if ident in self._by_identity:
                 continue
-            recency = tuple(sorted((f["__factid__"] for f in act.facts), reverse=True))
-            key = (act.rule.salience, recency, next(self._tags))
+            # Fact ids are distinct: the descending order is the ascending one reversed.
+            ids.reverse()
+            key = (act.rule.salience, tuple(ids), next(self._tags))
             act.key = key
             self._by_identity[ident] = key
             i = bisect.bisect_right(self._keys, key)

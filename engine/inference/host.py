@@ -18,6 +18,7 @@ defects:
 from __future__ import annotations
 
 import math
+import operator
 import os
 import signal
 from collections.abc import Callable, Iterator
@@ -39,6 +40,9 @@ _KILL_AT_FIRING = int(os.environ.get("TEACHER_KILL_AT_FIRING", "0") or 0)
 
 # The same matching as experta's, with less Python per fact change (engine/inference/rete.py).
 rete.install()
+
+
+_FACTID = operator.itemgetter("__factid__")
 
 
 class RuleFailure(TeacherError):
@@ -80,12 +84,19 @@ def _fact_summary(f) -> dict:
     return out
 
 
+# Values a binding summary keeps as they are: no value of these exact types has a
+# ``__factid__`` (a fact) or is a float, so the summary's first tests need not be asked.
+_AS_IS = frozenset({int, str, bool, type(None)})
+
+
 def _binding_summary(context: dict) -> dict:
     out = {}
     for k, v in context.items():
         if k.startswith("__"):
             continue
-        if hasattr(v, "__factid__") and isinstance(v, dict):
+        if type(v) in _AS_IS:
+            out[k] = v
+        elif hasattr(v, "__factid__") and isinstance(v, dict):
             out[k] = f"f-{v.get('__factid__')}"
         elif isinstance(v, float):
             out[k] = round(v, 6) if math.isfinite(v) else None
@@ -221,24 +232,41 @@ class TeacherEngine(KnowledgeEngine):
             # Fault injection for the crash tests: die as a power cut would, mid-run.
             os.kill(os.getpid(), signal.SIGKILL)
         rule = activation.rule
-        name = rule._wrapped.__name__ if rule._wrapped else "?"
-        facts = sorted(activation.facts, key=lambda f: f["__factid__"])
+        fn = rule._wrapped
+        name = fn.__name__ if fn else "?"
+        facts = sorted(activation.facts, key=_FACTID)
         # A declared fact never changes, so its summary is made once (dropped at retract).
         summaries = self.__dict__.setdefault("_summaries", {})
         traced = []
+        cids = set()
         for f in facts:
             fid = f["__factid__"]
             got = summaries.get(fid)
             if got is None:
                 got = summaries[fid] = _fact_summary(f)
             traced.append(got)
-        self.current = Firing(self.fire_count, name, traced,
-                              _binding_summary(activation.context))
-        for f in facts:
             if isinstance(f, Candidate):
-                self.current.cids.add(f["cid"])
+                cids.add(f["cid"])
+        context = activation.context
+        self.current = Firing(self.fire_count, name, traced, _binding_summary(context),
+                              cids=cids)
         try:
-            rule(self, **{k: v for k, v in activation.context.items() if not k.startswith("__")})
+            if fn is None:
+                rule(self, **{k: v for k, v in context.items() if not k.startswith("__")})
+            else:
+                # What experta's Rule.__call__ does with the bindings (only the names the
+                # action takes, unless it takes **kwargs), in one dict instead of two.
+                wanted = rule._wrapped_args
+                if wanted:
+                    kwargs = {k: v for k, v in context.items()
+                              if k in wanted and not k.startswith("__")}
+                else:
+                    kwargs = {k: v for k, v in context.items() if not k.startswith("__")}
+                bound = rule._wrapped_self
+                if bound is None:
+                    fn(self, **kwargs)
+                else:
+                    fn(bound, self, **kwargs)
         except TeacherError:
             raise
         except Exception as exc:
@@ -340,7 +368,15 @@ class TeacherEngine(KnowledgeEngine):
     def change(self, fact, **values):
         """``modify`` that returns the new fact and refuses a lost original."""
         try:
-            new = self.modify(fact, **values)
+            if any(k[:1] == "_" for k in values):
+                new = self.modify(fact, **values)   # experta's "_0" positional names
+            else:
+                # experta's modify (retract, copy, update, declare) without its look
+                # for positional names.
+                self.retract(fact)
+                new = fact.copy()
+                new.update(values)
+                new = self.declare(new)
         except ValueError as exc:
             raise FactError(f"{type(fact).__name__} change refused: {exc}") from None
         if new is None:

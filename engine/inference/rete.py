@@ -30,6 +30,8 @@ import keyword
 from collections.abc import Mapping
 
 from knowledge_base.expert import (
+    NOT,
+    TEST,
     VERSION,
     Activation,
     Fact,
@@ -374,18 +376,60 @@ def _compile_alpha(children, fact_type):
 _OFF = False
 
 
-# A join's memories are keyed by the token's facts alone: at a given node a token's
-# context is a function of its facts (bound from them along the one path that leads
-# there), so the facts identify it as experta's (facts, context) TokenInfo does,
-# without hashing its context (values such as Params, whose hash is Python code).
+# A join's memories are keyed by the token's facts alone where the facts identify the
+# token as experta's (facts, context) TokenInfo does, without hashing its context
+# (values such as Params, whose hash is Python code).  They do when every rule below
+# the node is made of patterns of distinct fact classes (and TESTs, and NOTs of one
+# pattern): each fact of a token then sits in the one pattern of its class, so the
+# context bound from the facts is the same whatever way the token came.  Two patterns
+# of one class (``F(x=MATCH.a), F(x=MATCH.b)``) join the facts {f1, f2} twice, with
+# a=1, b=2 and with a=2, b=1: there the node keys its memories by TokenInfo, as
+# experta does, and takes the general path (_join).
+
+def _rule_keyed_by_facts(rule) -> bool:
+    """True when a token of ``rule`` is identified by its facts (see above)."""
+    seen = set()
+    for ce in rule:
+        if isinstance(ce, TEST):
+            continue
+        if isinstance(ce, NOT):
+            if len(ce) == 1 and isinstance(ce[0], Fact):
+                continue
+            return False
+        if isinstance(ce, Fact):
+            if type(ce) in seen:
+                return False
+            seen.add(type(ce))
+            continue
+        return False  # OR, AND, EXISTS, FORALL, ...: not looked into
+    return True
+
+
+def _keyed_by_facts(node) -> bool:
+    """True when every rule whose conflict set node lies below ``node`` is keyed by
+    facts (asked once per node, when tokens flow: the network is wired by then)."""
+    got = node.__dict__.get("_by_facts")
+    if got is None:
+        rules, stack, seen = [], [node], set()
+        while stack:
+            n = stack.pop()
+            if id(n) in seen:
+                continue
+            seen.add(id(n))
+            if isinstance(n, nodes.ConflictSetNode):
+                rules.append(n.rule)
+            stack.extend(c.node for c in n.children)
+        got = node._by_facts = bool(rules) and all(_rule_keyed_by_facts(r) for r in rules)
+    return got
+
 
 def _join_reset(self):
-    self.left_memory = {}    # frozenset of the token's facts -> context (built once)
+    self.left_memory = {}    # the token's facts (or TokenInfo) -> context (built once)
     self.right_memory = {}
     self._keys = [None, None]   # the context keys of each port, once seen
     self._shared = None         # the shared variables, () if none
     self._index = None          # [left index, right index], or _OFF
-    self._fast = False          # True: _join_fast serves this node (see there)
+    self._fast = False          # True: the fast path serves this node (_join_entry)
     self._plain = [True, True]  # every key indexed on that port plain (_SELF_EQUAL)
 
 
@@ -401,7 +445,7 @@ def _index_on(self):
     if not shared:
         # No index to keep: every pair matches (when no port binds a negated variable).
         self._index = _OFF
-        self._fast = all(isinstance(k, str) for k in left | right)
+        self._fast = all(isinstance(k, str) for k in left | right) and _keyed_by_facts(self)
         return
     try:
         idx = [{}, {}]
@@ -414,14 +458,15 @@ def _index_on(self):
     self._index = idx
     # The fast path needs no negated binding on either port (SameContextCheck then
     # compares the shared variables only, which the index has already matched).
-    self._fast = all(isinstance(k, str) for k in left | right)
+    self._fast = all(isinstance(k, str) for k in left | right) and _keyed_by_facts(self)
     self._plain = [all(type(v) in _SELF_EQUAL for key in idx[side] for v in key)
                    for side in (0, 1)]
 
 
 def _join(self, token, side: int):
     context = token.context
-    info = frozenset(token.data)
+    keyed = _keyed_by_facts(self)
+    info = frozenset(token.data) if keyed else _info(token)
     mem, other = ((self.left_memory, self.right_memory) if side == 0
                   else (self.right_memory, self.left_memory))
     valid = token.tag is _VALID
@@ -473,7 +518,7 @@ def _join(self, token, side: int):
     data = token.data
     children = self.children
     mine = None
-    for other_facts, other_context in candidates.items():
+    for other_key, other_context in candidates.items():
         if side == 0:
             match = matcher(context, other_context)
         else:
@@ -485,7 +530,8 @@ def _join(self, token, side: int):
             for k, v in other_context.items():
                 if not isinstance(k, tuple):
                     newcontext[k] = v
-            newtoken = _token(tag, data | other_facts, newcontext)
+            newtoken = _token(tag, data | (other_key if keyed else other_key.data),
+                              newcontext)
             for child in children:
                 child.callback(newtoken)
 
@@ -501,117 +547,112 @@ def _join(self, token, side: int):
 # negated key anywhere, the new context is experta's: the token's own context, then
 # the other's values (in the token's key order, shared keys taking the other's value).
 
-def _join_fast(self, token, side: int):
-    context = token.context
-    if context.keys() != self._keys[side]:
-        self._fast = False
-        return _join(self, token, side)
-    if not self._shared:
-        _join_cross(self, token, side)
-        return
-    shared = self._shared
-    try:
-        if len(shared) == 1:
-            v = context[shared[0]]
-            key = (v,)
-            hash(key)
-            plain = type(v) in _SELF_EQUAL
-        else:
-            key = tuple([context[k] for k in shared])
-            hash(key)
-            plain = True
-            for v in key:
-                if type(v) not in _SELF_EQUAL:
-                    plain = False
-                    break
-    except TypeError:
-        self._fast = False
-        return _join(self, token, side)
-    info = frozenset(token.data)
-    index = self._index
-    if side == 0:
-        mem = self.left_memory
-    else:
-        mem = self.right_memory
-    mine = index[side]
-    if token.tag is _VALID:
-        mem[info] = context
-        bucket = mine.get(key)
-        if bucket is None:
-            mine[key] = {info: context}
-        else:
-            bucket[info] = context
-        if not plain:
-            self._plain[side] = False
-    elif mem.pop(info, None) is not None:
-        bucket = mine.get(key)
-        if bucket is not None:
-            bucket.pop(info, None)
-            if not bucket:
-                del mine[key]
-    candidates = index[1 - side].get(key)
-    if not candidates:
-        return
-    tag = token.tag
-    data = token.data
-    children = self.children
-    if plain and self._plain[1 - side]:
+def _join_entry(side: int):
+    """A join node's entry on port ``side`` (0 left, 1 right): the fast path (an indexed
+    join, or a cross join when the ports share no variable) for a node it serves, the
+    general path (_join) otherwise.  One function per port, so that a token reaches the
+    join's work in one call."""
+    other_side = 1 - side
+    left = side == 0
+
+    def entry(self, token):
+        if not self._fast:
+            return _join(self, token, side)
+        context = token.context
+        if context.keys() != self._keys[side]:
+            self._fast = False
+            return _join(self, token, side)
+        shared = self._shared
+        if not shared:
+            # A cross join: each token matches every token of the other memory
+            # (SameContextCheck compares nothing), in its insertion order.
+            info = frozenset(token.data)
+            if left:
+                mem, other = self.left_memory, self.right_memory
+            else:
+                mem, other = self.right_memory, self.left_memory
+            tag = token.tag
+            if tag is _VALID:
+                mem[info] = context
+            else:
+                mem.pop(info, None)
+            if not other:
+                return
+            data = token.data
+            children = self.children
+            for other_facts, other_context in other.items():
+                newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                              {**context, **other_context}))
+                for child in children:
+                    child.callback(newtoken)
+            return
+        try:
+            if len(shared) == 1:
+                v = context[shared[0]]
+                key = (v,)
+                hash(key)
+                plain = type(v) in _SELF_EQUAL
+            else:
+                key = tuple([context[k] for k in shared])
+                hash(key)
+                plain = True
+                for v in key:
+                    if type(v) not in _SELF_EQUAL:
+                        plain = False
+                        break
+        except TypeError:
+            self._fast = False
+            return _join(self, token, side)
+        info = frozenset(token.data)
+        index = self._index
+        mem = self.left_memory if left else self.right_memory
+        mine = index[side]
+        tag = token.tag
+        if tag is _VALID:
+            mem[info] = context
+            bucket = mine.get(key)
+            if bucket is None:
+                mine[key] = {info: context}
+            else:
+                bucket[info] = context
+            if not plain:
+                self._plain[side] = False
+        elif mem.pop(info, None) is not None:
+            bucket = mine.get(key)
+            if bucket is not None:
+                bucket.pop(info, None)
+                if not bucket:
+                    del mine[key]
+        candidates = index[other_side].get(key)
+        if not candidates:
+            return
+        data = token.data
+        children = self.children
+        if plain and self._plain[other_side]:
+            for other_facts, other_context in candidates.items():
+                newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                              {**context, **other_context}))
+                for child in children:
+                    child.callback(newtoken)
+            return
+        matcher = self.matcher
         for other_facts, other_context in candidates.items():
-            newtoken = _tuple_new(Token, (tag, data | other_facts,
-                                          {**context, **other_context}))
-            for child in children:
-                child.callback(newtoken)
-        return
-    matcher = self.matcher
-    for other_facts, other_context in candidates.items():
-        if side == 0:
-            match = matcher(context, other_context)
-        else:
-            match = matcher(other_context, context)
-        if match:
-            newtoken = _tuple_new(Token, (tag, data | other_facts,
-                                          {**context, **other_context}))
-            for child in children:
-                child.callback(newtoken)
+            if left:
+                match = matcher(context, other_context)
+            else:
+                match = matcher(other_context, context)
+            if match:
+                newtoken = _tuple_new(Token, (tag, data | other_facts,
+                                              {**context, **other_context}))
+                for child in children:
+                    child.callback(newtoken)
+
+    entry.__name__ = entry.__qualname__ = ("_join_left", "_join_right")[side]
+    return entry
 
 
-def _join_cross(self, token, side: int):
-    """_join_fast for ports that share no variable: each token matches every token of
-    the other memory (SameContextCheck compares nothing), in its insertion order."""
-    context = token.context
-    info = frozenset(token.data)
-    if side == 0:
-        mem, other = self.left_memory, self.right_memory
-    else:
-        mem, other = self.right_memory, self.left_memory
-    if token.tag is _VALID:
-        mem[info] = context
-    else:
-        mem.pop(info, None)
-    if not other:
-        return
-    tag = token.tag
-    data = token.data
-    children = self.children
-    for other_facts, other_context in other.items():
-        newtoken = _tuple_new(Token, (tag, data | other_facts,
-                                      {**context, **other_context}))
-        for child in children:
-            child.callback(newtoken)
-
-
-def _join_left(self, token):
-    if self._fast:
-        _join_fast(self, token, 0)
-    else:
-        _join(self, token, 0)
-
-
-def _join_right(self, token):
-    if self._fast:
-        _join_fast(self, token, 1)
-    else:
-        _join(self, token, 1)
+_join_left = _join_entry(0)
+_join_right = _join_entry(1)
 
 
 # ------------------------------------------------------------- not node
@@ -697,7 +738,8 @@ def _not_left(self, token):
 
 def _not_right(self, token):
     context = token.context
-    info = frozenset(token.data)   # the facts identify the token (see _join_reset)
+    # The facts identify the token where the rules below say so (see _join_reset).
+    info = frozenset(token.data) if _keyed_by_facts(self) else _info(token)
     _not_see(self, 1, context)
     if token.tag is _VALID:
         self.right_memory[info] = context
@@ -735,7 +777,10 @@ class _Activation(Activation):
     def __hash__(self):
         h = self.__dict__.get("_h")
         if h is None:
-            h = self._h = hash((self.rule, self._data, self._ctx))
+            ctx = self.__dict__.get("_ctx")
+            if ctx is None:
+                ctx = self._ctx = frozenset(self.context.items())
+            h = self._h = hash((self.rule, self._data, ctx))
         return h
 
 
@@ -754,7 +799,61 @@ def _activation(rule, info) -> _Activation:
     return act
 
 
+# Where the facts identify a token (_keyed_by_facts: every rule of ours), the node keeps
+# its memory and its news by the token's facts: the memory a set of them, the news two
+# dicts from them to activations (experta: sets of activations, hashed by rule, facts
+# and context, the rule's hash a tuple of its patterns').  An activation is then made
+# once per change of the memory, and what experta's set operations do is one dict
+# look-up: a token back in the memory in the pass that took it out cancels the
+# removal, and the other way round.  The news go out in insertion order, not set
+# order; the agenda's order does not depend on it (every rule has its own salience,
+# and two activations of one rule have different facts: agenda.py).
+
+def _fact_activation(rule, data: frozenset, context: dict) -> _Activation:
+    act = _Activation.__new__(_Activation)
+    act.rule = rule
+    act.facts = set(data)
+    act.key = None
+    act.context = {k: v for k, v in context.items() if isinstance(k, str)}
+    act._data = data
+    act._by_facts = True   # the agenda identifies it by rule and facts
+    return act
+
+
+def _csn_keyed(csn) -> bool:
+    got = csn.__dict__.get("_by_facts")
+    if got is None:
+        got = csn._by_facts = _rule_keyed_by_facts(csn.rule)
+        csn._added, csn._removed = {}, {}
+    return got
+
+
 def _csn_activate(self, token):
+    if not _csn_keyed(self):
+        return _csn_activate_info(self, token)
+    data = frozenset(token.data)
+    if token.tag is _VALID:
+        memory = self.memory
+        if data in memory:
+            return
+        memory.add(data)
+        removed = self._removed
+        if data in removed:
+            del removed[data]
+        else:
+            _news(self)
+            self._added[data] = _fact_activation(self.rule, data, token.context)
+    else:
+        self.memory.remove(data)   # experta: KeyError if absent, as there
+        added = self._added
+        if data in added:
+            del added[data]
+        else:
+            _news(self)
+            self._removed[data] = _fact_activation(self.rule, data, token.context)
+
+
+def _csn_activate_info(self, token):
     info = _info(token)
     if token.tag is _VALID:
         memory = self.memory
@@ -813,10 +912,32 @@ def _where_function(test, parameters):
     return fn
 
 
+_WHERE_MAKERS: dict = {}
+
+
 def _where_callback(node):
     """A WHERE node's entry, its test fetched once: test the token's context, and pass
-    the token on to the node's children (read at each call: they are wired later)."""
+    the token on to the node's children (read at each call: they are wired later).
+    For a WhereCheck whose parameters are plain names, one generated function calls
+    the test with the context's values by keyword, as _where_function does."""
     m = node.matcher
+    if type(m) is check.WhereCheck:
+        names = tuple(m.parameters)
+        if all(n.isidentifier() and not keyword.iskeyword(n) for n in names):
+            make = _WHERE_MAKERS.get(names)
+            if make is None:
+                args = ", ".join(f"{n}=ctx_get({n!r})" for n in names)
+                source = ("def make(test, node):\n"
+                          "    def where(token):\n"
+                          "        ctx_get = token.context.get\n"
+                          f"        if test({args}):\n"
+                          "            for child in node.children:\n"
+                          "                child.callback(token)\n"
+                          "    return where\n")
+                namespace: dict = {}
+                exec(compile(source, "<where node>", "exec"), namespace)
+                make = _WHERE_MAKERS[names] = namespace["make"]
+            return make(m.test, node)
     test = _where_function(m.test, m.parameters) if type(m) is check.WhereCheck else m
 
     def where(token):
@@ -863,12 +984,14 @@ def _matcher_changes(self, adding=None, deleting=None):
             csn._rank = i
             csn._dirty = dirty
             csn._listed = False
+    # The bus node's add and remove (_bus_add, _bus_remove), a call less per fact.
+    root = self.root_node
     if deleting is not None:
         for deleted in deleting:
-            self.root_node.remove(deleted)
+            _alpha_for(root, type(deleted))(_INVALID, deleted)
     if adding is not None:
         for added in adding:
-            self.root_node.add(added)
+            _alpha_for(root, type(added))(_VALID, added)
     added: list = []
     removed: list = []
     if dirty:
@@ -876,7 +999,14 @@ def _matcher_changes(self, adding=None, deleting=None):
             dirty.sort(key=_rank)
         for csn in dirty:
             csn._listed = False
-            if csn.added or csn.removed:
+            if csn.__dict__.get("_by_facts"):
+                if csn._added:
+                    added.extend(csn._added.values())
+                    csn._added = {}
+                if csn._removed:
+                    removed.extend(csn._removed.values())
+                    csn._removed = {}
+            elif csn.added or csn.removed:
                 c_added, c_removed = csn.get_activations()
                 added.extend(c_added)
                 removed.extend(c_removed)
@@ -889,13 +1019,32 @@ def _matcher_changes(self, adding=None, deleting=None):
 # check; the values most fields hold are returned as they are, which is what freeze
 # returns for them too.
 _PLAIN = frozenset({int, float, str, bool, type(None), tuple})
+# freeze's default returns a hashable value as it is: a Params (a frozen dataclass) too.
+_AS_FROZEN = _PLAIN | {Params}
 
 
 def _fact_setitem(self, key, value):
     if dict.get(self, "__factid__") is None:
-        dict.__setitem__(self, key, value if type(value) in _PLAIN else freeze(value))
+        dict.__setitem__(self, key, value if type(value) in _AS_FROZEN else freeze(value))
     else:
         raise RuntimeError("A fact can't be modified after declaration.")
+
+
+# experta's freeze of a dict or a frozendict builds a frozendict of its items, each value
+# frozen through the singledispatch again, at every copy of a fact that holds one (a
+# Candidate's diagnostics: about 20 values).  Where every value is one freeze returns as
+# it is, the result is the frozendict of the same items in the same order; a frozendict
+# of such values is then equal to it, and is used as it is.
+_FREEZE_DICT = None
+
+
+def _freeze_mapping(obj):
+    for v in obj.values():
+        if type(v) not in _AS_FROZEN:
+            return _FREEZE_DICT(obj)
+    if type(obj) is frozendict:
+        return obj
+    return frozendict(obj)
 
 
 # experta's fact list identifies a fact by a frozenset of its class and items, built at
@@ -964,10 +1113,17 @@ def install() -> None:
     for cls, name, fn in patches:
         _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
         setattr(cls, name, fn)
+    global _FREEZE_DICT
+    _FREEZE_DICT = freeze.registry[dict]
+    freeze.register(dict, _freeze_mapping)
+    freeze.register(frozendict, _freeze_mapping)
 
 
 def uninstall() -> None:
     """Put experta's own methods back (for the test that compares both)."""
+    if _FREEZE_DICT is not None:
+        freeze.register(dict, _FREEZE_DICT)
+        freeze.register(frozendict, _FREEZE_DICT)
     for key, fn in list(_installed.items()):
         cls_name, name = key.split(".", 1)
         cls = {c.__name__: c for c in (abstract.OneInputNode, abstract.TwoInputNode,

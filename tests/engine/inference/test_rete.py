@@ -146,3 +146,51 @@ def test_join_corners_match_as_experta_does():
     assert ("shared", "1", "l0", "r2") in fast      # 1 joins 1.0 (equal, and unequal types)
     assert ("shared", "(2, 3)", "x", "again") not in fast
     assert any(s[0] == "cross" for s in fast) and any(s[0] == "unequal" for s in fast)
+
+
+def _symmetric(fast: bool) -> list:
+    """Two patterns of one class join the facts {f1, f2} twice (a=1, b=2 and a=2, b=1):
+    a join below them, and the rule's conflict set node, hold two tokens of the same
+    facts.  Retracting f1 must take both out (the fast paths' memories keyed by facts
+    alone kept one of them, and the retraction failed with a KeyError)."""
+
+    class Symmetric(KnowledgeEngine):
+        @Rule(_Left(k=MATCH.a), _Left(k=MATCH.b), _Right(name=MATCH.c),
+              TEST(lambda a, b: a != b))
+        def pair(self, a, b, c):
+            self.seen.append(("pair", a, b, c))
+
+        @Rule(_Left(k=MATCH.a), _Right(name=MATCH.c))
+        def single(self, a, c):
+            self.seen.append(("single", a, c))
+
+    if not fast:
+        rete.uninstall()
+    try:
+        eng = Symmetric()
+        eng.seen = []
+        eng.reset()
+        first = eng.declare(_Left(k=1))
+        eng.declare(_Left(k=2))
+        eng.declare(_Right(name="r0"))
+        eng.run()
+        eng.seen.append("--")
+        eng.retract(first)
+        eng.declare(_Right(name="r1"))
+        eng.declare(_Left(k=3))
+        eng.run()
+        return eng.seen
+    finally:
+        if not fast:
+            rete.install()
+
+
+def test_symmetric_patterns_match_as_experta_does():
+    fast = _symmetric(True)
+    slow = _symmetric(False)
+    cut_fast, cut_slow = fast.index("--"), slow.index("--")
+    assert sorted(fast[:cut_fast]) == sorted(slow[:cut_slow])
+    assert sorted(fast[cut_fast + 1:]) == sorted(slow[cut_slow + 1:])
+    assert ("pair", 1, 2, "r0") in fast and ("pair", 2, 1, "r0") in fast
+    assert ("pair", 3, 2, "r1") in fast and ("pair", 2, 3, "r1") in fast
+    assert not any(s[0] == "pair" and 1 in s[1:3] for s in fast[cut_fast + 1:])
