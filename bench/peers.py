@@ -562,6 +562,12 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     # variance, image effects removed) instead of the raw sample mean and variance
     "teacher-wtres": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"well_tested.READING": "residual"}),
+    # session 7: rule 7's steps relative (log scale) for the thresholds only
+    "teacher-logth": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.LOG_STEPS": ("low", "high")}),
+    # session 7: rule 5 takes losing transforms backwards only when they are moves
+    "teacher-norevs": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.REVERSE_STRUCTURAL": False}),
     # session 4: without prune and re-tune (rules/prune.py, built in since it paid)
     "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("prune",)),

@@ -96,6 +96,11 @@ RULE3_NEIGHBOURS = "tested"
 # thresholds move in small steps and large ones in large steps.
 LOG_STEPS: tuple[str, ...] = ()
 LOG_STEP = 1.5
+# Rule 5 takes a transform that lowered the quality backwards (from its child to its
+# parent, applied to C_ref).  REVERSE_STRUCTURAL: also a structural one (a channel added,
+# removed, split or merged), whose reverse applied to another candidate is no "other
+# direction" at all.
+REVERSE_STRUCTURAL = True
 
 
 def news_room(size: int, n: int, tests: int, spent: int) -> bool:
@@ -586,7 +591,8 @@ class Generation:
             p, c = self.candidate(f["parent"]), self.candidate(f["child"])
             if f["gain"] > 0:
                 change, how = f["change"], f"C{f['parent']} → C{f['child']}"
-            elif f["gain"] < 0 and p is not None and c is not None:
+            elif f["gain"] < 0 and p is not None and c is not None and (
+                    REVERSE_STRUCTURAL or f["kind"] == "move"):
                 change = tf.describe(self.space, c["params"], p["params"])
                 how = f"C{f['child']} → C{f['parent']} (the reverse of {f['rule']})"
             else:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from engine.inference.loader import engine_class
 from engine.run.tuning import TuneConfig, Tuner
@@ -374,3 +375,33 @@ def test_table_5_2_works_on_a_space_without_channels(store):
     start = FLAT.parse("start")
     best = FLAT.parse(out.text)
     assert math.dist(best.shared, (6, 6)) < math.dist(start.shared, (6, 6))
+
+
+def _knowledge_globals() -> dict:
+    """The globals the loaded generation rules read (CLS's own copy of rules/generation.py)."""
+    gen = next(k for k in CLS.__mro__ if k.__name__ == "Generation")
+    return gen.rule5_basis_transform._wrapped.__globals__
+
+
+@pytest.mark.parametrize("reverse", [True, False])
+def test_rule5_takes_a_losing_structural_transform_backwards_only_if_told(space, monkeypatch,
+                                                                          reverse):
+    # C1 -> C2 removed C1's second channel and lowered the quality (paired); C3, C_ref, is
+    # C2's neighbour.  Backwards, that removal is "add a channel": applied to C3 it is no
+    # other direction of anything C3 has tried.
+    monkeypatch.setitem(_knowledge_globals(), "REVERSE_STRUCTURAL", reverse)
+    eng = _engine(space, [(1, "1.0-2.0-5.0/0.6-2.0-5.0", 0.7, True),
+                          (2, "1.0-2.0-5.0", 0.5, True, 1), (3, "1.4-2.6-5.0", 0.6, True)])
+    one, two = space.parse("1.0-2.0-5.0/0.6-2.0-5.0"), space.parse("1.0-2.0-5.0")
+    change = tf.describe(space, one, two)
+    assert change.structural
+    eng.assert_fact(Transform(parent=1, child=2, rule="rule7_random_transform", change=change,
+                              kind=change.kind, size=1.0, gain=-0.2, half=0.05, common=6))
+    for a, b in ((2, 3), (3, 2)):
+        eng.assert_fact(Neighbor(a=a, b=b, distance=1.0))
+    eng.assert_fact(Episode(eid=1, step="widest", ref=3, turn="generation"))
+    eng.run()
+    notes = " ".join(n for f in eng.firings for n in f.notes)
+    assert ("the reverse of" in notes) is reverse
+    new = eng.candidate(100)
+    assert (new["params"].n_channels == 2) is reverse
