@@ -70,24 +70,35 @@ class Checked(Fact):
             for name, want in cls._types.items()) and len(cls._types) == len(cls.__fields__)
 
     def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
+        if args:
+            super().__init__(*args, **kwargs)
+        else:
+            # experta's Fact.__init__ without its merged dict and update(): each value
+            # set through Fact.__setitem__ (which freezes it), as update() would.
+            setitem = Fact.__setitem__
+            for name, value in kwargs.items():
+                setitem(self, name, value)
+            self._Fact__defaults = {}
         trusted = self._trustable and not args
+        types, checks = self._types, self._checks
         for name, value in kwargs.items():
             if name.startswith("_"):
                 trusted = False
                 continue
-            want = self._types.get(name)
+            want = types.get(name)
             if want is None:
-                if self._types:
+                if types:
                     raise FactError(
                         f"{type(self).__name__} has no field {name!r} "
-                        f"(fields: {', '.join(sorted(self._types))})"
+                        f"(fields: {', '.join(sorted(types))})"
                     )
                 continue
-            if _is_constraint(value):
+            if isinstance(value, _CE):   # _is_constraint
                 trusted = False
                 continue
-            self._check(name, value, want)
+            # A value of exactly the field's type with no further check passes _check.
+            if type(value) is not want or name in checks:
+                self._check(name, value, want)
             if type(value) in _FREEZABLE and want is not object:
                 trusted = False
         if trusted:
@@ -200,7 +211,7 @@ class Checked(Fact):
                 return Fact.copy(self)
             if k.startswith("__") and k.endswith("__"):
                 continue
-            dict.__setitem__(new, k, v if type(v) in _PLAIN else freeze(v))
+            dict.__setitem__(new, k, v if type(v) in _KEPT else freeze(v))
         new._Fact__defaults = {}
         if trusted:
             new._trusted = True
@@ -211,6 +222,10 @@ class Checked(Fact):
 # makes from dicts, lists and sets (which its validation unfreezes first).
 _PLAIN = frozenset({int, float, str, bool, type(None), tuple})
 _FREEZABLE = frozenset({dict, list, set, frozendict, frozenlist, frozenset})
+# What a copy keeps as it is: the plain values, the immutable points and changes (freeze
+# returns them as they are), and frozen mappings, which hold only frozen values once in a
+# fact (freeze made them) and so would be rebuilt equal.
+_KEPT = _PLAIN | {Params, Change, frozendict}
 # What experta's unfreeze changes before the schema sees it (these and their subclasses).
 _UNFROZEN = (dict, list, set, frozendict, frozenlist, frozenset)
 

@@ -110,6 +110,10 @@ class Parameter:
             object.__setattr__(self, "scale", self.span / 10)
         elif self.scale <= 0:
             raise SpaceError(f"parameter {self.name}: scale must be positive")
+        # Held once (not fields): quantise runs for every value of every point made.
+        object.__setattr__(self, "_decimals", 0 if self.integer else
+                           max(0, -math.floor(math.log10(self.resolution) + 1e-9)))
+        object.__setattr__(self, "_bounds", (self.low - 1e-9, self.high + 1e-9))
 
     @property
     def span(self) -> float:
@@ -117,14 +121,17 @@ class Parameter:
 
     @property
     def decimals(self) -> int:
-        if self.integer:
-            return 0
-        return max(0, -math.floor(math.log10(self.resolution) + 1e-9))
+        return self._decimals
 
     def quantise(self, value: float) -> float:
         """Round ``value`` to the parameter's resolution (no clipping)."""
-        q = round(value / self.resolution) * self.resolution
-        return float(round(q, self.decimals)) + 0.0  # + 0.0: no "-0.0"
+        res = self.resolution
+        return float(round(round(value / res) * res, self._decimals)) + 0.0  # no "-0.0"
+
+    def fits(self, value: float) -> bool:
+        """``check`` would accept ``value`` (finite, within the range)."""
+        lo, hi = self._bounds
+        return lo <= value <= hi
 
     def clip(self, value: float) -> float:
         return min(self.high, max(self.low, value))
@@ -149,7 +156,7 @@ class Parameter:
             return self.choices[int(round(min(max(value, self.low), self.high)))]
         if self.log:
             return _positional(10.0 ** value, self._digits)
-        return f"{value:.{self.decimals}f}"
+        return f"{value:.{self._decimals}f}"
 
     @property
     def _digits(self) -> int:
@@ -290,15 +297,17 @@ class ParameterSpace:
         names = [p.name for p in self.channel] + [p.name for p in self.shared]
         if len(set(names)) != len(names):
             raise SpaceError(f"space {self.name!r}: parameter names repeat")
+        index = {p.name: i for i, p in enumerate(self.channel)}
         for a, b in self.ordered:
-            if a not in self._channel_index or b not in self._channel_index:
+            if a not in index or b not in index:
                 raise SpaceError(f"space {self.name!r}: ordered pair ({a}, {b}) names no parameter")
+        # Held once (not fields): check and repair run for every point made.
+        object.__setattr__(self, "_index", index)
+        object.__setattr__(self, "_pairs", tuple((index[a], index[b]) for a, b in self.ordered))
+        object.__setattr__(self, "_scales", tuple(p.scale for p in self.channel))
+        object.__setattr__(self, "_shared_scales", tuple(p.scale for p in self.shared))
 
     # ----------------------------------------------------------------- text
-
-    @property
-    def _channel_index(self) -> dict[str, int]:
-        return {p.name: i for i, p in enumerate(self.channel)}
 
     def parse(self, text: str) -> Params:
         """Read a candidate string (or a name from ``named``) into a point.
@@ -432,12 +441,14 @@ class ParameterSpace:
                 f"{self.min_channels}..{self.max_channels} channels"
             )
         chans = []
+        channel = self.channel
         for k, ch in enumerate(params.channels, 1):
-            if len(ch) != len(self.channel):
-                raise SpaceError(f"channel {k} has {len(ch)} values, expected {len(self.channel)}")
-            vals = tuple(p.check(v, f"channel {k}: ") for p, v in zip(self.channel, ch))
-            for a, b in self.ordered:
-                ia, ib = self._channel_index[a], self._channel_index[b]
+            if len(ch) != len(channel):
+                raise SpaceError(f"channel {k} has {len(ch)} values, expected {len(channel)}")
+            # Parameter.check's test inline; a value it refuses goes through it for the error.
+            vals = tuple(p.quantise(v) if p.fits(v) else p.check(v, f"channel {k}: ")
+                         for p, v in zip(channel, ch))
+            for (ia, ib), (a, b) in zip(self._pairs, self.ordered):
                 if vals[ia] > vals[ib]:
                     raise SpaceError(f"channel {k}: {a} {vals[ia]:g} is above {b} {vals[ib]:g}")
             chans.append(vals)
@@ -449,14 +460,14 @@ class ParameterSpace:
     def repair(self, params: Params) -> Params:
         """Clip and quantise into the space, restoring the ordered pairs."""
         chans = []
+        channel = self.channel
         for ch in params.channels:
-            vals = [p.quantise(p.clip(v)) for p, v in zip(self.channel, ch)]
-            for a, b in self.ordered:
-                ia, ib = self._channel_index[a], self._channel_index[b]
+            vals = [p.quantise(min(p.high, max(p.low, v))) for p, v in zip(channel, ch)]
+            for ia, ib in self._pairs:
                 if vals[ia] > vals[ib]:
                     mid = (vals[ia] + vals[ib]) / 2
-                    vals[ia] = self.channel[ia].quantise(mid)
-                    vals[ib] = self.channel[ib].quantise(max(mid, vals[ia]))
+                    vals[ia] = channel[ia].quantise(mid)
+                    vals[ib] = channel[ib].quantise(max(mid, vals[ia]))
             chans.append(tuple(vals))
         shared = tuple(p.quantise(p.clip(v)) for p, v in zip(self.shared, params.shared))
         return Params(tuple(chans), shared)
@@ -465,16 +476,18 @@ class ParameterSpace:
 
     def vector(self, params: Params) -> list[float]:
         """Normalised coordinates: every parameter divided by its scale."""
-        out = [v / p.scale for ch in params.channels for p, v in zip(self.channel, ch)]
-        out += [v / p.scale for p, v in zip(self.shared, params.shared)]
+        scales = self._scales
+        out = [v / s for ch in params.channels for s, v in zip(scales, ch)]
+        if params.shared:
+            out += [v / s for s, v in zip(self._shared_scales, params.shared)]
         return out
 
     def distance(self, a: Params, b: Params) -> float:
         """Normalised Euclidean distance; infinite across channel counts."""
-        if a.n_channels != b.n_channels:
+        if len(a.channels) != len(b.channels):
             return math.inf
         va, vb = self.vector(a), self.vector(b)
-        return math.sqrt(sum((x - y) ** 2 for x, y in zip(va, vb)))
+        return math.sqrt(sum([(x - y) ** 2 for x, y in zip(va, vb)]))
 
     def transform(self, a: Params, b: Params) -> Transform:
         """The transform that takes ``a`` to ``b`` (same channel count)."""
@@ -684,14 +697,21 @@ class PointSet(Sequence):
     def within(self, point: Params, radius: float) -> list[tuple[float, object]]:
         """(distance, key) of every present point of ``point``'s channel count within
         ``radius`` of it (``point`` itself too, if present), in the order added."""
-        slots, sq = self._squared(point)
-        if slots is None:
+        mat, slots = self._rows(point.n_channels)
+        if mat is None or not len(slots):
             return []
-        d = np.sqrt(sq)
+        v = self.space.vector(point)
+        diff = mat - np.asarray(v)
+        sq = diff * diff
+        acc = sq[:, 0].copy()
+        for j in range(1, sq.shape[1]):
+            acc += sq[:, j]
+        hit = np.sqrt(acc) <= radius * (1 + _MARGIN)
         out = []
-        for s in sorted(int(x) for x in slots[d <= radius * (1 + _MARGIN)]):
-            p = self._points[s]
-            dist = self.space.distance(point, p)
+        # Each hit's distance the scalar way (ParameterSpace.distance: its row holds the
+        # vector of its point, the same floats), in the order added.
+        for s, row in sorted(zip(slots[hit].tolist(), mat[hit].tolist())):
+            dist = math.sqrt(sum([(x - y) ** 2 for x, y in zip(v, row)]))
             if dist <= radius:
                 out.append((dist, self._keys[s]))
         return out

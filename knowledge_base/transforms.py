@@ -146,34 +146,35 @@ def apply(space: ParameterSpace, params: Params, change: Change) -> Params | Non
     or moves nothing."""
     chans = [tuple(ch) for ch in params.channels]
     n = len(chans)
-    zero = tuple(0.0 for _ in space.channel)
-    change = Change(change.kind, change.move, change.shared, change.at,
-                    change.offset or zero, change.offset2 or zero)
-    if change.kind == "add":
+    kind = change.kind
+    if kind != "move":
+        zero = tuple(0.0 for _ in space.channel)
+        offset, offset2 = change.offset or zero, change.offset2 or zero
+    if kind == "add":
         if n + 1 > space.max_channels or not space.channel:
             return None
         src = chans[min(change.at, n - 1)]
-        chans.insert(min(change.at, n), tuple(v + d for v, d in zip(src, change.offset)))
-    elif change.kind == "remove":
+        chans.insert(min(change.at, n), tuple(v + d for v, d in zip(src, offset)))
+    elif kind == "remove":
         if n - 1 < max(1, space.min_channels):
             return None
         del chans[min(change.at, n - 1)]
-    elif change.kind == "split":
+    elif kind == "split":
         if n + 1 > space.max_channels or n == 0:
             return None
         j = min(change.at, n - 1)
         ch = chans[j]
-        chans[j: j + 1] = [tuple(v + d for v, d in zip(ch, change.offset)),
-                           tuple(v + d for v, d in zip(ch, change.offset2))]
-    elif change.kind == "merge":
+        chans[j: j + 1] = [tuple(v + d for v, d in zip(ch, offset)),
+                           tuple(v + d for v, d in zip(ch, offset2))]
+    elif kind == "merge":
         if n < 2 or n - 1 < max(1, space.min_channels):
             return None
         j = min(change.at, n - 2)
         mean = tuple((x + y) / 2 for x, y in zip(chans[j], chans[j + 1]))
-        chans[j: j + 2] = [tuple(v + d for v, d in zip(mean, change.offset))]
-    if any(v for ch in change.move for v in ch):
+        chans[j: j + 2] = [tuple(v + d for v, d in zip(mean, offset))]
+    if any(any(ch) for ch in change.move):
         if len(change.move) != len(chans):
-            if change.kind == "move":
+            if kind == "move":
                 return None
         else:
             chans = [tuple(v + d for v, d in zip(ch, dt)) for ch, dt in zip(chans, change.move)]
@@ -227,6 +228,72 @@ def channel_similar(space: ParameterSpace, a: Sequence[float], b: Sequence[float
         return False
     return float(va @ vb) / (na * nb) >= SIMILAR_COSINE and \
         1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO
+
+
+class SimilarTo:
+    """``similar(space, change, t)`` and rule 7's ``channel_similar`` against every ``t`` of
+    ``changes``, with each ``t``'s numbers in parameter scales and its length worked out
+    once (a search asks about many tries against the same transforms).  The answers are
+    exactly those of the two functions."""
+
+    def __init__(self, space: ParameterSpace, changes: Sequence[Change]) -> None:
+        self.space = space
+        self.changes = list(changes)
+        self._vectors: list | None = None
+        self._channels: dict = {}
+
+    def any(self, change: Change) -> bool:
+        """``any(similar(space, change, t) for t in changes)``."""
+        if self._vectors is None:
+            self._vectors = [None] * len(self.changes)
+        va = na = None
+        for i, b in enumerate(self.changes):
+            if change.kind != b.kind or (change.structural and change.at != b.at):
+                continue
+            if va is None:
+                va = vector(self.space, change)
+                na = float(np.linalg.norm(va))
+            got = self._vectors[i]
+            if got is None:
+                vb = vector(self.space, b)
+                got = self._vectors[i] = (vb, float(np.linalg.norm(vb)))
+            vb, nb = got
+            if va.shape != vb.shape:
+                continue
+            if na == 0 or nb == 0:
+                if change.structural and na == nb:
+                    return True
+                continue
+            cos = float(va @ vb) / (na * nb)
+            if cos >= SIMILAR_COSINE and 1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO:
+                return True
+        return False
+
+    def any_channel(self, deltas: Sequence[float], slot: int, channels: int) -> bool:
+        """``any(t.kind == "move" and len(t.move) == channels and
+        channel_similar(space, deltas, t.move[slot]) for t in changes)``."""
+        key = (slot, channels)
+        prepared = self._channels.get(key)
+        if prepared is None:
+            prepared = []
+            for t in self.changes:
+                if t.kind == "move" and len(t.move) == channels:
+                    vb = np.array([d / p.scale for p, d in zip(self.space.channel, t.move[slot])])
+                    prepared.append((vb, float(np.linalg.norm(vb))))
+            self._channels[key] = prepared
+        if not prepared:
+            return False
+        va = np.array([d / p.scale for p, d in zip(self.space.channel, deltas)])
+        na = float(np.linalg.norm(va))
+        if na == 0:
+            return False
+        for vb, nb in prepared:
+            if nb == 0:
+                continue
+            if float(va @ vb) / (na * nb) >= SIMILAR_COSINE and \
+                    1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO:
+                return True
+        return False
 
 
 def paired_gain(diffs: Sequence[float], level: float = 0.95) -> tuple[float, float, int]:

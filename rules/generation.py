@@ -212,40 +212,56 @@ def scores_now(engine, cands) -> dict[int, float]:
     if not cands:
         return {}
     mean, _ = engine.pool_statistics(cands)
-    return {c["cid"]: float(m) for c, m in zip(cands, mean)}
+    return dict(zip([c["cid"] for c in cands], mean.tolist()))
+
+
+# A Candidate field read for every well-tested candidate, read with its default without
+# Fact.__missing__ (a field left at its default is not in the fact's dict).
+_ALIVE = Candidate._defaults["alive"]
+
+
+def _well_tested(engine, *, alive_only: bool) -> list:
+    """The well-tested candidates (alive ones only, or all), in no particular order:
+    callers sort them by score and cid."""
+    wt = engine.facts_where(Candidate, "well_tested", True)
+    return [c for c in wt if c.get("alive", _ALIVE)] if alive_only else wt
 
 
 def _ranked_well_tested(engine, *, alive_only: bool = True, score=None) -> list:
-    wt = [c for c in engine.candidates() if c["well_tested"] and (c["alive"] or not alive_only)]
+    wt = _well_tested(engine, alive_only=alive_only)
     score = score if score is not None else scores_now(engine, wt)
     wt.sort(key=lambda c: (-score[c["cid"]], c["cid"]))
     return wt
 
 
 def _survey(engine, eid: int, ref: int) -> Survey:
-    score = scores_now(engine, engine.candidates())
-    ranked = _ranked_well_tested(engine, alive_only=False, score=score)
-    alive = [c for c in ranked if c["alive"]]
-    means = {c["cid"]: score[c["cid"]] for c in ranked}
-    members = sorted(
-        (f["b"], means[f["b"]]) for f in engine.facts_where(Neighbor, "a", ref)
-        if f["b"] in means
-    )
+    # Scores are read for the candidates the survey looks at: the well-tested, the
+    # neighbours it judges and C_ref (the model's score of a candidate does not depend
+    # on which others are asked with it; one read, so the model is refitted as before).
+    ranked = _well_tested(engine, alive_only=False)
+    wt_cids = {c["cid"] for c in ranked}
     me = engine.candidate(ref)
+    linked = sorted(f["b"] for f in engine.facts_where(Neighbor, "a", ref) if f["b"] in wt_cids)
     policy = engine.one_fact(Policy)
     radius = policy["radius"] if policy is not None else math.inf
     # Rule 3's neighbourhood: the linked well-tested neighbours (Neighbor facts), and every
     # candidate not (or no longer) well-tested within the radius that link_neighbourhood
     # uses, tested at least once: its score is its performance so far.
     # With RULE3_NEIGHBOURS = "well-tested", only the linked well-tested neighbours.
-    linked = {m[0] for m in members}
     near_ref = set(linked)
     if RULE3_NEIGHBOURS != "well-tested":
         within = (engine.known_points().within(me["params"], radius) if math.isfinite(radius)
                   else [(0.0, c["cid"]) for c in engine.candidates()])
-        near_ref |= {
-            o for _, o in within if o != ref and engine.candidate(o)["n"] > 0
-            and not engine.candidate(o)["well_tested"]}
+        for _, o in within:
+            if o != ref and o not in wt_cids:
+                c = engine.candidate(o)
+                if c["n"] > 0 and not c["well_tested"]:
+                    near_ref.add(o)
+    extra = [engine.candidate(o) for o in sorted(near_ref | {ref}) if o not in wt_cids]
+    score = scores_now(engine, ranked + extra)
+    ranked.sort(key=lambda c: (-score[c["cid"]], c["cid"]))
+    alive = [c for c in ranked if c.get("alive", _ALIVE)]
+    members = sorted((b, score[b]) for b in linked)
     judged = tuple(
         (c["cid"], score[c["cid"]], judged_state(c))
         for c in (engine.candidate(o) for o in sorted(near_ref)))
@@ -255,12 +271,56 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     best = max((m[1] for m in judged), default=None)
     place = 1 + sum(score[c["cid"]] > best for c in alive) if best is not None else 0
     near = {ref} | {m[0] for m in members}
-    local = sorted(f["child"] for f in engine.all_facts(Transform)
-                   if f["parent"] in near or f["child"] in near)
+    transforms = list(engine.all_facts(Transform))
+    local = sorted(f["child"] for f in transforms if f["parent"] in near or f["child"] in near)
     return Survey(eid=eid, ref=ref, ref_mean=score[ref], members=tuple(members),
                   judged=judged, two_thirds=float(two_thirds), incumbent=int(incumbent),
-                  transforms=tuple(local), remembered=sum(1 for _ in engine.all_facts(Transform)),
+                  transforms=tuple(local), remembered=len(transforms),
                   ranked=len(alive), place=int(place))
+
+
+def _transforms_by_child(engine) -> dict:
+    """child -> its Transform fact (the first in ``all_facts`` order, as _transform_of)."""
+    out: dict = {}
+    for f in engine.all_facts(Transform):
+        out.setdefault(f["child"], f)
+    return out
+
+
+# Rule 5 weighs every known transform at every firing, and C_ref is often a candidate it
+# has weighed them for before: the reverse of a Transform (child back to parent) and where
+# a change leads from a point depend only on the space, the points and the change, which
+# never change, so each is worked out once (an entry holds its space, so the id in its
+# key is that space's own).
+_MEMO: dict = {}
+_MEMO_LIMIT = 100_000
+
+
+def _memo(key: tuple, space: ParameterSpace, work):
+    got = _MEMO.get(key)
+    if got is not None and got[0] is space:
+        return got[1]
+    value = work()
+    if len(_MEMO) >= _MEMO_LIMIT:
+        _MEMO.clear()
+    _MEMO[key] = (space, value)
+    return value
+
+
+def _reverse(space: ParameterSpace, child: Params, parent: Params) -> Change | None:
+    """tf.describe(space, child, parent), worked out once per space and pair of points."""
+    return _memo(("reverse", id(space), child, parent), space,
+                 lambda: tf.describe(space, child, parent))
+
+
+def _apply(space: ParameterSpace, point: Params, change: Change) -> Params | None:
+    """tf.apply(space, point, change), worked out once per space, point and change."""
+    try:
+        key = ("apply", id(space), point, change)
+        hash(key)
+    except TypeError:   # a change holding lists: not a key
+        return tf.apply(space, point, change)
+    return _memo(key, space, lambda: tf.apply(space, point, change))
 
 
 def _transform_of(engine, child: int):
@@ -296,6 +356,7 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
     if not slots:
         return None
     magnitude = RANDOM_START
+    against = tf.SimilarTo(space, existing)
     for tries in range(1, MAX_TRIES + 1):
         change = None
         if k_ch and rng.random() < STRUCTURAL_SHARE:
@@ -311,14 +372,13 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
                 d = rng.normal(size=m)
                 d /= max(1e-12, float(np.linalg.norm(d)))
                 deltas = channel_step(space, ref.channels[slot], d * magnitude)
-                if any(t.kind == "move" and len(t.move) == k_ch
-                       and tf.channel_similar(space, deltas, t.move[slot]) for t in existing):
+                if against.any_channel(deltas, slot, k_ch):
                     magnitude *= GROWTH
                     continue
                 mv = list(base_move)
                 mv[slot] = deltas
                 change = Change("move", tuple(mv), base_shared)
-        if any(tf.similar(space, change, t) for t in existing):
+        if against.any(change):
             magnitude *= GROWTH
             continue
         point = tf.apply(space, ref, change)
@@ -524,8 +584,8 @@ class Generation:
         """Table 5.2 rule 4: find C_max and T_max, the known transform of C_ref's
         neighbourhood with the greatest quality change Delta (paired on common tiles);
         with no transform known there yet, the neighbour of greatest score disparity."""
-        facts = [_transform_of(self, c) for c in local]
-        facts = [f for f in facts if f is not None]
+        by_child = _transforms_by_child(self) if local else {}
+        facts = [by_child[c] for c in local if c in by_child]
         if facts:
             f = max(facts, key=lambda f: (abs(f["gain"]), -f["child"]))
             cid = f["child"]
@@ -568,13 +628,13 @@ class Generation:
         known = self.known_points()
         skipped = 0
         for option in options:
-            point = tf.apply(self.space, me, option[0])
+            point = option[3] if len(option) > 3 else _apply(self.space, me, option[0])
             if point is not None and not _blocked(self.space, me, option[0], point, known,
                                                   radius):
                 break
             skipped += 1
         clear = skipped < len(options)
-        basis, source, how = options[skipped] if clear else options[0]
+        basis, source, how = options[skipped][:3] if clear else options[0][:3]
         self.change(ep, basis=basis, basis_from=source, basis_clear=clear, step="apply")
         where = (f"no candidate lies in its direction ({skipped} better one(s) of "
                  f"{len(options)} {where_from} blocked)" if clear and skipped else
@@ -584,36 +644,46 @@ class Generation:
                   cids=[ref, source], episode=eid)
 
     def _transform_options(self, me, facts) -> list:
-        """(increase, change, child, how) for each Transform fact, forwards when it raised the
-        quality and backwards when it lowered it, that applies to ``me``."""
+        """(increase, change, child, how, point) for each Transform fact, forwards when it
+        raised the quality and backwards when it lowered it, that applies to ``me``
+        (``point``: where it leads from ``me``)."""
         out = []
+        space = self.space
         for f in facts:
-            p, c = self.candidate(f["parent"]), self.candidate(f["child"])
-            if f["gain"] > 0:
-                change, how = f["change"], f"C{f['parent']} → C{f['child']}"
-            elif f["gain"] < 0 and p is not None and c is not None and (
-                    REVERSE_STRUCTURAL or f["kind"] == "move"):
-                change = tf.describe(self.space, c["params"], p["params"])
-                how = f"C{f['child']} → C{f['parent']} (the reverse of {f['rule']})"
+            gain = f["gain"]
+            if gain > 0:
+                change = f["change"]
+            elif gain < 0 and (REVERSE_STRUCTURAL or f["kind"] == "move"):
+                p, c = self.candidate(f["parent"]), self.candidate(f["child"])
+                if p is None or c is None:
+                    continue
+                change = _reverse(space, c["params"], p["params"])
             else:
                 continue
-            if change is None or tf.apply(self.space, me, change) is None:
+            if change is None:
                 continue
+            point = _apply(space, me, change)
+            if point is None:
+                continue
+            how = (f"C{f['parent']} → C{f['child']}" if gain > 0 else
+                   f"C{f['child']} → C{f['parent']} (the reverse of {f['rule']})")
             half = f["half"] if math.isfinite(f["half"]) else 0.0
-            out.append((abs(f["gain"]), change, f["child"],
-                        f"{how}, +{abs(f['gain']):.4g} ± {half:.2g} paired on "
-                        f"{f['common']} tiles"))
+            out.append((abs(gain), change, f["child"],
+                        f"{how}, +{abs(gain):.4g} ± {half:.2g} paired on "
+                        f"{f['common']} tiles", point))
         out.sort(key=lambda o: (-o[0], o[2]))
         return out
 
     def _basis_options(self, ref, me, members, ref_mean, local):
-        """Rule 5's transforms, best first, as (change, Transform child or 0, how), and
-        where they came from."""
-        facts = [f for f in (_transform_of(self, c) for c in local) if f is not None]
+        """Rule 5's transforms, best first, as (change, Transform child or 0, how[, point]),
+        and where they came from (``point``, where known: where the change leads from
+        ``me``)."""
+        by_child = _transforms_by_child(self) if local else {}
+        facts = [by_child[c] for c in local if c in by_child]
         near = self._transform_options(me, facts)
         if near:
-            return [(c, src, f"{how}, of {len(facts)} known near C{ref}")
-                    for _, c, src, how in near], "known near C_ref"
+            return [(c, src, f"{how}, of {len(facts)} known near C{ref}", point)
+                    for _, c, src, how, point in near], "known near C_ref"
         same = [m for m in members if self.candidate(m[0])["params"].n_channels == me.n_channels]
         if same:
             worst_cid, worst = min(same, key=lambda m: (m[1], m[0]))
@@ -627,8 +697,8 @@ class Generation:
                 "by score"
         anywhere = self._transform_options(
             me, [f for f in self.all_facts(Transform) if ref not in (f["parent"], f["child"])])
-        return [(c, src, f"remembered {how} (none known near C{ref})")
-                for _, c, src, how in anywhere], "remembered"
+        return [(c, src, f"remembered {how} (none known near C{ref})", point)
+                for _, c, src, how, point in anywhere], "remembered"
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="apply", ref=MATCH.ref, basis=MATCH.basis,
@@ -640,9 +710,9 @@ class Generation:
         """Table 5.2 rule 6: no candidate lies in the basis direction, so apply it to
         C_ref, unless a similar transform was taken from C_ref already."""
         me = self.candidate(ref)["params"]
-        taken = [f for f in self.all_facts(Transform)
-                 if f["parent"] == ref and tf.similar(self.space, f["change"], basis)]
-        point = tf.apply(self.space, me, basis)
+        taken = [f for f in self.facts_where(Transform, "parent", ref)
+                 if tf.similar(self.space, f["change"], basis)]
+        point = _apply(self.space, me, basis)
         if taken or point is None or not self.space.unexplored(
                 point, self.known_points(), UNEXPLORED_SHARE * radius):
             self.change(ep, basis_clear=False)

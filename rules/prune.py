@@ -131,6 +131,23 @@ def long_moves(space, params: Params) -> list[tuple[str, Params]]:
     return out
 
 
+# long_moves depends only on the space and the point, and retune_pruned asks it for the
+# same best candidates at every turn of this file: each answer is kept (an entry holds its
+# space, so the id in its key is that space's own).
+_MOVES: dict = {}
+_MOVES_LIMIT = 10_000
+
+
+def _long_moves(space, params: Params) -> list[tuple[str, Params]]:
+    key = (id(space), params)
+    got = _MOVES.get(key)
+    if got is None or got[0] is not space:
+        if len(_MOVES) >= _MOVES_LIMIT:
+            _MOVES.clear()
+        got = _MOVES[key] = (space, tuple(long_moves(space, params)))
+    return list(got[1])
+
+
 def _episode():
     return AS.ep << Episode(eid=MATCH.eid, step="widest", ref=MATCH.ref,
                             turn=P(lambda t: t in ("", GROUP)))
@@ -192,7 +209,7 @@ class PruneAndRetune:
         known = self.known_points()
         for s, c in ranked:
             params = c["params"]
-            moves = long_moves(self.space, params)
+            moves = _long_moves(self.space, params)
             for i in self.rng.permutation(len(moves)) if moves else []:
                 label, point = moves[i]
                 if not self.space.unexplored(point, known, UNEXPLORED_SHARE * radius):

@@ -191,6 +191,7 @@ class BlockedScores:
 
     def __post_init__(self) -> None:
         self._image_index = {name: i for i, name in enumerate(self.images)}
+        self._at: list[list[int]] = []       # each candidate's rows of the results, in order
         g = len(self.images)
         self._counts = np.zeros((16, g))     # N: results of each candidate on each image
         self._sum = np.zeros(16)             # S
@@ -202,6 +203,9 @@ class BlockedScores:
 
     def add(self, cid: int, image: str, quality: float) -> None:
         idx = self._cids.setdefault(cid, len(self._cids))
+        if idx == len(self._at):
+            self._at.append([])
+        self._at[idx].append(self._n)
         if self._n == len(self._q):
             grow = 2 * len(self._q)
             self._cand = np.resize(self._cand, grow)
@@ -265,10 +269,9 @@ class BlockedScores:
         ia, ib = self._cids.get(a), self._cids.get(b)
         if ia is None or ib is None:
             return np.zeros(0)
-        k = self._n
-        cand, image, q = self._cand[:k], self._image[:k], self._q[:k]
-        qa = dict(zip(image[cand == ia].tolist(), q[cand == ia].tolist()))
-        qb = dict(zip(image[cand == ib].tolist(), q[cand == ib].tolist()))
+        at_a, at_b = self._at[ia], self._at[ib]
+        qa = dict(zip(self._image[at_a].tolist(), self._q[at_a].tolist()))
+        qb = dict(zip(self._image[at_b].tolist(), self._q[at_b].tolist()))
         common = sorted(set(qa) & set(qb))
         return np.array([qb[i] - qa[i] for i in common], dtype=float)
 
@@ -279,10 +282,9 @@ class BlockedScores:
         i = self._cids.get(cid)
         if i is None:
             return np.zeros(0)
-        k = self._n
-        mine = self._cand[:k] == i
-        order = np.argsort(self._image[:k][mine], kind="stable")
-        return self._q[:k][mine][order]
+        mine = self._at[i]
+        order = np.argsort(self._image[mine], kind="stable")
+        return self._q[mine][order]
 
     def own(self, cid: int) -> tuple[float, float]:
         """(score, residual variance) of ``cid`` from its own results with the image effects
@@ -293,11 +295,10 @@ class BlockedScores:
         i = self._cids.get(cid)
         if i is None:
             return math.nan, math.nan
-        k = self._n
-        mine = self._cand[:k] == i
-        q = self._q[:k][mine]
+        mine = self._at[i]    # its rows in order: the results a mask over all rows picks
+        q = self._q[mine]
         if self._beta is not None:
-            q = q - self._beta[self._image[:k][mine]]
+            q = q - self._beta[self._image[mine]]
         mean = float(q.mean())
         var = float(q.var(ddof=1)) if len(q) >= 2 else math.nan
         return mean, var
@@ -327,14 +328,12 @@ class BlockedScores:
         self._refit()
         mean = np.array(fallback_mean, dtype=float)
         var = np.array(fallback_var, dtype=float)
-        if isinstance(cids, np.ndarray):
-            # cid -> model index by one array lookup (-1: untested)
-            lookup = self._lookup()
-            inside = (cids >= 0) & (cids < len(lookup))
-            idx = np.where(inside, lookup[np.where(inside, cids, 0)], -1)
-        else:
-            get = self._cids.get
-            idx = np.fromiter((get(cid, -1) for cid in cids), dtype=np.int64, count=len(cids))
+        if not isinstance(cids, np.ndarray):
+            cids = np.fromiter(cids, dtype=np.int64, count=len(cids))
+        # cid -> model index by one array lookup (-1: untested)
+        lookup = self._lookup()
+        inside = (cids >= 0) & (cids < len(lookup))
+        idx = np.where(inside, lookup[np.where(inside, cids, 0)], -1)
         known = idx >= 0
         if known.any():
             at = idx[known]
