@@ -66,6 +66,8 @@ RANK: dict[str, int] = {
     "decide_test_all_images_seen": 35,
     "decide_test_all_images_seen_barren": 34,
     "decide_test": 33,
+    # a stage's free slots while its last tests run (rules/scheduling.py)
+    "decide_test_ahead": 32,
 }
 
 _USER: dict[str, int] = {}

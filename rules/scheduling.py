@@ -6,11 +6,14 @@ assert an Action fact; carrying-out rules act on it.  The order of decisions
 is the order of their ranks: terminate at the deadline before anything else,
 close a stage whose share of the budget is spent, generate while the stage
 wants more candidates than the pool holds, and otherwise test the candidate
-the stage's guidance strategy picks.
+the stage's guidance strategy picks.  While a stage's last tests run, its free
+slots go to tests the next stage would make anyway (decide_test_ahead), and the
+stage closes once its own tests are back.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -32,6 +35,8 @@ from knowledge_base.ranks import rank
 GROWTH_SHARE = 1.0
 # Consecutive generation episodes without a new candidate before a stage stops asking.
 BARREN_LIMIT = 3
+# Tests decided ahead also at the close of a stage after the presample (decide_test_ahead).
+AHEAD_LATER = True
 
 
 def wanted_pool(n: int, start_pool: int, spent: int, tests: int) -> int:
@@ -44,6 +49,15 @@ def wanted_pool(n: int, start_pool: int, spent: int, tests: int) -> int:
 
 def _out_of_budget(used, budget) -> bool:
     return used >= budget
+
+
+def _stage_back(spent: int, tests: int, in_flight: int) -> bool:
+    """A stage that has issued ``spent`` of its ``tests`` has them all back: every test in
+    flight is one decided ahead for the next stage (decide_test_ahead), the ``spent - tests``
+    issued after the stage's own.  Results come back in test order, so no test decided
+    ahead is folded before the last of the stage's own.  (The Deadline's counters may lag
+    behind tests just decided; issued and in flight lag by the same count, which cancels.)"""
+    return spent >= tests and in_flight <= spent - tests
 
 
 def _generation_due(size: int, barren: int, n: int, start: int, spent: int, tests: int) -> bool:
@@ -86,14 +100,16 @@ class Scheduling:
         self.assert_fact(Action(kind="terminate", reason=why))
 
     @Rule(
-        NOT(Action(kind="test")),
         Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
-        Deadline(issued=MATCH.issued),
-        TEST(lambda issued, opened, tests: issued - opened >= tests),
+        Deadline(issued=MATCH.issued, free=MATCH.free, width=MATCH.width),
+        TEST(lambda issued, opened, tests, free, width:
+             _stage_back(issued - opened, tests, width - free)),
         salience=rank("decide_advance"),
     )
     def decide_advance(self, index, issued, opened, tests):
-        """When a stage has spent its share of the budget and its tests are back, close it."""
+        """When a stage has spent its share of the budget and its tests are back, close it.
+
+        Tests decided ahead for the next stage (decide_test_ahead) may still be in flight."""
         spent = issued - opened
         self.assert_fact(Action(kind="advance", reason=f"stage {index} spent {spent} of {tests} tests"))
 
@@ -233,6 +249,91 @@ class Scheduling:
             # Another decision may come before the next result: let the rules see it.
             self.sync_deadline(deadline)
 
+    # A stage closes only when all its tests are back (its close ranks its pool, and the
+    # presample's plans the rest of the run from them), so while its last tests run the
+    # slots they free would stay empty: with K workers, up to a round of K tests at each
+    # stage's end.  Those slots are given to the next stage's first tests instead, on
+    # candidates it keeps anyway.  After the presample: one more test of each presampled
+    # candidate, in the presample's own order, the best scored first (the stage after it
+    # plans for n far above the presample's few, and keeps all of them).  After a later
+    # stage (AHEAD_LATER): the next stage's guidance on the candidates it would keep if
+    # the stage closed now.  These tests are the next stage's (the store records them
+    # under it; after the presample the plan is made for the budget left after them,
+    # after a later stage the next stage's share is reduced by them) and their results
+    # are folded after the stage's own, in test order, so the close sees the same
+    # results whatever the workers.  With one slot no test is ever decided ahead: a slot
+    # is free only when nothing is in flight.
+
+    @Rule(
+        Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
+        AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free,
+                                issued=MATCH.issued, width=MATCH.width),
+        TEST(lambda free: free > 0),
+        TEST(lambda issued, opened, tests, free, width, used, budget:
+             used < budget and issued - opened >= tests
+             and not _stage_back(issued - opened, tests, width - free)),
+        TEST(lambda index: index == 0 or AHEAD_LATER),
+        salience=rank("decide_test_ahead"),
+    )
+    def decide_test_ahead(self, deadline, index, opened, tests, issued, free, used, budget):
+        """While a stage's last tests run, give each free slot to a test the next stage
+        would make anyway.  After the presample: one more test of each presampled
+        candidate, the best scored first.  After a later stage: the next stage's guidance
+        on the candidates it would keep, by score, were the stage to close now."""
+        ahead = issued - opened - tests
+        room = free
+        if deadline["unit"] == "tests":
+            room = min(room, int(math.ceil(budget - used)))
+        images = len(self.images)
+        cids, n_tested, raw_mean, raw_var = self.alive_arrays()
+        if not len(cids):
+            return
+        flight = self._in_flight(cids)
+        score, svar = self.scores.arrays(cids, raw_mean, raw_var)
+        if index == 0:
+            # One more test each: at most as many as the presampled candidates.
+            room = min(room, len(cids) - ahead)
+            keep = np.arange(len(cids))
+            strategy, left, why = None, 0, "round-robin, one more test ahead of stage 1"
+        else:
+            nxt, _ = self.plan_stage(index, (), issued)  # later stages: the plan made already
+            room = min(room, nxt.tests - ahead)
+            by = np.lexsort((cids, -np.where(np.isfinite(score), score, -np.inf)))
+            keep = np.sort(by[: nxt.n])
+            strategy = self.guidance_for(nxt.guidance)
+            left = nxt.tests - ahead
+            why = f"{nxt.guidance}, ahead of stage {index + 1}"
+        rank_score = np.where(np.isfinite(score), score, -np.inf)
+        issued_now = 0
+        while issued_now < room:
+            taken = n_tested + flight
+            pool = keep[taken[keep] < images]
+            if not len(pool):
+                break
+            if strategy is None:
+                # fewest taken, then best score, then lowest cid (cids are sorted)
+                k = int(pool[np.lexsort((pool, -rank_score[pool], taken[pool]))[0]])
+            else:
+                k = int(pool[int(strategy.choose(taken[pool], score[pool], svar[pool],
+                                                 rng=self.rng,
+                                                 remaining=left - issued_now))])
+            chosen = self.candidate(int(cids[k]))
+            self.issue_test(chosen["cid"], self.image_for(chosen), reason=why)
+            flight[k] += 1
+            issued_now += 1
+        if issued_now and issued_now < free:
+            self.sync_deadline(deadline)
+
+    def _in_flight(self, cids: np.ndarray) -> np.ndarray:
+        """Tests in flight of each of ``cids`` (sorted), from the Action(kind="test") facts."""
+        flight = np.zeros(len(cids), dtype=np.int64)
+        for a in self.all_facts(Action):
+            if a["kind"] == "test":
+                k = int(np.searchsorted(cids, a["cid"]))
+                if k < len(cids) and cids[k] == a["cid"]:
+                    flight[k] += 1
+        return flight
+
     # ---------------------------------------------------------- carry out
 
     @Rule(
@@ -262,6 +363,12 @@ class Scheduling:
         nxt, planned = self.plan_stage(index, pool, self.tests_issued)
         if planned:
             self.note(planned)
+        ahead = self.tests_issued - stage["opened"] - stage["tests"]
+        if index > 0 and ahead > 0:
+            # The next stage's first tests were decided ahead (decide_test_ahead) from a
+            # share planned before them.  (After the presample the plan is made for the
+            # budget left after them.)
+            nxt = dataclasses.replace(nxt, tests=max(0, nxt.tests - ahead))
         score = dict(zip((c["cid"] for c in pool), self.pool_statistics(pool)[0]))
         ranked = sorted(pool, key=lambda c: (-score[c["cid"]], c["cid"]))
         keep = ranked[: nxt.n] if len(ranked) > nxt.n else ranked

@@ -460,13 +460,19 @@ class Tuner:
         fold one at a time (``_commit``).
 
         What each row holds is what a commit per result would have written: the stage
-        is the same for the whole burst (a stage closes only once every test in flight
-        is folded), and a failure's worst-quality stand-in depends only on the results
-        before it, in test order."""
+        is the one the test was decided for (a stage closes only once its own tests are
+        folded, and tests decided ahead for the next one come back after them), and a
+        failure's worst-quality stand-in depends only on the results before it, in test
+        order."""
         rows, out = [], []
         stage = eng.one_fact(Stage)
         stage_index = stage["index"] if stage else -1
         for f in finished:
+            # A test decided ahead for the next stage while this one's last tests ran
+            # (rules/scheduling.py's decide_test_ahead) is the next stage's, whichever
+            # burst brings it back.
+            f_stage = (stage_index + 1 if stage and not stage["last"]
+                       and f.seq > stage["opened"] + stage["tests"] else stage_index)
             recorded = getattr(f, "recorded", False)
             m = f.measurement
             if self.direction != "quality":
@@ -483,7 +489,7 @@ class Tuner:
             if recorded:
                 out.append(f)
                 continue
-            rows.append(dict(seq=f.seq, cid=f.cid, image=f.image, stage=stage_index,
+            rows.append(dict(seq=f.seq, cid=f.cid, image=f.image, stage=f_stage,
                              quality=m.quality, seconds=m.seconds,
                              components=dict(m.components),
                              diagnostics=dict(m.diagnostics), failure=m.failure))
