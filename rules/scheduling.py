@@ -207,19 +207,13 @@ class Scheduling:
         if deadline["unit"] == "tests":
             room = min(room, int(math.ceil(budget - used)))
         strategy = self.guidance_for(guidance)
-        images = len(self.images)
-        pending: dict[int, int] = {}
-        for a in self.all_facts(Action):
-            if a["kind"] == "test":
-                pending[a["cid"]] = pending.get(a["cid"], 0) + 1
+        images = self.images
         # The alive candidates' statistics as arrays (cid order), and their tests in flight.
         cids, n_tested, raw_mean, raw_var = self.alive_arrays()
-        flight = np.zeros(len(cids), dtype=np.int64)
-        if pending:
-            at = np.searchsorted(cids, list(pending))
-            for k, cid in zip(at, pending):
-                if k < len(cids) and cids[k] == cid:
-                    flight[k] = pending[cid]
+        flight = self._in_flight(cids)
+        # Scores and residual variances of every alive candidate: no result is folded
+        # during this firing, so they hold for every test it decides (elementwise in cid).
+        score, svar = self.scores.arrays(cids, raw_mean, raw_var)
         issued_now = 0
         while issued_now < room:
             if issued_now and _generation_due(size, barren, n, start, spent + issued_now, tests):
@@ -227,22 +221,21 @@ class Scheduling:
             # A candidate that has seen every image (tests in flight count as seen) is
             # not tested again: that would only repeat one.
             taken = n_tested + flight
-            pool = np.flatnonzero(taken < images)
+            pool = np.flatnonzero(taken < len(images))
             if not len(pool):
                 if not issued_now:
                     self.note(f"every candidate of stage {index} with images left to see "
                               "has them in flight; waiting for results")
                 break
             # Tests in flight count as taken, so parallel decisions spread out.
-            counts = taken[pool]
-            mean, var = self.scores.arrays(cids[pool], raw_mean[pool], raw_var[pool])
-            i = int(strategy.choose(counts, mean, var, rng=self.rng,
+            i = int(strategy.choose(taken[pool], score[pool], svar[pool], rng=self.rng,
                                     remaining=tests - spent - issued_now))
-            chosen = self.candidate(int(cids[pool[i]]))
-            image = self.image_for(chosen)
-            self.issue_test(chosen["cid"], image, reason=f"{guidance} in stage {index}")
-            pending[chosen["cid"]] = pending.get(chosen["cid"], 0) + 1
-            flight[pool[i]] += 1
+            k = int(pool[i])
+            # The run's common image order (host.image_for): the candidate's tests so far,
+            # in flight included, index it.
+            self.issue_test(int(cids[k]), images[int(taken[k]) % len(images)],
+                            reason=f"{guidance} in stage {index}")
+            flight[k] += 1
             issued_now += 1
         if issued_now and (issued_now < free or _generation_due(
                 size, barren, n, start, spent + issued_now, tests)):
@@ -317,8 +310,7 @@ class Scheduling:
                 k = int(pool[int(strategy.choose(taken[pool], score[pool], svar[pool],
                                                  rng=self.rng,
                                                  remaining=left - issued_now))])
-            chosen = self.candidate(int(cids[k]))
-            self.issue_test(chosen["cid"], self.image_for(chosen), reason=why)
+            self.issue_test(int(cids[k]), self.images[int(taken[k]) % images], reason=why)
             flight[k] += 1
             issued_now += 1
         if issued_now and issued_now < free:
@@ -326,12 +318,13 @@ class Scheduling:
 
     def _in_flight(self, cids: np.ndarray) -> np.ndarray:
         """Tests in flight of each of ``cids`` (sorted), from the Action(kind="test") facts."""
+        flying = [a["cid"] for a in self.all_facts(Action) if a["kind"] == "test"]
         flight = np.zeros(len(cids), dtype=np.int64)
-        for a in self.all_facts(Action):
-            if a["kind"] == "test":
-                k = int(np.searchsorted(cids, a["cid"]))
-                if k < len(cids) and cids[k] == a["cid"]:
-                    flight[k] += 1
+        if flying and len(cids):
+            at = np.searchsorted(cids, flying)
+            ok = at < len(cids)
+            ok[ok] = cids[at[ok]] == np.asarray(flying)[ok]
+            np.add.at(flight, at[ok], 1)
         return flight
 
     # ---------------------------------------------------------- carry out
