@@ -68,11 +68,19 @@ class FactSummary(dict):
     __slots__ = ("json",)
 
 
+# Values a summary keeps as they are: no value of these exact types has a
+# ``__factid__`` (a fact) or is a float, so its first tests need not be asked.
+_AS_IS = frozenset({int, str, bool, type(None)})
+
+
 def _fact_summary(f) -> dict:
     out = FactSummary(fact=type(f).__name__, id=f.get("__factid__"))
     untraced = getattr(f, "_untraced", ())
     for k, v in f.items():
         if isinstance(k, str) and k.startswith("__") or k in untraced:
+            continue
+        if type(v) in _AS_IS:
+            out[str(k)] = v
             continue
         if isinstance(v, Params):
             continue
@@ -82,11 +90,6 @@ def _fact_summary(f) -> dict:
             v = repr(v) if not hasattr(v, "text") else v.text()
         out[str(k)] = v
     return out
-
-
-# Values a binding summary keeps as they are: no value of these exact types has a
-# ``__factid__`` (a fact) or is a float, so the summary's first tests need not be asked.
-_AS_IS = frozenset({int, str, bool, type(None)})
 
 
 def _binding_summary(context: dict) -> dict:

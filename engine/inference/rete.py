@@ -663,9 +663,9 @@ _join_right = _join_entry(1)
 # right token matches every left one, so the count is the right memory's size.
 
 def _not_reset(self):
-    self.left_memory = {}    # TokenInfo -> count of matching right tokens
-    self._left_ctx = {}      # TokenInfo -> context
-    self.right_memory = {}   # frozenset of the token's facts -> context
+    self.left_memory = {}    # the token's facts (or TokenInfo) -> count of matching right tokens
+    self._left_ctx = {}      # the same key -> context
+    self.right_memory = {}   # the token's facts (or TokenInfo) -> context
     self._keys = [None, None]
     self._trivial = None     # True: no shared or negated variable between the ports
 
@@ -691,11 +691,22 @@ def _not_see(self, side: int, context) -> None:
         self._keys[side] = frozenset(context) | keys
 
 
+# Both memories are keyed by the token's facts where they identify it (see _join_reset),
+# by TokenInfo elsewhere.  A left token a right change lets through again is made of its
+# facts and its context as they came (experta rebuilds the context from its TokenInfo,
+# in the frozenset's order: the same items; no node changes a context once made).
+# _not_see and _not_trivial are asked only when their answer may have changed.
+
 def _not_left(self, token):
     context = token.context
-    info = _info(token)
+    keyed = self.__dict__.get("_by_facts")
+    if keyed is None:
+        keyed = _keyed_by_facts(self)
+    info = frozenset(token.data) if keyed else _info(token)
     right = self.right_memory
-    _not_see(self, 0, context)
+    keys = self._keys[0]
+    if keys is None or keys != context.keys():
+        _not_see(self, 0, context)
     if not right:
         if token.tag is _VALID:
             self.left_memory[info] = 0
@@ -706,9 +717,12 @@ def _not_left(self, token):
         for child in self.children:
             child.callback(token)
         return
+    trivial = self._trivial
+    if trivial is None:
+        trivial = _not_trivial(self)
     matcher = self.matcher
     if token.tag is _VALID:
-        if _not_trivial(self):
+        if trivial:
             count = len(right)
         else:
             count = 0
@@ -722,7 +736,7 @@ def _not_left(self, token):
         self._left_ctx[info] = context
     else:
         count = 0
-        if _not_trivial(self):
+        if trivial:
             count = 1
         else:
             for right_context in right.values():
@@ -738,9 +752,13 @@ def _not_left(self, token):
 
 def _not_right(self, token):
     context = token.context
-    # The facts identify the token where the rules below say so (see _join_reset).
-    info = frozenset(token.data) if _keyed_by_facts(self) else _info(token)
-    _not_see(self, 1, context)
+    keyed = self.__dict__.get("_by_facts")
+    if keyed is None:
+        keyed = _keyed_by_facts(self)
+    info = frozenset(token.data) if keyed else _info(token)
+    keys = self._keys[1]
+    if keys is None or keys != context.keys():
+        _not_see(self, 1, context)
     if token.tag is _VALID:
         self.right_memory[info] = context
         inc = 1
@@ -749,16 +767,16 @@ def _not_right(self, token):
         del self.right_memory[info]   # experta: list.remove, ValueError if absent
     matcher = self.matcher
     left_memory = self.left_memory
-    trivial = _not_trivial(self)
+    trivial = self._trivial
+    if trivial is None:
+        trivial = _not_trivial(self)
     for left, left_context in self._left_ctx.items():
         if trivial or matcher(left_context, context):
             left_memory[left] += inc
             newcount = left_memory[left]
             if (newcount == 0 and inc == -1) or (newcount == 1 and inc == 1):
-                if inc == -1:
-                    newtoken = _token(_VALID, set(left.data), dict(left.context))
-                else:
-                    newtoken = _token(_INVALID, set(left.data), dict(left.context))
+                facts = left if keyed else left.data
+                newtoken = _token(_VALID if inc == -1 else _INVALID, set(facts), left_context)
                 for child in self.children:
                     child.callback(newtoken)
 
@@ -829,7 +847,11 @@ def _csn_keyed(csn) -> bool:
 
 
 def _csn_activate(self, token):
-    if not _csn_keyed(self):
+    d = self.__dict__
+    keyed = d.get("_by_facts")
+    if keyed is None:
+        keyed = _csn_keyed(self)
+    if not keyed:
         return _csn_activate_info(self, token)
     data = frozenset(token.data)
     if token.tag is _VALID:
@@ -841,7 +863,9 @@ def _csn_activate(self, token):
         if data in removed:
             del removed[data]
         else:
-            _news(self)
+            if not d.get("_listed", True):   # _news(self)
+                self._listed = True
+                self._dirty.append(self)
             self._added[data] = _fact_activation(self.rule, data, token.context)
     else:
         self.memory.remove(data)   # experta: KeyError if absent, as there
@@ -849,7 +873,9 @@ def _csn_activate(self, token):
         if data in added:
             del added[data]
         else:
-            _news(self)
+            if not d.get("_listed", True):   # _news(self)
+                self._listed = True
+                self._dirty.append(self)
             self._removed[data] = _fact_activation(self.rule, data, token.context)
 
 
