@@ -90,6 +90,10 @@ class _Installed:
 
 
 def _install(key: str, blob: bytes, driver: int | None = None) -> None:
+    # Ctrl-C in a terminal reaches the whole process group: the driver ends the run and
+    # closes the pool, and a worker left with Python's handler would print a traceback
+    # from the middle of its test.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if driver is not None:
         _watch_driver(driver)
     _INSTALLED[key] = pickle.loads(blob)
@@ -332,10 +336,20 @@ class ProcessBackend:
                 proc.kill()
         pool.shutdown(wait=False, cancel_futures=True)
 
-    def close(self) -> None:
+    def close(self, grace: float = 2.0) -> None:
+        """End the pool: idle workers exit at once; a worker still running a test (a run
+        interrupted mid-test, whose tests in flight are not recorded and run again on
+        resume) is given ``grace`` seconds, then killed."""
         pool, self.pool = self.pool, None
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        if pool is None:
+            return
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        end = time.monotonic() + grace
+        for proc in procs:
+            proc.join(max(0.0, end - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
 
 
 def _parse_dask(target: str) -> tuple[str | None, int | None]:
