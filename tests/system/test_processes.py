@@ -102,21 +102,27 @@ def test_sigkill_of_the_driver_leaves_no_worker_alive(tmp_path):
     assert _status(store) == "running"  # resumable
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
-def test_sigterm_of_a_piped_run_marks_it_interrupted_and_ends(tmp_path):
-    store = tmp_path / "term.db"
-    proc = _pipeline(store)
-    driver = _driver_pid(proc.pid)
-    os.kill(driver, signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+def _ends_interrupted(proc: subprocess.Popen, store: Path, signame: str) -> None:
+    """The pipeline ends with one line naming ``signame`` and how to resume, no traceback,
+    the run marked interrupted, and no process of its group left 10 s later."""
+    _, err = proc.communicate(timeout=60)
     lines = [ln for ln in err.splitlines() if ln.startswith("teacher:")]
-    assert lines and "interrupted by SIGTERM" in lines[-1] and "--resume" in lines[-1], err
+    assert lines and f"interrupted by {signame}" in lines[-1] and "--resume" in lines[-1], err
     assert "Traceback" not in err
     assert _status(store) == "interrupted"
     end = time.monotonic() + 10
     while _alive_in_group(proc.pid) and time.monotonic() < end:
         time.sleep(0.1)
     assert _alive_in_group(proc.pid) == []
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc")
+def test_sigterm_of_a_piped_run_marks_it_interrupted_and_ends(tmp_path):
+    store = tmp_path / "term.db"
+    proc = _pipeline(store)
+    driver = _driver_pid(proc.pid)
+    os.kill(driver, signal.SIGTERM)
+    _ends_interrupted(proc, store, "SIGTERM")
     kept = results_count(store)
     res = subprocess.run([sys.executable, "-m", "engine.cli", "tune", "--resume", "--quiet",
                           "--workers", "0", "--store", str(store)], cwd=REPO, env=ENV,
@@ -149,15 +155,7 @@ def test_ctrl_c_of_a_pool_run_marks_it_interrupted_and_leaves_no_process(tmp_pat
     store = tmp_path / "int.db"
     proc = _pipeline(store)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal does on Ctrl-C
-    _, err = proc.communicate(timeout=60)
-    lines = [ln for ln in err.splitlines() if ln.startswith("teacher:")]
-    assert lines and "interrupted by SIGINT" in lines[-1] and "--resume" in lines[-1], err
-    assert "Traceback" not in err
-    assert _status(store) == "interrupted"
-    end = time.monotonic() + 10
-    while _alive_in_group(proc.pid) and time.monotonic() < end:
-        time.sleep(0.1)
-    assert _alive_in_group(proc.pid) == []
+    _ends_interrupted(proc, store, "SIGINT")
 
 
 def test_the_cli_records_sigint_like_the_termination_signals():
