@@ -230,6 +230,30 @@ def channel_similar(space: ParameterSpace, a: Sequence[float], b: Sequence[float
         1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO
 
 
+class PerSpace:
+    """Answers of a pure function of a space and hashable arguments, each worked out once.
+
+    An entry holds its space, so the space's id in its key is that space's own (a space
+    freed and its id reused is a miss).  At ``limit`` entries the table starts again.
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.table: dict = {}
+
+    def get(self, space, key: tuple, work):
+        """``work()``'s answer for (``space``, *``key``), from the table when it is there."""
+        k = (id(space), *key)
+        got = self.table.get(k)
+        if got is not None and got[0] is space:
+            return got[1]
+        value = work()
+        if len(self.table) >= self.limit:
+            self.table.clear()
+        self.table[k] = (space, value)
+        return value
+
+
 class SimilarTo:
     """``similar(space, change, t)`` and rule 7's ``channel_similar`` against every ``t`` of
     ``changes``, with each ``t``'s numbers in parameter scales and its length worked out

@@ -290,37 +290,23 @@ def _transforms_by_child(engine) -> dict:
 # Rule 5 weighs every known transform at every firing, and C_ref is often a candidate it
 # has weighed them for before: the reverse of a Transform (child back to parent) and where
 # a change leads from a point depend only on the space, the points and the change, which
-# never change, so each is worked out once (an entry holds its space, so the id in its
-# key is that space's own).
-_MEMO: dict = {}
-_MEMO_LIMIT = 100_000
-
-
-def _memo(key: tuple, space: ParameterSpace, work):
-    got = _MEMO.get(key)
-    if got is not None and got[0] is space:
-        return got[1]
-    value = work()
-    if len(_MEMO) >= _MEMO_LIMIT:
-        _MEMO.clear()
-    _MEMO[key] = (space, value)
-    return value
+# never change, so each is worked out once.
+_REVERSES = tf.PerSpace(50_000)
+_APPLIED = tf.PerSpace(50_000)
 
 
 def _reverse(space: ParameterSpace, child: Params, parent: Params) -> Change | None:
     """tf.describe(space, child, parent), worked out once per space and pair of points."""
-    return _memo(("reverse", id(space), child, parent), space,
-                 lambda: tf.describe(space, child, parent))
+    return _REVERSES.get(space, (child, parent), lambda: tf.describe(space, child, parent))
 
 
 def _apply(space: ParameterSpace, point: Params, change: Change) -> Params | None:
     """tf.apply(space, point, change), worked out once per space, point and change."""
     try:
-        key = ("apply", id(space), point, change)
-        hash(key)
+        hash((point, change))
     except TypeError:   # a change holding lists: not a key
         return tf.apply(space, point, change)
-    return _memo(key, space, lambda: tf.apply(space, point, change))
+    return _APPLIED.get(space, (point, change), lambda: tf.apply(space, point, change))
 
 
 def _transform_of(engine, child: int):

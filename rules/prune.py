@@ -132,20 +132,12 @@ def long_moves(space, params: Params) -> list[tuple[str, Params]]:
 
 
 # long_moves depends only on the space and the point, and retune_pruned asks it for the
-# same best candidates at every turn of this file: each answer is kept (an entry holds its
-# space, so the id in its key is that space's own).
-_MOVES: dict = {}
-_MOVES_LIMIT = 10_000
+# same best candidates at every turn of this file: each answer is kept.
+_MOVES = tf.PerSpace(10_000)
 
 
 def _long_moves(space, params: Params) -> list[tuple[str, Params]]:
-    key = (id(space), params)
-    got = _MOVES.get(key)
-    if got is None or got[0] is not space:
-        if len(_MOVES) >= _MOVES_LIMIT:
-            _MOVES.clear()
-        got = _MOVES[key] = (space, tuple(long_moves(space, params)))
-    return list(got[1])
+    return list(_MOVES.get(space, (params,), lambda: tuple(long_moves(space, params))))
 
 
 def _episode():
