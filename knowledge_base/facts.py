@@ -54,6 +54,8 @@ class Checked(Fact):
     _mandatory: tuple[str, ...] = ()
     _defaults: dict = {}
     _trustable = False
+    _object_fields: tuple[str, ...] = ()
+    _exact: dict[str, frozenset] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -65,6 +67,12 @@ class Checked(Fact):
         cls._mandatory = tuple(name for name, f in cls.__fields__.items() if f.mandatory)
         cls._defaults = {name: f.default for name, f in cls.__fields__.items()
                          if f.default is not Field.NODEFAULT and not callable(f.default)}
+        cls._object_fields = tuple(name for name, want in cls._types.items() if want is object)
+        # The types of value that pass each field's checks at sight (``replaced``): its
+        # own type (a bool is no int here, as _check says), and int or float for a number.
+        cls._exact = {name: frozenset({float, int} if want is _NUMBER else {want})
+                      for name, want in cls._types.items()
+                      if isinstance(want, type) and want is not object}
         cls._trustable = bool(cls._types) and all(
             isinstance(want, type) and "__" not in name.strip("_")
             for name, want in cls._types.items()) and len(cls._types) == len(cls.__fields__)
@@ -139,6 +147,7 @@ class Checked(Fact):
     def __setitem__(self, key, value):
         Fact.__setitem__(self, key, value)
         d = self.__dict__
+        d.pop("_validated", None)
         if "_trusted" in d:
             unchecked = d.get("_unchecked")
             if unchecked is None:
@@ -151,6 +160,8 @@ class Checked(Fact):
         d = self.__dict__
         if "_trusted" not in d:
             return False
+        if "_validated" in d:
+            return True
         unchecked = d.get("_unchecked")
         if unchecked:
             for key in unchecked:
@@ -162,6 +173,8 @@ class Checked(Fact):
         d = self.__dict__
         if "_trusted" not in d:
             return Fact.validate(self)
+        if "_validated" in d:   # made by replaced(), which checked what this would
+            return None
         for name in self._mandatory:
             if name not in self:
                 return Fact.validate(self)
@@ -218,6 +231,72 @@ class Checked(Fact):
         return new
 
 
+    def replaced(self, values: dict):
+        """The fact ``copy()`` then ``update(values)`` would make, checked as its declare
+        would check it, in one step; or None where that path could refuse it or do
+        anything else (the caller then takes that path, which says why).
+
+        The new fact is what that path makes: the same items in the same order, frozen
+        the same way, trusted, with ``values``' names left for the next copy to check
+        (``_unchecked``), and already validated (``_validated``: its mandatory fields
+        came from a declared fact, and each new value is an instance of its field's
+        type, the schema's own test)."""
+        d = self.__dict__
+        cls = type(self)
+        if "_trusted" not in d or cls.__init__ is not Checked.__init__:
+            return None
+        types, exact = self._types, self._exact
+        unchecked = d.get("_unchecked")
+        if unchecked:
+            # What copy() checks again: the values set since this fact was built.
+            checks = self._checks
+            for name in unchecked:
+                value = dict.get(self, name, _MISSING)
+                ok = exact.get(name)
+                if ok is not None and type(value) in ok and name not in checks:
+                    continue   # what _check would pass
+                want = types.get(name)
+                if want is None:
+                    return None
+                if value is _MISSING:
+                    continue
+                if type(value) in _FREEZABLE and want is not object:
+                    return None
+                if isinstance(value, _CE):
+                    return None
+                try:
+                    self._check(name, value, want)
+                except FactError:
+                    return None
+        for name, value in values.items():
+            ok = exact.get(name)
+            if ok is not None and type(value) in ok:
+                continue   # an instance of the field's type, not freezable
+            want = types.get(name)
+            if want is None:
+                return None
+            if want is object:
+                if isinstance(value, _CE):
+                    return None
+                continue
+            if type(value) in _FREEZABLE or not isinstance(value, want):
+                return None
+        new = cls.__new__(cls)
+        dict.update(new, self)
+        dict.pop(new, "__factid__", None)
+        for name in self._object_fields:
+            v = dict.get(new, name, _MISSING)
+            if v is not _MISSING and type(v) not in _KEPT:
+                dict.__setitem__(new, name, freeze(v))
+        for name, value in values.items():
+            dict.__setitem__(new, name, value if type(value) in _AS_FROZEN else freeze(value))
+        new._Fact__defaults = {}
+        new._trusted = True
+        new._unchecked = list(values)
+        new._validated = True
+        return new
+
+
 # What experta's freeze leaves as it is (engine/inference/rete.py), and the types it
 # makes from dicts, lists and sets (which its validation unfreezes first).
 _PLAIN = frozenset({int, float, str, bool, type(None), tuple})
@@ -226,6 +305,9 @@ _FREEZABLE = frozenset({dict, list, set, frozendict, frozenlist, frozenset})
 # returns them as they are), and frozen mappings, which hold only frozen values once in a
 # fact (freeze made them) and so would be rebuilt equal.
 _KEPT = _PLAIN | {Params, Change, frozendict}
+# What experta's Fact.__setitem__ sets as it is (engine/inference/rete.py's _fact_setitem).
+_AS_FROZEN = _PLAIN | {Params}
+_MISSING = object()
 # What experta's unfreeze changes before the schema sees it (these and their subclasses).
 _UNFROZEN = (dict, list, set, frozendict, frozenlist, frozenset)
 

@@ -371,11 +371,18 @@ class TeacherEngine(KnowledgeEngine):
     def change(self, fact, **values):
         """``modify`` that returns the new fact and refuses a lost original."""
         try:
-            if any(k[:1] == "_" for k in values):
+            # experta's modify (retract, copy, update, declare), the copy and update in
+            # one step where the fact allows it (knowledge_base/facts.py: replaced, which
+            # changes nothing and takes no name experta would read as positional).
+            replaced = getattr(fact, "replaced", None)
+            new = replaced(values) if replaced is not None else None
+            if new is not None:
+                self.retract(fact)
+                new = self.declare(new)
+            elif any(k[:1] == "_" for k in values):
                 new = self.modify(fact, **values)   # experta's "_0" positional names
             else:
-                # experta's modify (retract, copy, update, declare) without its look
-                # for positional names.
+                # experta's modify without its look for positional names.
                 self.retract(fact)
                 new = fact.copy()
                 new.update(values)

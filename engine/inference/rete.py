@@ -827,14 +827,33 @@ def _activation(rule, info) -> _Activation:
 # order; the agenda's order does not depend on it (every rule has its own salience,
 # and two activations of one rule have different facts: agenda.py).
 
+class _FactActivation(_Activation):
+    """An activation of a rule whose tokens its facts identify.  Its bindings (experta's
+    context without negated keys) are made when first read: most activations are
+    cancelled before they fire, and only a firing reads them."""
+
+    @property
+    def context(self) -> dict:
+        d = self.__dict__
+        got = d.get("_context")
+        if got is None:
+            got = d["_context"] = {k: v for k, v in d["_raw"].items() if isinstance(k, str)}
+        return got
+
+    @context.setter
+    def context(self, value: dict) -> None:
+        self.__dict__["_context"] = value
+
+
 def _fact_activation(rule, data: frozenset, context: dict) -> _Activation:
-    act = _Activation.__new__(_Activation)
-    act.rule = rule
-    act.facts = set(data)
-    act.key = None
-    act.context = {k: v for k, v in context.items() if isinstance(k, str)}
-    act._data = data
-    act._by_facts = True   # the agenda identifies it by rule and facts
+    act = _FactActivation.__new__(_FactActivation)
+    d = act.__dict__
+    d["rule"] = rule
+    d["facts"] = set(data)
+    d["key"] = None
+    d["_raw"] = context     # a token's context never changes once made
+    d["_data"] = data
+    d["_by_facts"] = True   # the agenda identifies it by rule and facts
     return act
 
 

@@ -200,6 +200,7 @@ class BlockedScores:
         self._image_tests = np.zeros(g)      # m
         self._gram = np.zeros((g, g))        # A = N' diag(1/n) N
         self._cross = np.zeros(g)            # u = N' (S / n)
+        self._seen_images: set[int] = set()  # images with a result
 
     def add(self, cid: int, image: str, quality: float) -> None:
         idx = self._cids.setdefault(cid, len(self._cids))
@@ -238,6 +239,8 @@ class BlockedScores:
         self._gram += np.multiply.outer(row, row / n)
         self._cross += row * (self._sum[idx] / n)
         self._image_sum[i] += q
+        if not self._image_tests[i]:
+            self._seen_images.add(i)
         self._image_tests[i] += 1.0
 
     def _refit(self) -> None:
@@ -248,21 +251,42 @@ class BlockedScores:
         n_c = len(self._cids)
         rounds = ROUNDS if self._beta is None else WARM_ROUNDS
         beta = np.zeros(len(self.images)) if self._beta is None else self._beta
-        seen = self._image_tests > 0
+        seen, unseen = self._seen()
         per_image = np.maximum(self._image_tests, 1.0)
+        # (T - u + A beta) / m, with T - u and the seen images' rows taken once per refit:
+        # the same operations in the same order as one expression per round.
+        base = self._image_sum - self._cross
         shift = 0.0
         for _ in range(rounds):
             last = beta
-            beta = (self._image_sum - self._cross + self._gram @ last) / per_image
-            shift = beta[seen].mean()
-            beta[seen] -= shift
-            beta[~seen] = 0.0
+            beta = (base + self._gram @ last) / per_image
+            on = beta[seen]
+            # beta[seen].mean(), as numpy's mean computes it (the sum, then / count)
+            shift = np.add.reduce(on) / len(on)
+            beta[seen] = on - shift
+            beta[unseen] = 0.0
         n = self._tests[:n_c]
         mu = (self._sum[:n_c] - np.bincount(cand, weights=last[image], minlength=n_c)) / n
         mu += shift
         self._mu, self._beta = mu, beta
-        self._resid_var = candidate_variances(cand, image, q, mu, beta, n)
+        # candidate_variances(cand, image, q, mu, beta, n): every candidate here has a
+        # result, so the divisor is never 0 and no warning needs silencing.
+        resid = q - beta[image] - mu[cand]
+        ss = np.bincount(cand, weights=resid**2, minlength=n_c)
+        rvar = ss / np.maximum(n - 1, 1)
+        rvar[n < 2] = np.nan
+        self._resid_var = rvar
         self._dirty = False
+
+    def _seen(self) -> tuple[np.ndarray, np.ndarray]:
+        """The images with results and those without, as index arrays (ascending: the
+        elements a boolean mask picks, in its order), rebuilt when an image is first seen."""
+        got = self.__dict__.get("_seen_rows")
+        if got is None or self.__dict__.get("_seen_n") != len(self._seen_images):
+            mask = self._image_tests > 0
+            got = self._seen_rows = (np.flatnonzero(mask), np.flatnonzero(~mask))
+            self._seen_n = len(self._seen_images)
+        return got
 
     def paired(self, a: int, b: int) -> np.ndarray:
         """q(b, i) - q(a, i) over the images both candidates were tested on."""
@@ -299,9 +323,14 @@ class BlockedScores:
         q = self._q[mine]
         if self._beta is not None:
             q = q - self._beta[self._image[mine]]
-        mean = float(q.mean())
-        var = float(q.var(ddof=1)) if len(q) >= 2 else math.nan
-        return mean, var
+        # q.mean() and q.var(ddof=1) as numpy computes them (sum / n; the sum of squared
+        # deviations from that mean / (n - 1)), without their Python-level wrappers.
+        k = len(q)
+        m = np.add.reduce(q) / k
+        if k < 2:
+            return float(m), math.nan
+        d = q - m
+        return float(m), float(np.add.reduce(d * d) / (k - 1))
 
     def _lookup(self) -> np.ndarray:
         """cid -> model index (-1 if untested), rebuilt when a candidate is new."""

@@ -151,3 +151,40 @@ def test_validation_once_refuses_what_experta_refuses(space, monkeypatch):
     assert fast == slow
     kinds = [k for k, _ in fast]
     assert kinds.count("FactError") >= 5 and "TypeError" in kinds
+
+
+def _changes(space) -> list:
+    """A candidate changed as a fold of results changes it, and a Deadline and a Survey:
+    every fact made, as its items in order with their types, and what it leaves to check."""
+    from engine.inference.host import TeacherEngine
+
+    eng = TeacherEngine()
+    eng.space = space
+    eng.reset()
+    c = eng.assert_fact(Candidate(cid=1, params=space.parse("seed5"), text="t", origin="o"))
+    d = eng.assert_fact(Deadline(budget=10, used=0, unit="tests"))
+    s = eng.assert_fact(Survey(eid=1, ref=1, ref_mean=0.1, members=[(1, 0.2)], two_thirds=0.0,
+                               incumbent=1))
+    made = []
+    for k in range(1, 5):
+        c = eng.change(c, n=k, mean=0.5 / k, m2=0.1 * k, var=math.nan if k < 2 else 0.2,
+                       score=0.3, rvar=math.nan, failures=k // 3,
+                       diagnostics={"edgels": 10.0 * k, "ch1.matched": k} if k % 2 else None,
+                       exhausted=k == 4)
+        c = eng.change(c, well_tested=k > 2)
+        d = eng.change(d, issued=k, used=k, free=1)
+        s = eng.change(s, members=((k, 0.1),), judged=(), place=k)
+        made += [c, d, s]
+    return [([(key, type(v).__name__, repr(v)) for key, v in f.items()],
+             sorted(f.__dict__.get("_unchecked", [])), "_trusted" in f.__dict__) for f in made]
+
+
+def test_a_change_in_one_step_makes_the_fact_copy_and_update_make(space, monkeypatch):
+    """``Checked.replaced`` (the host's change in one step) makes the very fact experta's
+    copy then update make: the same items in the same order, frozen the same way, the
+    same values left for the next copy to check."""
+    fast = _changes(space)
+    monkeypatch.setattr(facts.Checked, "replaced", lambda self, values: None)
+    slow = _changes(space)
+    assert fast == slow
+    assert any("frozendict" in str(items) for items, _, _ in fast)

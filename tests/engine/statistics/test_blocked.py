@@ -86,3 +86,31 @@ def test_the_running_model_is_the_warm_started_backfit_over_every_result():
             assert np.allclose(got_mu, mu[order], rtol=0, atol=1e-12)
             assert np.allclose(model._beta, beta, rtol=0, atol=1e-12)
             assert np.allclose(got_var, var[order], rtol=1e-9, atol=1e-15, equal_nan=True)
+
+
+def test_own_reads_and_refits_give_numpy_s_very_numbers():
+    """own() is the mean and ddof-1 variance numpy gives of a candidate's qualities less
+    their image effects, and a refit's residual variances are candidate_variances', bit
+    for bit (a run's decisions must not move with how they are computed)."""
+    rng = np.random.default_rng(11)
+    images = [f"img{i}" for i in range(9)]
+    model = BlockedScores(images)
+    tested: dict[int, int] = {}
+    for step in range(300):
+        c = int(rng.integers(0, 25)) if step % 4 else int(rng.integers(0, 3))
+        i = tested.get(c, 0) % 9
+        tested[c] = tested.get(c, 0) + 1
+        model.add(c, images[i], float(rng.normal(-0.5, 2.0)))
+        rows = model._at[model._cids[c]]
+        q = model._q[rows]
+        if model._beta is not None:
+            q = q - model._beta[model._image[rows]]
+        mean, var = model.own(c)
+        assert mean == float(q.mean())
+        assert (math.isnan(var) and len(q) < 2) or var == float(q.var(ddof=1))
+        if step % 5 == 0:
+            model.arrays(list(tested), [0.0] * len(tested), [0.0] * len(tested))
+            k = model._n
+            want = candidate_variances(model._cand[:k], model._image[:k], model._q[:k],
+                                       model._mu, model._beta, model._tests[:len(model._cids)])
+            assert np.array_equal(model._resid_var, want, equal_nan=True)
