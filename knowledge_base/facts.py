@@ -169,6 +169,21 @@ class Checked(Fact):
                     return False
         return True
 
+    def plain_keys(self) -> bool:
+        """True when every key is a field's name (none of experta's special ``__x__``
+        keys, such as ``__factid__``): what a trusted fact holds, unless a key was set
+        since it was built."""
+        d = self.__dict__
+        if "_trusted" not in d or "__factid__" in self:
+            return False
+        unchecked = d.get("_unchecked")
+        if unchecked:
+            types = self._types
+            for key in unchecked:
+                if key not in types:
+                    return False
+        return True
+
     def validate(self):
         d = self.__dict__
         if "_trusted" not in d:

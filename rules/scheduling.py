@@ -117,9 +117,10 @@ class Scheduling:
         Stage(n=MATCH.n, start_pool=MATCH.start, opened=MATCH.opened, tests=MATCH.tests),
         Pool(size=MATCH.size, barren=MATCH.barren),
         Deadline(used=MATCH.used, budget=MATCH.budget, issued=MATCH.issued),
-        TEST(lambda used, budget: used < budget),
+        # the test that is false most of the time first: it stops a change soonest
         TEST(lambda size, n, start, issued, opened, tests, barren:
              _generation_due(size, barren, n, start, issued - opened, tests)),
+        TEST(lambda used, budget: used < budget),
         salience=rank("decide_generate"),
     )
     def decide_generate(self, n, size, start, issued, opened, tests):
@@ -133,13 +134,17 @@ class Scheduling:
     # stage's guidance picks.  They share the conditions of a test decision: a free
     # slot, and budget left in the stage and the run.
 
+    # The rare cases' NOT comes first: while it blocks (candidates are left, or images),
+    # the changes of Pool and Deadline stop at the rule's first join instead of running
+    # through its tests to the NOT (the same activations, InitialFact among their facts).
+
     @Rule(
+        NOT(Candidate(alive=True)),
         AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
         Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
         TEST(lambda free: free > 0),
         TEST(lambda issued, opened, tests, used, budget:
              issued - opened < tests and used < budget),
-        NOT(Candidate(alive=True)),
         salience=rank("decide_test_no_candidates"),
     )
     def decide_test_no_candidates(self, stage, index, issued, opened):
@@ -148,6 +153,7 @@ class Scheduling:
         self.note(f"stage {index} has no candidates left; closing it")
 
     @Rule(
+        NOT(Candidate(alive=True, exhausted=False)),
         AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
         Pool(barren=MATCH.barren),
         Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
@@ -155,7 +161,6 @@ class Scheduling:
         TEST(lambda issued, opened, tests, used, budget:
              issued - opened < tests and used < budget),
         TEST(lambda barren: barren < BARREN_LIMIT),
-        NOT(Candidate(alive=True, exhausted=False)),
         salience=rank("decide_test_all_images_seen"),
     )
     def decide_test_all_images_seen(self, stage, index):
@@ -168,6 +173,7 @@ class Scheduling:
                   "the stage asks for one more candidate")
 
     @Rule(
+        NOT(Candidate(alive=True, exhausted=False)),
         AS.stage << Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests),
         Pool(barren=MATCH.barren),
         Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free, issued=MATCH.issued),
@@ -175,7 +181,6 @@ class Scheduling:
         TEST(lambda issued, opened, tests, used, budget:
              issued - opened < tests and used < budget),
         TEST(lambda barren: barren >= BARREN_LIMIT),
-        NOT(Candidate(alive=True, exhausted=False)),
         salience=rank("decide_test_all_images_seen_barren"),
     )
     def decide_test_all_images_seen_barren(self, stage, index, issued, opened):
@@ -261,10 +266,12 @@ class Scheduling:
         Stage(index=MATCH.index, opened=MATCH.opened, tests=MATCH.tests, last=False),
         AS.deadline << Deadline(used=MATCH.used, budget=MATCH.budget, free=MATCH.free,
                                 issued=MATCH.issued, width=MATCH.width),
-        TEST(lambda free: free > 0),
+        # the test that is false most of the time (the stage's own tests not all issued)
+        # first: it stops a change soonest
         TEST(lambda issued, opened, tests, free, width, used, budget:
              used < budget and issued - opened >= tests
              and not _stage_back(issued - opened, tests, width - free)),
+        TEST(lambda free: free > 0),
         TEST(lambda index: index == 0 or AHEAD_LATER),
         salience=rank("decide_test_ahead"),
     )

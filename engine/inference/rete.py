@@ -1100,6 +1100,10 @@ def _fact_id(fact):
     got = fact.__dict__.get("_fact_id")
     if got is not None:
         return got
+    plain = getattr(fact, "plain_keys", None)
+    if plain is not None and plain():
+        # Every key a field name (knowledge_base/facts.py): no special key to leave out.
+        return frozenset([fact.__class__, *fact.items()])
     return frozenset([fact.__class__] + [(k, v) for k, v in fact.items()
                                          if not (isinstance(k, str) and k.startswith("__")
                                                  and k.endswith("__"))])

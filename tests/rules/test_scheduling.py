@@ -136,3 +136,48 @@ def test_at_the_deadline_the_best_by_the_goodness_is_selected(cls):
     assert [(d["kind"], d["cid"]) for kind, d in events
             if kind == "event" and d["kind"] == "selected"] == [("selected", 2)]
     assert eng.one_fact(Deadline)["used"] == 12 and eng.tests_issued == 0
+
+
+def _fired(eng) -> list[str]:
+    return [f.rule for f in eng.firings]
+
+
+def test_a_stage_without_candidates_closes_and_one_with_candidates_does_not(cls):
+    """decide_test_no_candidates: with no alive candidate the stage is cut to the tests it
+    spent; the last one leaving the pool mid-stage wakes the rule, and while any is alive
+    it stays quiet whatever the Deadline does."""
+    eng, _, _ = engine(cls, free=1)
+    eng.change(eng.one_fact(Pool), barren=3)   # no generation asked for
+    _spent(eng, 3)
+    eng.run(steps=1)
+    assert _fired(eng) == ["decide_test"]      # ranked below decide_test_no_candidates
+    for c in eng.candidates(alive=True):
+        eng.retire(c, "gone")
+    eng.sync_deadline(free=1)
+    eng.run(steps=2)
+    assert _fired(eng)[1:] == ["run_test", "decide_test_no_candidates"]
+    assert eng.one_fact(Stage)["tests"] == 4 and eng.tests_issued == 4
+
+
+@pytest.mark.parametrize("barren, rule", [(0, "decide_test_all_images_seen"),
+                                          (3, "decide_test_all_images_seen_barren")])
+def test_a_stage_whose_candidates_have_seen_every_image(cls, barren, rule):
+    """Every alive candidate exhausted: the stage asks for one more candidate while
+    generation is fruitful, and closes when it is barren; one candidate with images left
+    keeps both rules quiet."""
+    eng, _, _ = engine(cls, free=1)
+    eng.change(eng.one_fact(Pool), barren=barren)
+    cands = eng.candidates(alive=True)
+    for c in cands[:-1]:
+        eng.change(c, exhausted=True)
+    eng.run(steps=1)
+    assert _fired(eng) == ["decide_test"]      # ranked below both rules
+    eng.sync_deadline(free=1)
+    eng.change(eng.candidate(cands[-1]["cid"]), exhausted=True)
+    eng.run(steps=2)
+    assert _fired(eng)[1:] == ["run_test", rule]
+    stage = eng.one_fact(Stage)
+    if barren:
+        assert stage["tests"] == 1   # the one test it spent
+    else:
+        assert stage["n"] == len(cands) + 1 and stage["start_pool"] == len(cands)
