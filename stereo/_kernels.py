@@ -354,6 +354,51 @@ def decide(li, ri, d, cost, chain, ly, ry, nr, same, continuity):
 
 
 @njit(cache=True, nogil=True)
+def _select(a, lo, hi, k):
+    """The ``k``-th smallest (from 0) of ``a[lo:hi]``, which it reorders: quickselect
+    (median-of-three pivot), insertion sort below 16 values."""
+    target = lo + k
+    hi -= 1
+    while hi - lo >= 16:
+        mid = (lo + hi) >> 1
+        x, y, z = a[lo], a[mid], a[hi]
+        if x > y:
+            x, y = y, x
+        if y > z:
+            y = z
+            if x > y:
+                y = x
+        pivot = y
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                t = a[i]
+                a[i] = a[j]
+                a[j] = t
+                i += 1
+                j -= 1
+        # a[lo:j+1] <= pivot <= a[i:hi+1]; what lies between equals the pivot.
+        if target <= j:
+            hi = j
+        elif target >= i:
+            lo = i
+        else:
+            return a[target]
+    for i in range(lo + 1, hi + 1):
+        v = a[i]
+        j = i
+        while j > lo and v < a[j - 1]:
+            a[j] = a[j - 1]
+            j -= 1
+        a[j] = v
+    return a[target]
+
+
+@njit(cache=True, nogil=True)
 def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
     n = chain.size
     namb = 0
@@ -368,15 +413,20 @@ def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
             nm += 1
     if nm == 0:
         return 0
-    # Median disparity (the upper of two middles) of each chain's matched edgels:
-    # the matched disparities grouped by chain (a counting sort), each group sorted.
+    # Median disparity (the upper of two middles) of each chain's matched edgels,
+    # for the chains holding an ambiguous edgel (no other is asked): the matched
+    # disparities grouped by chain (a counting sort), each group's middle value
+    # selected.
     cmin = chain.min()
     nc = chain.max() - cmin + 1
     table = np.full(nc, np.nan, np.float32)
+    wanted = np.zeros(nc, np.bool_)
     first = np.zeros(nc + 1, np.int64)
     for o in range(n):
         if status[o] == 1:
             first[chain[o] - cmin + 1] += 1
+        elif status[o] == 2:
+            wanted[chain[o] - cmin] = True
     for c in range(nc):
         first[c + 1] += first[c]
     fill = first[:nc].copy()
@@ -388,31 +438,31 @@ def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
             fill[c] += 1
     for c in range(nc):
         a, b = first[c], first[c + 1]
-        if b > a:
-            group = np.sort(md[a:b])
-            table[c] = group[(b - a) // 2]
-    # The ambiguous pairs whose disparity agrees with their chain's median.
-    near = np.empty(namb, np.int64)
-    k = 0
+        if b > a and wanted[c]:
+            table[c] = _select(md, a, b, (b - a) // 2)
+    # Per ambiguous edgel, among its pairs whose disparity agrees with the chain's
+    # median: the first cheapest, and the spread of their disparities.
+    best = np.full(n, -1, np.int64)
+    top = np.full(n, -np.inf, np.float32)
+    bottom = np.full(n, np.inf, np.float32)
     for p in range(li.size):
-        if status[li[p]] == 2 and abs(table[chain[li[p]] - cmin] - d[p]) <= same:
-            near[k] = p
-            k += 1
-    if k == 0:
-        return 0
-    near = near[:k]
-    pl = li[near]
-    pc = cost[near]
-    pd = d[near]
-    best = _first_cheapest(pl, pc, n)
-    spread = _spread(pl, pd, n)
+        o = li[p]
+        if status[o] == 2 and abs(table[chain[o] - cmin] - d[p]) <= same:
+            b = best[o]
+            if b < 0 or cost[p] < cost[b]:
+                best[o] = p
+            v = d[p]
+            if v > top[o]:
+                top[o] = v
+            if v < bottom[o]:
+                bottom[o] = v
     good = 0
     for o in range(n):
         b = best[o]
-        if b >= 0 and spread[o] <= same:
-            disp[o] = pd[b]
+        if b >= 0 and top[o] - bottom[o] <= same:
+            disp[o] = d[b]
             status[o] = 1
-            partner[o] = ri[near[b]]
+            partner[o] = ri[b]
             good += 1
     return good
 
@@ -499,6 +549,165 @@ def predict(keys, kd, y, x, reach, stride):
     return pred, near
 
 
+@njit(cache=True, nogil=True)
+def windows(keys, kd, ly, lx, reach, stride, min_d, search, refine):
+    """Search window [lo, hi] (px, float32) of every left edgel, and how many a
+    prediction narrowed: ``refine`` around :func:`predict`'s answer, within
+    [min_d, search], where a coarser match (``keys``, ``kd``, sorted; maybe
+    none) is near; [min_d, search] elsewhere.  min_d, search, refine: float32.
+    """
+    n = ly.size
+    lo = np.empty(n, np.float32)
+    hi = np.empty(n, np.float32)
+    lo[:] = min_d
+    hi[:] = search
+    predicted = 0
+    if keys.size == 0:
+        return lo, hi, predicted
+    pred, near = predict(keys, kd, ly, lx, reach, stride)
+    for j in range(n):
+        if near[j]:
+            predicted += 1
+            a = pred[j] - refine
+            lo[j] = a if a > min_d else min_d
+            b = pred[j] + refine
+            hi[j] = b if b < search else search
+    return lo, hi, predicted
+
+
+@njit(cache=True, nogil=True)
+def _stable_sorted(keys, values):
+    """``keys`` and ``values`` ordered by a stable sort of ``keys`` (insertion sort:
+    the matches come in raster order, so the keys are almost sorted already)."""
+    k = keys.copy()
+    v = values.copy()
+    for i in range(1, k.size):
+        a = k[i]
+        b = v[i]
+        j = i
+        while j > 0 and a < k[j - 1]:
+            k[j] = k[j - 1]
+            v[j] = v[j - 1]
+            j -= 1
+        k[j] = a
+        v[j] = b
+    return k, v
+
+
+@njit(cache=True, nogil=True)
+def record(status, disp, lx, ly, lcol, sparse, w, stride, known_keys, known_d):
+    """The matched left edgels of a channel, written into the flat disparity map
+    ``sparse`` (width ``w``), and the matches so far as prediction keys.
+
+    Returns x, y, col, disparity of the matched edgels (in edgel order), the
+    sorted keys ``y * stride + x`` and disparities of ``known_*`` and these
+    together (a stable sort of their concatenation, earlier channels first),
+    and the status tally (dissimilar, matched, ambiguous).
+    """
+    n = status.size
+    tally = np.zeros(3, np.int64)
+    for j in range(n):
+        tally[status[j]] += 1
+    m = tally[1]
+    mx = np.empty(m, np.float32)
+    my = np.empty(m, np.int32)
+    mcol = np.empty(m, np.int32)
+    md = np.empty(m, np.float32)
+    keys = np.empty(m)
+    k = 0
+    for j in range(n):
+        if status[j] == 1:
+            mx[k] = lx[j]
+            my[k] = ly[j]
+            mcol[k] = lcol[j]
+            md[k] = disp[j]
+            sparse[np.int64(ly[j]) * w + lcol[j]] = disp[j]
+            key = np.float64(ly[j]) * stride
+            key += np.float64(lx[j])
+            keys[k] = key
+            k += 1
+    keys, vals = _stable_sorted(keys, md)
+    # Merge with the earlier channels' (sorted) matches; ties keep those first.
+    na = known_keys.size
+    out_k = np.empty(na + m)
+    out_d = np.empty(na + m, np.float32)
+    a = 0
+    b = 0
+    for i in range(na + m):
+        if b >= m or (a < na and known_keys[a] <= keys[b]):
+            out_k[i] = known_keys[a]
+            out_d[i] = known_d[a]
+            a += 1
+        else:
+            out_k[i] = keys[b]
+            out_d[i] = vals[b]
+            b += 1
+    return mx, my, mcol, md, out_k, out_d, tally
+
+
+@njit(cache=True, nogil=True)
+def match_channel(lx, ly, lcol, lsides, lori, lmag, lchain, rx, ry, rsides, rori, rmag,
+                  known_keys, known_d, reach, pstride, min_d, search, refine, gradient,
+                  orientation, intensity, same, continuity, sparse, w):
+    """One channel of matching._match_channel and match_pair on the edgels' own rows
+    (no vertical tolerance): :func:`windows`, :func:`own_row_pairs`, :func:`decide`,
+    :func:`record`.  ``pstride`` is match_pair's prediction stride.
+
+    Returns what :func:`record` returns, and (predicted, pairs, resolved).
+    """
+    n = lx.size
+    nr = rx.size
+    lo, hi, predicted = windows(known_keys, known_d, ly, lx, reach, pstride, min_d, search,
+                                refine)
+    total = 0
+    resolved = 0
+    if n == 0 or nr == 0:
+        disp = np.full(n, np.nan, np.float32)
+        status = np.zeros(n, np.int8)
+    else:
+        # Right edgels are sorted by (row, x): one key orders them along the rows.
+        stride = 4.0 * (w + 2.0 * np.float64(hi.max()) + 4.0)
+        keys = np.empty(nr)
+        for r in range(nr):
+            key = np.float64(ry[r]) * stride
+            key += np.float64(rx[r])
+            keys[r] = key
+        li, ri, d, cost, total = own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides,
+                                               lori, rori, lmag, rmag, rx, gradient,
+                                               orientation, intensity)
+        if li.size == 0:
+            disp = np.full(n, np.nan, np.float32)
+            status = np.zeros(n, np.int8)
+        else:
+            disp, status, resolved = decide(li, ri, d, cost, lchain, ly, ry, nr, same,
+                                            continuity)
+    mx, my, mcol, md, out_k, out_d, tally = record(status, disp, lx, ly, lcol, sparse, w,
+                                                   pstride, known_keys, known_d)
+    return mx, my, mcol, md, out_k, out_d, tally, predicted, total, resolved
+
+
+@njit(cache=True, nogil=True)
+def cross_check(cx, cy, ccol, cd, fx, fy, fd, w, stride, reach, cross, sparse):
+    """match_pair's last step: a coarse match (``c*``) whose finest-channel
+    neighbours (``f*``, within ``reach`` px on its row and the next, keys
+    ``y * stride + x``) put the surface more than ``cross`` px away leaves the
+    flat map ``sparse`` (width ``w``) if the map still holds its value.
+    """
+    m = fx.size
+    keys = np.empty(m)
+    for i in range(m):
+        key = np.float64(fy[i]) * stride
+        key += np.float64(fx[i])
+        keys[i] = key
+    keys, kd = _stable_sorted(keys, fd)
+    pred, near = predict(keys, kd, cy, cx, reach, stride)
+    for j in range(cy.size):
+        if near[j] and abs(pred[j] - cd[j]) > cross:
+            at = np.int64(cy[j]) * w + ccol[j]
+            if sparse[at] == cd[j]:
+                sparse[at] = np.nan
+
+
 def _warm_up() -> None:
     """Call every kernel once on tiny inputs, so that loading (or, on a fresh checkout,
     compiling) them happens at import and not inside the first timed match."""
@@ -516,6 +725,15 @@ def _warm_up() -> None:
                                        f32(6), f32(10), f32(6))
     decide(li, ri, d, cost, y, y, y, 2, f32(1), True)
     predict(np.arange(3.0), f, y, f, 12.0, 8.0)
+    sparse = np.zeros(4, np.float32)
+    none = np.empty(0)
+    got = match_channel(f, y, y, np.ones((2, 2), np.float32), f, f, y, f - 1, y,
+                        np.ones((2, 2), np.float32), f, f, none, none.astype(np.float32),
+                        12.0, 8.0, f32(0), f32(2), f32(1), f32(6), f32(10), f32(6), f32(1),
+                        True, sparse, 2)
+    windows(got[4], got[5], y, f, 12.0, 8.0, f32(0), f32(2), f32(1))
+    record(np.ones(2, np.int8), f, f, y, y, sparse, 2, 8.0, got[4], got[5])
+    cross_check(f, y, y, f, f, y, f, 2, 8.0, 3.0, 1.0, sparse)
 
 
 _warm_up()

@@ -262,12 +262,16 @@ def match_pair(
         raise StereoInputError(f"roi {roi} is not inside the {w}x{h} image")
 
     sparse = np.full((h, w), np.nan, dtype=np.float32)
+    flat = sparse.ravel()
     parts: list[tuple[np.ndarray, ...]] = []
-    # Each channel's matches as prediction keys (y * stride + x) and disparities.
-    known: list[tuple[np.ndarray, np.ndarray]] = []
+    # The matches so far as prediction keys (y * stride + x), sorted, and their
+    # disparities (stereo._kernels.record keeps them).
+    known_keys, known_d = np.empty(0), np.empty(0, np.float32)
     stride = 4.0 * (w + reach + 4)
     diags: list[ChannelDiagnostics] = []
     work = 0.0
+    f32 = np.float32
+    compiled = kernels()
     t0 = time.perf_counter()
     views = detect_channels(lg, rg, channels, roi=(x0, y0, x1, y1))
     # Detection is shared: each channel's time is its share of it plus its matching.
@@ -276,39 +280,34 @@ def match_pair(
         sigma, low, high = (float(v) for v in channel)
         t0 = time.perf_counter() - detect_share
         n = len(le)
-        lo = _filled(n, min_disparity, np.float32)
-        hi = _filled(n, search, np.float32)
-        predicted = 0
-        if parts and sum(p[0].size for p in parts):
-            pred, near = _prediction(*_sorted_matches(known), le, reach, stride)
-            predicted = int(np.count_nonzero(near))
-            # (+inf where nothing is near: np.where keeps the initial window there.)
-            lo = np.where(near, np.maximum(np.float32(min_disparity), pred - np.float32(refine)), lo)
-            hi = np.where(near, np.minimum(np.float32(search), pred + np.float32(refine)), hi)
-        d, status, pairs, resolved = _match_channel(
-            le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
-            intensity=intensity, width=w, continuity=continuity,
-        )
-        ok = (status == _MATCHED).nonzero()[0]
-        my, mcol, md = le.y.take(ok), le.col.take(ok), d.take(ok)
-        at = my.astype(np.intp)
-        at *= w
-        at += mcol
-        sparse.ravel()[at] = md
-        mx = le.x.take(ok)
-        parts.append((mx, my, mcol, md, np.full(ok.size, k, np.int16)))
-        known_keys = my * stride
-        known_keys += mx
-        known.append((known_keys, md))
+        if vertical:
+            lo, hi, predicted = compiled.windows(
+                known_keys, known_d, le.y, le.x, float(reach), stride, f32(min_disparity),
+                f32(search), f32(refine))
+            d, status, pairs, resolved = _match_channel(
+                le, re, lo, hi, vertical=vertical, gradient=gradient, orientation=orientation,
+                intensity=intensity, width=w, continuity=continuity,
+            )
+            mx, my, mcol, md, known_keys, known_d, tally = compiled.record(
+                status, d, le.x, le.y, le.col, flat, w, stride, known_keys, known_d)
+        else:
+            # The whole channel in one compiled call (stereo._kernels.match_channel).
+            (mx, my, mcol, md, known_keys, known_d, tally, predicted, pairs,
+             resolved) = compiled.match_channel(
+                le.x, le.y, le.col, _side_pairs(le), le.orientation, le.magnitude, le.chain,
+                re.x, re.y, _side_pairs(re), re.orientation, re.magnitude, known_keys, known_d,
+                float(reach), stride, f32(min_disparity), f32(search), f32(refine),
+                f32(gradient), f32(orientation), f32(intensity), f32(SAME_FEATURE_PX),
+                bool(continuity), flat, w)
+        parts.append((mx, my, mcol, md, np.full(mx.size, k, np.int16)))
         channel_work = (2 * h * w * WORK_PER_PIXEL + (n + len(re)) * WORK_PER_EDGEL
                         + pairs * WORK_PER_PAIR)
         work += channel_work
-        tally = np.bincount(status, minlength=3)
         diags.append(ChannelDiagnostics(
             sigma=sigma, low=low, high=high, edgels=n, right_edgels=len(re),
-            matched=ok.size, ambiguous=int(tally[_AMBIGUOUS]),
-            dissimilar=int(tally[_DISSIMILAR]), resolved=resolved,
-            predicted=predicted, pairs=pairs, seconds=time.perf_counter() - t0,
+            matched=mx.size, ambiguous=int(tally[_AMBIGUOUS]),
+            dissimilar=int(tally[_DISSIMILAR]), resolved=int(resolved),
+            predicted=int(predicted), pairs=int(pairs), seconds=time.perf_counter() - t0,
             work=channel_work,
         ))
     cols = [np.concatenate(c) for c in zip(*parts)]
@@ -318,23 +317,10 @@ def match_pair(
         # from the map (it stays in ``matches``, the record of what each channel found).
         # Channels are concatenated in order: the coarse matches come first.
         nc = len(matches) - parts[-1][0].size
-        cx, cy, ccol, cd = matches.x[:nc], matches.y[:nc], matches.col[:nc], matches.disparity[:nc]
-        probe = Edgels(cx, cy, ccol, *([None] * 8), shape=(h, w))
         fine = parts[-1]
-        fine_stride = 4.0 * (w + CROSS_REACH + 4)
-        fine_keys = fine[1] * fine_stride
-        fine_keys += fine[0]
-        pred, near = _prediction(*_sorted_matches([(fine_keys, fine[3])]), probe, CROSS_REACH,
-                                 fine_stride)
-        pred -= cd
-        near &= np.abs(pred, out=pred) > CROSS
-        bad = near.nonzero()[0]
-        at = cy.take(bad).astype(np.intp)
-        at *= w
-        at += ccol.take(bad)
-        flat = sparse.ravel()
-        stale = at.compress(flat.take(at) == cd.take(bad))
-        flat[stale] = np.nan
+        compiled.cross_check(matches.x[:nc], matches.y[:nc], matches.col[:nc],
+                             matches.disparity[:nc], fine[0], fine[1], fine[3], w,
+                             4.0 * (w + CROSS_REACH + 4), CROSS_REACH, CROSS, flat)
     return MatchResult(
         matches=matches, disparity=sparse, channels=tuple(diags), roi=(x0, y0, x1, y1),
         work=work, seconds=time.perf_counter() - start,
@@ -346,37 +332,6 @@ _DISSIMILAR, _MATCHED, _AMBIGUOUS = 0, 1, 2
 # row or the next) put the surface more than CROSS px away is dropped from the map.
 CROSS = 1.0
 CROSS_REACH = 3.0
-
-
-def _prediction(
-    keys: np.ndarray, kd: np.ndarray, le: Edgels, reach: float, stride: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted disparity at each left edgel from the coarser matches, and whether any is near.
-
-    ``keys`` (``y * stride + x``, ascending) and ``kd`` are the coarser matches'
-    positions and disparities, sorted by (y, x) (:func:`_sorted_matches`).  On
-    the edgel's row and the rows above and below, the nearest match on either
-    side within ``reach`` pixels votes; the prediction is the median vote, so
-    one wrong coarse match does not steer its neighbours.  Where nothing is
-    near, the prediction is +inf.
-    """
-    # One compiled pass (stereo._kernels.predict); the three rows' searches start
-    # from the previous edgel's answers, edgels being in raster order.
-    return kernels().predict(keys, kd, le.y, le.x, float(reach), float(stride))
-
-
-def _sorted_matches(known: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
-    """Keys ``y * stride + x`` and disparities of the matches so far, by row then column.
-
-    A stable sort of the keys orders exactly as ``lexsort((x, y))``: the stride
-    exceeds any column, and distinct float32 columns of one row stay distinct
-    in float64 keys.  Each channel's matches are almost sorted already, which
-    the stable sort (timsort) exploits.
-    """
-    keys = np.concatenate([k for k, _ in known])
-    d = np.concatenate([v for _, v in known])
-    order = keys.argsort(kind="stable")
-    return keys.take(order), d.take(order)
 
 
 def _candidate_pairs(
