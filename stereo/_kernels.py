@@ -291,35 +291,6 @@ def own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides, lori, rori, lmag
 
 
 @njit(cache=True, nogil=True)
-def _first_cheapest(owner, cost, n):
-    """Per owner 0..n-1, the index of its first cheapest member (-1 where none)."""
-    best = np.full(n, -1, np.int64)
-    for p in range(owner.size):
-        o = owner[p]
-        b = best[o]
-        if b < 0 or cost[p] < cost[b]:
-            best[o] = p
-    return best
-
-
-@njit(cache=True, nogil=True)
-def _spread(owner, values, n):
-    """Largest minus smallest of ``values`` per owner 0..n-1 (-inf where none), float32."""
-    top = np.full(n, -np.inf, np.float32)
-    bottom = np.full(n, np.inf, np.float32)
-    for p in range(owner.size):
-        o = owner[p]
-        v = values[p]
-        if v > top[o]:
-            top[o] = v
-        if v < bottom[o]:
-            bottom[o] = v
-    for o in range(n):
-        top[o] = top[o] - bottom[o]
-    return top
-
-
-@njit(cache=True, nogil=True)
 def decide(li, ri, d, cost, chain, ly, ry, nr, same, continuity):
     """Disparity and status of every left edgel from its similar pairs, and how many
     ambiguities figural continuity resolved: matching._match_channel after the pairs.
@@ -332,16 +303,35 @@ def decide(li, ri, d, cost, chain, ly, ry, nr, same, continuity):
     disp = np.full(n, np.nan, np.float32)
     status = np.zeros(n, np.int8)
     partner = np.full(n, -1, np.int64)
-    best = _first_cheapest(li, cost, n)
-    spread = _spread(li, d, n)
-    r_spread = _spread(ri, d, nr)
+    # In one pass over the pairs: per left edgel its first cheapest pair and the
+    # range of its pairs' disparities; per right edgel the range of its pairs'.
+    best = np.full(n, -1, np.int64)
+    top = np.full(n, -np.inf, np.float32)
+    bottom = np.full(n, np.inf, np.float32)
+    r_top = np.full(nr, -np.inf, np.float32)
+    r_bottom = np.full(nr, np.inf, np.float32)
+    for p in range(li.size):
+        o = li[p]
+        r = ri[p]
+        v = d[p]
+        b = best[o]
+        if b < 0 or cost[p] < cost[b]:
+            best[o] = p
+        if v > top[o]:
+            top[o] = v
+        if v < bottom[o]:
+            bottom[o] = v
+        if v > r_top[r]:
+            r_top[r] = v
+        if v < r_bottom[r]:
+            r_bottom[r] = v
     for o in range(n):
         b = best[o]
         if b < 0:
             continue
         pr = ri[b]
         partner[o] = pr
-        if spread[o] <= same and not (r_spread[pr] > same):
+        if top[o] - bottom[o] <= same and not (r_top[pr] - r_bottom[pr] > same):
             disp[o] = d[b]
             status[o] = 1
         else:
@@ -502,50 +492,76 @@ def _one_to_one(ly, ry, disp, status, partner):
 
 
 @njit(cache=True, nogil=True)
+def _vote(keys, kd, c, q, reach, inf):
+    """The disparity of match ``c`` if it lies within ``reach`` of ``q``, else +inf."""
+    return kd[c] if abs(keys[c] - q) <= reach else inf
+
+
+@njit(cache=True, nogil=True)
 def predict(keys, kd, y, x, reach, stride):
     """matching._prediction: the lower median of the nearest coarser matches before and
     after each edgel on its row and the rows above and below (within ``reach``), +inf
-    and False where none is near.  ``keys`` (sorted) and ``kd`` are the matches'
-    ``row * stride + x`` and disparities.
+    and False where none is near.  ``keys`` (sorted, at least one) and ``kd`` are the
+    matches' ``row * stride + x`` and disparities.
     """
     n = y.size
     nk = keys.size
     pred = np.empty(n, np.float32)
     near = np.empty(n, np.bool_)
-    votes = np.empty(6, np.float32)
+    inf = np.float32(np.inf)
     # Per row (above, own, below) the answer for the previous edgel: the edgels
     # come in raster order, so each walks a few keys from there (exactly
     # keys.searchsorted(q), the keys being sorted).
-    hint = np.zeros(3, np.int64)
+    h0 = 0
+    h1 = 0
+    h2 = 0
+    last = nk - 1
     for j in range(n):
         base = np.float64(y[j]) * stride
         base += np.float64(x[j])
-        count = 0
-        for t in range(3):
-            q = base + stride if t == 2 else (base - stride if t == 0 else base)
-            r = hint[t]
-            while r < nk and keys[r] < q:
-                r += 1
-            while r > 0 and keys[r - 1] >= q:
-                r -= 1
-            hint[t] = r
-            for c in (r - 1, r):
-                c = min(max(c, 0), nk - 1)
-                if abs(keys[c] - q) <= reach:
-                    # Insert in order: votes[:count] stays sorted.
-                    v = kd[c]
-                    k = count
-                    while k > 0 and votes[k - 1] > v:
-                        votes[k] = votes[k - 1]
-                        k -= 1
-                    votes[k] = v
-                    count += 1
-        if count:
-            pred[j] = votes[(count - 1) // 2]
-            near[j] = True
-        else:
-            pred[j] = np.inf
-            near[j] = False
+        q0 = base - stride
+        q2 = base + stride
+        while h0 < nk and keys[h0] < q0:
+            h0 += 1
+        while h0 > 0 and keys[h0 - 1] >= q0:
+            h0 -= 1
+        while h1 < nk and keys[h1] < base:
+            h1 += 1
+        while h1 > 0 and keys[h1 - 1] >= base:
+            h1 -= 1
+        while h2 < nk and keys[h2] < q2:
+            h2 += 1
+        while h2 > 0 and keys[h2 - 1] >= q2:
+            h2 -= 1
+        # The six votes (the nearest match before and after, per row; +inf where
+        # none is within reach), sorted by a network of 12 exchanges without
+        # branches; the votes within reach come first, in order.
+        v0 = _vote(keys, kd, max(h0 - 1, 0), q0, reach, inf)
+        v1 = _vote(keys, kd, min(h0, last), q0, reach, inf)
+        v2 = _vote(keys, kd, max(h1 - 1, 0), base, reach, inf)
+        v3 = _vote(keys, kd, min(h1, last), base, reach, inf)
+        v4 = _vote(keys, kd, max(h2 - 1, 0), q2, reach, inf)
+        v5 = _vote(keys, kd, min(h2, last), q2, reach, inf)
+        count = ((v0 != inf) + (v1 != inf) + (v2 != inf) + (v3 != inf) + (v4 != inf)
+                 + (v5 != inf))
+        v1, v2 = min(v1, v2), max(v1, v2)
+        v4, v5 = min(v4, v5), max(v4, v5)
+        v0, v2 = min(v0, v2), max(v0, v2)
+        v3, v5 = min(v3, v5), max(v3, v5)
+        v0, v1 = min(v0, v1), max(v0, v1)
+        v3, v4 = min(v3, v4), max(v3, v4)
+        v2, v5 = min(v2, v5), max(v2, v5)
+        v0, v3 = min(v0, v3), max(v0, v3)
+        v1, v4 = min(v1, v4), max(v1, v4)
+        v2, v4 = min(v2, v4), max(v2, v4)
+        v1, v3 = min(v1, v3), max(v1, v3)
+        v2, v3 = min(v2, v3), max(v2, v3)
+        # The lower median of the votes within reach: the ((count - 1) // 2)-th.
+        middle = (count - 1) // 2
+        pred[j] = v0 if middle <= 0 else (v1 if middle == 1 else v2)
+        near[j] = count > 0
+        if count == 0:
+            pred[j] = inf
     return pred, near
 
 
