@@ -571,6 +571,23 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     # session 4: without prune and re-tune (rules/prune.py, built in since it paid)
     "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("prune",)),
+    # session 8: rule 7's directions lean the way the run's known transforms say each
+    # parameter pays; sweeps (one parameter moved alike in every channel); both
+    "teacher-lean": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.LEAN": True}),
+    "teacher-sweep": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.SWEEP_SHARE": 0.2}),
+    "teacher-leansweep": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.LEAN": True,
+                                         "generation.SWEEP_SHARE": 0.2}),
+    # session 8: turns go to the rules whose children stand in the top third, not to the
+    # ones whose children beat their parent
+    "teacher-top": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"turns.MEASURE": "top"}),
+    # session 8: the lean learnt from every child with two tiles in common with its parent
+    "teacher-leansweep-ch": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.LEAN": "children",
+                                         "generation.SWEEP_SHARE": 0.2}),
     "teacher-pooled": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
     "teacher-grow-pooled": lambda pb, lg, s: run_teacher(

@@ -12,7 +12,10 @@ performance is a transform, recorded and followed).  A step is a
 * ``split``: channel ``at`` replaced by two, itself plus ``offset`` and
   itself plus ``offset2`` (one blurred more, one less, say);
 * ``merge``: channels ``at`` and ``at + 1`` replaced by their mean plus
-  ``offset``.
+  ``offset``;
+* ``sweep``: every channel shifted by the same ``offset`` (one step of the
+  whole channel stack, say every channel's thresholds lowered together); it
+  applies to a candidate of any channel count and is not structural.
 
 Any of them may also move the shared parameters (``--tune-matcher``), and a
 space with no channels (a user's algorithm) has only flat moves.  A change
@@ -36,7 +39,9 @@ from scipy import special
 
 from knowledge_base.space import ParameterSpace, Params, SpaceError
 
-KINDS = ("move", "add", "remove", "split", "merge")
+KINDS = ("move", "add", "remove", "split", "merge", "sweep")
+# Kinds that keep the channel count and move values only.
+MOVES = ("move", "sweep")
 # Two changes are similar when they are of one kind at one place, their
 # directions agree this well and their lengths are within a factor of two.
 SIMILAR_COSINE = 0.9
@@ -64,7 +69,7 @@ class Change:
 
     @property
     def structural(self) -> bool:
-        return self.kind != "move"
+        return self.kind not in MOVES
 
     def text(self) -> str:
         def vec(v):
@@ -79,6 +84,8 @@ class Change:
             parts.append(f"split ch{self.at + 1} ({vec(self.offset)} | {vec(self.offset2)})")
         elif self.kind == "merge":
             parts.append(f"merge ch{self.at + 1}+ch{self.at + 2} ({vec(self.offset)})")
+        elif self.kind == "sweep":
+            parts.append(f"every channel ({vec(self.offset)})")
         if any(v for ch in self.move for v in ch):
             parts.append("/".join(vec(ch) for ch in self.move))
         if any(self.shared):
@@ -172,6 +179,10 @@ def apply(space: ParameterSpace, params: Params, change: Change) -> Params | Non
         j = min(change.at, n - 2)
         mean = tuple((x + y) / 2 for x, y in zip(chans[j], chans[j + 1]))
         chans[j: j + 2] = [tuple(v + d for v, d in zip(mean, offset))]
+    elif kind == "sweep":
+        if n == 0:
+            return None
+        chans = [tuple(v + d for v, d in zip(ch, offset)) for ch in chans]
     if any(any(ch) for ch in change.move):
         if len(change.move) != len(chans):
             if kind == "move":
@@ -318,6 +329,62 @@ class SimilarTo:
                     1 / SIMILAR_RATIO <= na / nb <= SIMILAR_RATIO:
                 return True
         return False
+
+
+def parameter_steps(space: ParameterSpace, change: Change) -> tuple[np.ndarray, np.ndarray] | None:
+    """How far ``change`` moves each parameter, in parameter scales: (one number per
+    channel parameter, summed over the channels; one per shared parameter), or None for
+    a structural change (whose values move relative to a channel that is not there)."""
+    if change.structural:
+        return None
+    ch = np.zeros(len(space.channel))
+    for deltas in change.move:
+        ch += [d / p.scale for p, d in zip(space.channel, deltas)]
+    if change.kind == "sweep" and change.offset:
+        ch += [d / p.scale for p, d in zip(space.channel, change.offset)]
+    sh = np.array([d / p.scale for p, d in zip(space.shared, change.shared)]
+                  if len(change.shared) == len(space.shared) else [0.0] * len(space.shared))
+    return ch, sh
+
+
+@dataclass(frozen=True)
+class Leaning:
+    """Which way each parameter pays, as learnt from transforms whose outcome is known:
+    for every channel parameter and every shared one, the chance that moving it up
+    raises the quality (a Beta(1, 1) prior updated by one vote per transform that moved
+    it: up when the transform moved it up and gained, or down and lost)."""
+
+    channel: tuple[float, ...]
+    shared: tuple[float, ...]
+    votes: int = 0
+
+    def text(self, space: ParameterSpace) -> str:
+        parts = [f"{p.name} {u:.2f}" for p, u in zip(space.channel, self.channel)]
+        parts += [f"{p.name} {u:.2f}" for p, u in zip(space.shared, self.shared)]
+        return f"P(up pays) {', '.join(parts)} from {self.votes} transforms"
+
+
+def leaning(space: ParameterSpace, known: Sequence[tuple[Change, float]]) -> Leaning:
+    """The Leaning of (change, paired gain) pairs: signs only, so one transform is one
+    vote whatever its size, and a transform that moved several parameters votes for
+    each of them."""
+    m, s = len(space.channel), len(space.shared)
+    up, down = np.zeros(m + s), np.zeros(m + s)
+    votes = 0
+    for change, gain in known:
+        steps = parameter_steps(space, change)
+        if steps is None or not gain or not math.isfinite(gain):
+            continue
+        v = np.concatenate(steps)
+        moved = np.abs(v) > 1e-9
+        if not moved.any():
+            continue
+        votes += 1
+        pays_up = (v > 0) == (gain > 0)
+        up += moved & pays_up
+        down += moved & ~pays_up
+    p = (1.0 + up) / (2.0 + up + down)
+    return Leaning(tuple(float(x) for x in p[:m]), tuple(float(x) for x in p[m:]), votes)
 
 
 def paired_gain(diffs: Sequence[float], level: float = 0.95) -> tuple[float, float, int]:

@@ -25,8 +25,11 @@ leaving its trace for `teacher why`:
    C_ref already, apply it to make the new candidate;
 7. otherwise make progressively greater random transforms (one channel, or
    the shared parameters, replaced at a time; now and then a structural one:
-   a channel added, removed, split or merged), rejected while similar to an
-   existing transform, until one reaches unexplored space.
+   a channel added, removed, split or merged; with SWEEP_SHARE, a sweep: one
+   parameter moved alike in every channel), rejected while similar to an
+   existing transform, until one reaches unexplored space.  With LEAN, each
+   random direction leans the way this run's known transforms say each
+   parameter pays (learnt from their paired gains' signs, for any space).
 
 An episode is opened when the stage wants more candidates (rules/scheduling.py)
 or when something new is known (``decide_generate_on_news``: a candidate
@@ -101,6 +104,27 @@ LOG_STEP = 1.5
 # removed, split or merged), whose reverse applied to another candidate is no "other
 # direction" at all.
 REVERSE_STRUCTURAL = True
+# Rule 7's random directions lean the way the run's known transforms say each parameter
+# pays (each component's sign is drawn with knowledge_base/transforms.py's Leaning, learnt
+# afresh at every firing).  LEAN: False, symmetric as in the thesis; True or "known", from
+# the Transform facts (child and parent well-tested); "children", from every generated
+# child with at least LEAN_COMMON tiles in common with its parent (its paired gain so
+# far: earlier and from more children, cut ones included, but noisier).
+# Measured (session 8, bench/peers.py arm teacher-leansweep = LEAN True with SWEEP_SHARE
+# 0.2, paired against the default over seeds, --time work): 2001 split +0.0030 +- 0.0022
+# at 800 subtests (30 seeds, better in 20), -0.0010 +- 0.0055 at 400 (20 seeds); 2005
+# scenes +0.0001 +- 0.0023 at 800 (30), +0.0026 +- 0.0045 at 400 (20); t0 10 ms, q 300/s
+# at 800: +0.0022 +- 0.0044 (2001), -0.0002 +- 0.0077 (2005); e_max 2.5 px at 800:
+# +0.0006 +- 0.0033 (2001), -0.0030 +- 0.0041 (2005) (10 seeds each).  Pooled over the
+# 140 pairs, +0.0009 +- 0.0013.  Each alone, and LEAN "children", was within +-0.0025 of
+# the default at 800 (10 seeds).  One cell of eight pays beyond its interval and the pool
+# does not, so both stay off.
+LEAN: bool | str = False
+LEAN_COMMON = 2
+# A try of rule 7 is, with this probability, a sweep: one channel parameter moved by the
+# same step in every channel (every channel's thresholds lowered together, say), a
+# transform of its own kind that rules 5 and 6 can follow from a C_ref of any channel count.
+SWEEP_SHARE = 0.0
 
 
 def news_room(size: int, n: int, tests: int, spent: int) -> bool:
@@ -318,13 +342,17 @@ def _transform_of(engine, child: int):
 
 def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | None,
                             existing: list[Change], known: list[Params], radius: float,
-                            rng: np.random.Generator) -> tuple[Params, Change, int] | None:
+                            rng: np.random.Generator, lean: tf.Leaning | None = None,
+                            ) -> tuple[Params, Change, int] | None:
     """Rule 7: progressively greater random transforms until one reaches unexplored space.
 
     Starts from the basis move (or no change) and replaces one part with a
     random one: a channel's values, or the shared values (the only part of a
     space without channels); with probability STRUCTURAL_SHARE it makes a
-    structural change instead (a channel added, removed, split or merged).
+    structural change instead (a channel added, removed, split or merged), and
+    with probability SWEEP_SHARE a sweep (one parameter moved alike in every
+    channel).  With a ``lean``, each direction's components take the sign that
+    the known transforms say pays, with its learnt probability.
     A change similar to an existing transform is rejected, and the magnitude
     grows after each rejection.  Returns the new point, the change and the
     number of tries, or None.
@@ -345,17 +373,23 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
     against = tf.SimilarTo(space, existing)
     for tries in range(1, MAX_TRIES + 1):
         change = None
-        if k_ch and rng.random() < STRUCTURAL_SHARE:
+        if k_ch and SWEEP_SHARE > 0 and rng.random() < SWEEP_SHARE:
+            change = _random_sweep(space, magnitude, lean, rng)
+        elif k_ch and rng.random() < STRUCTURAL_SHARE:
             change = _random_structure(space, ref, magnitude, rng)
         if change is None:
             slot = slots[int(rng.integers(len(slots)))]
             if slot == "shared":
                 d = rng.normal(size=len(space.shared))
+                if lean is not None:
+                    d = _leant(d, lean.shared, rng)
                 d /= max(1e-12, float(np.linalg.norm(d)))
                 shared = tuple(float(x * magnitude * p.scale) for x, p in zip(d, space.shared))
                 change = Change("move", tuple(base_move), shared)
             else:
                 d = rng.normal(size=m)
+                if lean is not None:
+                    d = _leant(d, lean.channel, rng)
                 d /= max(1e-12, float(np.linalg.norm(d)))
                 deltas = channel_step(space, ref.channels[slot], d * magnitude)
                 if against.any_channel(deltas, slot, k_ch):
@@ -372,6 +406,24 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             return point, change, tries
         magnitude *= GROWTH
     return None
+
+
+def _leant(d: np.ndarray, up: tuple[float, ...], rng: np.random.Generator) -> np.ndarray:
+    """``d`` with each component's sign drawn: up with the learnt probability ``up``."""
+    return np.abs(d) * np.where(rng.random(d.size) < np.asarray(up), 1.0, -1.0)
+
+
+def _random_sweep(space: ParameterSpace, magnitude: float, lean: tf.Leaning | None,
+                  rng: np.random.Generator) -> Change:
+    """A sweep: one channel parameter, drawn at random, moved ``magnitude`` scales in
+    every channel, up or down at random (with the ``lean``'s probability when given)."""
+    m = len(space.channel)
+    i = int(rng.integers(m))
+    up = lean.channel[i] if lean is not None else 0.5
+    sign = 1.0 if rng.random() < up else -1.0
+    offset = [0.0] * m
+    offset[i] = float(sign * magnitude * space.channel[i].scale)
+    return Change("sweep", offset=tuple(offset))
 
 
 def channel_step(space: ParameterSpace, values, units) -> tuple[float, ...]:
@@ -734,8 +786,9 @@ class Generation:
             tf.move(self.space, me, known.point(c)) for _, c in known.within(me, radius)
             if c != ref
         ] + [f["change"] for f in self.all_facts(Transform)]
+        lean = tf.leaning(self.space, self._outcomes()) if LEAN else None
         found = random_transform_search(self.space, me, basis, existing, known, radius,
-                                        self.rng)
+                                        self.rng, lean)
         if found is None:
             self.change(ep, step="barren")
             self.note(f"rule 7: no transform from C{ref} reached unexplored space in "
@@ -743,13 +796,35 @@ class Generation:
             return
         point, t, tries = found
         self.retract(ep)
-        kind = "structural" if t.structural else "random"
+        kind = "structural" if t.structural else "sweep" if t.kind == "sweep" else "random"
         self.assert_fact(Proposal(eid=eid, params=point, parent=ref,
                                   rule="rule7_random_transform",
                                   because=f"rule 7: C{ref} moved along {kind} {t.text()}"))
+        leant = f"; leaning on {lean.text(self.space)}" if lean is not None else ""
         self.note(f"rule 7: {kind} {t.text()} from C{ref} reaches unexplored space after "
-                  f"{tries} tries", cids=[ref], episode=eid)
+                  f"{tries} tries{leant}", cids=[ref], episode=eid)
         self.ledger.proposed[eid] = t
+
+    def _outcomes(self) -> list:
+        """(change, paired gain) of the transforms rule 7's lean learns from (LEAN)."""
+        if LEAN != "children":
+            return [(f["change"], f["gain"]) for f in self.all_facts(Transform)]
+        out = []
+        made_by = self.ledger.made_by
+        for c in self.candidates():
+            parent = c["parent"]
+            if not parent or self.scores is None:
+                continue
+            diffs = self.scores.paired(parent, c["cid"])
+            if len(diffs) < LEAN_COMMON:
+                continue
+            change = made_by.get(c["cid"])
+            if change is None:
+                p = self.candidate(parent)
+                change = tf.describe(self.space, p["params"], c["params"]) if p else None
+            if change is not None:
+                out.append((change, float(np.mean(diffs))))
+        return out
 
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step=MATCH.step),

@@ -14,6 +14,12 @@ source, and the highest draw wins (so a group that pays gets most turns, a
 group with little evidence still gets some).  A group that has had no turn
 in STARVE episodes gets the next one, so no rule starves.  Ties go to the group with the highest-ranked rule.
 
+What counts as paying is MEASURE's to say: "better" (the default) is the
+share of children better than their parent; "top" is the share of children
+whose outcome is known that stand in the top third of the well-tested
+candidates still in the pool now (the incumbent among them), since the
+answer is made of a few good children and not of the average one.
+
 A group's rules take part only in their own turn (they match
 ``Episode(turn=...)``); Table 5.2's rules 1-7 carry every episode that no
 other group's rule takes, whatever the turn.  Leave this file out
@@ -23,8 +29,10 @@ as before turns existed.
 
 from __future__ import annotations
 
+import math
+
 from knowledge_base.expert import AS, MATCH, Rule
-from knowledge_base.facts import Episode, Yield
+from knowledge_base.facts import Candidate, Episode, Yield
 from knowledge_base.ranks import rank
 
 # A group that has had no turn for this many episodes gets the next one.
@@ -35,6 +43,11 @@ STARVE = 8
 # not around one half, and earns its turns from there.
 PRIOR = "uniform"
 PRIOR_WEIGHT = 4.0
+# What a group's Beta posterior counts as a success: "better" (a child better than its
+# parent, paired) or "top" (a child in the top third of the pool's well-tested now).
+# Measured (session 8, arm teacher-top, 10 seeds at 800 subtests, paired): 2001 split
+# +0.0004 +- 0.0056, 2005 scenes +0.0004 +- 0.0039; it stays "better".
+MEASURE = "better"
 
 
 def prior(engine, groups) -> tuple[float, float]:
@@ -83,6 +96,25 @@ def group_yield(engine, group: str) -> tuple[int, int, int, float]:
     return made, tested, better, gain
 
 
+def group_top(engine, groups) -> dict[str, int]:
+    """group -> how many of its children stand in the top third (by score) of the
+    well-tested candidates still in the pool."""
+    alive = Candidate._defaults["alive"]
+    wt = [c for c in engine.facts_where(Candidate, "well_tested", True)
+          if c.get("alive", alive)]
+    out = dict.fromkeys(groups, 0)
+    if not wt:
+        return out
+    score, _ = engine.pool_statistics(wt)
+    order = sorted(range(len(wt)), key=lambda i: (-score[i], wt[i]["cid"]))
+    for i in order[: max(1, math.ceil(len(wt) / 3))]:
+        where = engine.rule_files.get(wt[i]["origin"], "")
+        g = where.rsplit("/", 1)[-1].removesuffix(".py")
+        if where and g in out:
+            out[g] += 1
+    return out
+
+
 class Turns:
     @Rule(
         AS.ep << Episode(eid=MATCH.eid, step="select", turn=""),
@@ -97,9 +129,11 @@ class Turns:
         starving = [g for g in groups if eid - last.get(g, 0) > STARVE]
         draws = {}
         a, b = prior(self, groups)
+        top = group_top(self, groups) if MEASURE == "top" else None
         for g in groups:
             _, tested, better, _ = group_yield(self, g)
-            draws[g] = float(self.rng.beta(a + better, b + tested - better))
+            wins = better if top is None else min(top[g], tested)
+            draws[g] = float(self.rng.beta(a + wins, b + tested - wins))
         if starving and len(groups) > 1:
             turn = min(starving, key=lambda g: (last.get(g, 0), -group_rank(self, g)))
             why = f"no turn in {eid - last.get(turn, 0) - 1} episodes"
@@ -111,5 +145,7 @@ class Turns:
         parts = []
         for g in groups:
             made, tested, better, gain = group_yield(self, g)
-            parts.append(f"{g} {better}/{tested} better of {made} made, draw {draws[g]:.2f}")
+            tops = f", {top[g]} in the top third" if top is not None else ""
+            parts.append(f"{g} {better}/{tested} better{tops} of {made} made, "
+                         f"draw {draws[g]:.2f}")
         self.note(f"turn: {turn} ({why}); " + "; ".join(parts), episode=eid)
