@@ -114,9 +114,9 @@ REVERSE_STRUCTURAL = True
 # 0.2, paired against the default over seeds, --time work): 2001 split +0.0030 +- 0.0022
 # at 800 subtests (30 seeds, better in 20), -0.0010 +- 0.0055 at 400 (20 seeds); 2005
 # scenes +0.0001 +- 0.0023 at 800 (30), +0.0026 +- 0.0045 at 400 (20); t0 10 ms, q 300/s
-# at 800: +0.0022 +- 0.0044 (2001), -0.0002 +- 0.0077 (2005); e_max 2.5 px at 800:
-# +0.0006 +- 0.0033 (2001), -0.0030 +- 0.0041 (2005) (10 seeds each).  Pooled over the
-# 140 pairs, +0.0009 +- 0.0013.  Each alone, and LEAN "children", was within +-0.0025 of
+# at 800: +0.0010 +- 0.0023 (2001, 20 seeds), -0.0002 +- 0.0077 (2005, 10); e_max 2.5 px
+# at 800: -0.0015 +- 0.0031 (2001, 20), -0.0004 +- 0.0027 (2005, 20).  Pooled over the
+# 170 pairs, +0.0006 +- 0.0012.  Each alone, and LEAN "children", was within +-0.0025 of
 # the default at 800 (10 seeds).  One cell of eight pays beyond its interval and the pool
 # does not, so both stay off.
 LEAN: bool | str = False

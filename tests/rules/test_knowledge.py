@@ -24,7 +24,7 @@ from knowledge_base.facts import (
 )
 from knowledge_base.space import Parameter, ParameterSpace
 from rules.turns import STARVE
-from tests.rules.working_memory import bare_engine
+from tests.rules.working_memory import bare_engine, turns_drawn
 
 CLS, _ = engine_class()
 IMAGES = [f"i{k}" for k in range(6)]
@@ -275,13 +275,7 @@ def test_the_turn_meta_rule_starves_no_group(space):
                           tested=40, better=39, gain=1.0))
     eng.assert_fact(Yield(rule="domain_blur_slow_channel", group="domain", made=40,
                           tested=40, better=0, gain=-1.0))
-    turns = []
-    for eid in range(1, 41):
-        eng.assert_fact(Episode(eid=eid, step="select"))
-        eng.run(steps=1)
-        ep = next(f for f in eng.all_facts(Episode))
-        turns.append(ep["turn"])
-        eng.retract(ep)
+    turns = [turn for turn, _ in turns_drawn(eng, 40)]
     assert turns.count("generation") > 25
     where = [k for k, t in enumerate(turns) if t == "domain"]
     assert where and where[0] <= STARVE + 1

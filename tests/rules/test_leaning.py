@@ -12,7 +12,7 @@ from knowledge_base import transforms as tf
 from knowledge_base.facts import Candidate, Episode, Transform, Yield
 from knowledge_base.space import Parameter, ParameterSpace
 from rules import generation
-from tests.rules.working_memory import bare_engine
+from tests.rules.working_memory import bare_engine, turns_drawn
 
 CLS, _ = engine_class()
 
@@ -155,14 +155,9 @@ def test_the_top_reading_counts_children_in_the_top_third(space, monkeypatch, ch
     top = _globals("allot_generation_turn")["group_top"](eng, groups)
     assert top == ({"generation": 0, "domain": 2} if children_top else
                    {"generation": 2, "domain": 0})
-    turns = []
-    for eid in range(1, 31):
-        eng.assert_fact(Episode(eid=eid, step="select"))
-        eng.run(steps=1)
-        ep = next(f for f in eng.all_facts(Episode))
-        turns.append(ep["turn"])
-        eng.retract(ep)
-        assert "in the top third" in eng.firings[-1].notes[0]
+    drawn = turns_drawn(eng, 30)
+    assert all("in the top third" in firing.notes[0] for _, firing in drawn)
+    turns = [turn for turn, _ in drawn]
     # the group whose children stand in the top third gets most turns, and neither starves
     assert turns.count("domain") > 15 if children_top else turns.count("domain") < 15
     assert {"domain", "generation"} <= set(turns)

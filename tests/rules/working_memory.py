@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from knowledge_base.facts import Candidate, Policy, Pool, Shape
+from knowledge_base.facts import Candidate, Episode, Policy, Pool, Shape
 from knowledge_base.host import Services
 
 
@@ -26,3 +26,16 @@ def candidate_seen(eng, space, cid: int, text: str, score: float, *, var: float,
     return eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
                                      n=n, mean=score, m2=(n - 1) * var, var=var,
                                      well_tested=well_tested))
+
+
+def turns_drawn(eng, episodes: int) -> list[tuple[str, object]]:
+    """Open ``episodes`` episodes one after another and let the turns rule give each its
+    turn: (the turn, the firing that gave it) per episode."""
+    out = []
+    for eid in range(1, episodes + 1):
+        eng.assert_fact(Episode(eid=eid, step="select"))
+        eng.run(steps=1)
+        ep = next(f for f in eng.all_facts(Episode))
+        out.append((ep["turn"], eng.firings[-1]))
+        eng.retract(ep)
+    return out
