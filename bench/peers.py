@@ -183,6 +183,9 @@ class TimedLedger(Ledger):
 TEACHER_RULES: list[str] = []
 
 
+# The opt-in model rule of arm teacher-model.
+MODEL_RULE = ROOT / "docs" / "examples" / "rules" / "model_proposals.py"
+
 # Table 5.2's rules 2-6, left out (with the domain rules and the turns) for "rule 7 alone".
 RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
                 "rule4_widest_neighbour", "rule5_basis_transform", "rule6_follow_basis")
@@ -587,6 +590,22 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     # session 8: the lean learnt from every child with two tiles in common with its parent
     "teacher-leansweep-ch": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"generation.LEAN": "children",
+                                         "generation.SWEEP_SHARE": 0.2}),
+    # session 9: the opt-in model rule (a Parzen model, docs/examples/rules) competing for
+    # turns by its measured yield (rules/turns.py), as a user's rule file would
+    "teacher-model": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, rules=(MODEL_RULE,)),
+    # session 9: rule 3 judges C_ref's tested children (the candidates made from it), not
+    # every tested candidate within the radius
+    "teacher-r3ch": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.RULE3_NEIGHBOURS": "children"}),
+    # session 9: the model rule with rule 7's lean and sweeps (teacher-leansweep's knobs)
+    "teacher-model-leansweep": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, rules=(MODEL_RULE,),
+        knobs={"generation.LEAN": True, "generation.SWEEP_SHARE": 0.2}),
+    # session 9: leansweep with the lean learnt per channel place (finest, next, ...)
+    "teacher-leansweep-pc": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.LEAN": "channel",
                                          "generation.SWEEP_SHARE": 0.2}),
     "teacher-pooled": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),

@@ -357,19 +357,40 @@ class Leaning:
     channel: tuple[float, ...]
     shared: tuple[float, ...]
     votes: int = 0
+    # With per_channel: the same chances for each channel by its place counted from the
+    # finest (0 = the finest channel, 1 = the next coarser, ...), each a Beta centred on
+    # the pooled chance (PER_CHANNEL_PRIOR votes' worth) updated by that place's votes.
+    by_place: tuple[tuple[float, ...], ...] = ()
+
+    def for_channel(self, slot: int, channels: int) -> tuple[float, ...]:
+        """The chances for channel ``slot`` of a point with ``channels`` channels."""
+        place = channels - 1 - slot
+        return self.by_place[place] if 0 <= place < len(self.by_place) else self.channel
 
     def text(self, space: ParameterSpace) -> str:
         parts = [f"{p.name} {u:.2f}" for p, u in zip(space.channel, self.channel)]
         parts += [f"{p.name} {u:.2f}" for p, u in zip(space.shared, self.shared)]
-        return f"P(up pays) {', '.join(parts)} from {self.votes} transforms"
+        places = "".join(
+            f"; finest{f' - {k}' if k else ''}: " + ", ".join(f"{u:.2f}" for u in row)
+            for k, row in enumerate(self.by_place))
+        return f"P(up pays) {', '.join(parts)}{places} from {self.votes} transforms"
 
 
-def leaning(space: ParameterSpace, known: Sequence[tuple[Change, float]]) -> Leaning:
+# A per-channel chance starts from the pooled one with this many votes' weight.
+PER_CHANNEL_PRIOR = 2.0
+
+
+def leaning(space: ParameterSpace, known: Sequence[tuple[Change, float]], *,
+            per_channel: bool = False) -> Leaning:
     """The Leaning of (change, paired gain) pairs: signs only, so one transform is one
     vote whatever its size, and a transform that moved several parameters votes for
-    each of them."""
+    each of them.  ``per_channel``: also one Leaning per channel place (counted from
+    the finest), from the moves' steps in that channel, since a coarse and a fine
+    channel may pay for opposite moves."""
     m, s = len(space.channel), len(space.shared)
     up, down = np.zeros(m + s), np.zeros(m + s)
+    place_up: list[np.ndarray] = []
+    place_down: list[np.ndarray] = []
     votes = 0
     for change, gain in known:
         steps = parameter_steps(space, change)
@@ -383,8 +404,25 @@ def leaning(space: ParameterSpace, known: Sequence[tuple[Change, float]]) -> Lea
         pays_up = (v > 0) == (gain > 0)
         up += moved & pays_up
         down += moved & ~pays_up
+        if per_channel and change.kind == "move":
+            k = len(change.move)
+            for slot, deltas in enumerate(change.move):
+                place = k - 1 - slot
+                while len(place_up) <= place:
+                    place_up.append(np.zeros(m))
+                    place_down.append(np.zeros(m))
+                c = np.array([d / p.scale for p, d in zip(space.channel, deltas)])
+                on = np.abs(c) > 1e-9
+                pays = (c > 0) == (gain > 0)
+                place_up[place] += on & pays
+                place_down[place] += on & ~pays
     p = (1.0 + up) / (2.0 + up + down)
-    return Leaning(tuple(float(x) for x in p[:m]), tuple(float(x) for x in p[m:]), votes)
+    pooled = p[:m]
+    w = PER_CHANNEL_PRIOR
+    by_place = tuple(tuple(float(x) for x in (w * pooled + u) / (w + u + d))
+                     for u, d in zip(place_up, place_down))
+    return Leaning(tuple(float(x) for x in pooled), tuple(float(x) for x in p[m:]), votes,
+                   by_place)
 
 
 def paired_gain(diffs: Sequence[float], level: float = 0.95) -> tuple[float, float, int]:

@@ -86,13 +86,15 @@ BARREN_LIMIT = 3
 NEWS_GROWTH = 1.0
 MIN_TESTS_EACH = 4
 # Rule 3's neighbourhood: "tested" (every neighbour with a score, well-tested or not,
-# alive or cut) or "well-tested" (only the well-tested neighbours, the ones rules 2 and 4
-# read).  Rule 3 seldom holds under any reading: C_ref is drawn from the top third and
-# children are made near the top third, so the top third lies together (in the five
-# acceptance runs of session 6, 192 of the 218 turns with C_ref not the incumbent had
-# another top-third candidate within the radius, and the best neighbour stood in the top
-# third in 196 of 202 judged turns); after rule 2 the old C_ref, itself top third, is a
-# neighbour of the new one, so rule 3 cannot hold there at all.
+# alive or cut), "well-tested" (only the well-tested neighbours, the ones rules 2 and 4
+# read) or "children" (C_ref's children with a score, well-tested or not, alive or cut:
+# the neighbourhood as explored from C_ref).  Rule 3 seldom holds under the first two:
+# C_ref is drawn from the top third and children are made near the top third, so the
+# top third lies together (in the five acceptance runs of session 6, 192 of the 218
+# turns with C_ref not the incumbent had another top-third candidate within the radius,
+# and the best neighbour stood in the top third in 196 of 202 judged turns); after rule 2
+# the old C_ref, itself top third, is a neighbour of the new one, so rule 3 cannot hold
+# there at all.
 RULE3_NEIGHBOURS = "tested"
 # Channel parameters whose random steps (rule 7) are relative: a step of one scale
 # multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
@@ -119,6 +121,8 @@ REVERSE_STRUCTURAL = True
 # 170 pairs, +0.0006 +- 0.0012.  Each alone, and LEAN "children", was within +-0.0025 of
 # the default at 800 (10 seeds).  One cell of eight pays beyond its interval and the pool
 # does not, so both stay off.
+# LEAN "channel": as True, and each channel leans by its own place counted from the
+# finest (knowledge_base/transforms.py Leaning.by_place), centred on the pooled lean.
 LEAN: bool | str = False
 LEAN_COMMON = 2
 # A try of rule 7 is, with this probability, a sweep: one channel parameter moved by the
@@ -156,9 +160,10 @@ def _pass_rule2(s) -> str:
 
 def _pass_rule3(s) -> str:
     if s is None or not s["judged"]:
-        what = "is well-tested" if RULE3_NEIGHBOURS == "well-tested" else "has been tested"
-        return (f"rule 3: no candidate near C_ref {what}, so there is no "
-                "neighbourhood to judge; C_ref kept")
+        what = ("candidate near C_ref is well-tested" if RULE3_NEIGHBOURS == "well-tested"
+                else "child of C_ref has been tested" if RULE3_NEIGHBOURS == "children"
+                else "candidate near C_ref has been tested")
+        return (f"rule 3: no {what}, so there is no neighbourhood to judge; C_ref kept")
     if s["incumbent"] == s["ref"]:
         return "rule 3: C_ref is the incumbent; C_ref kept"
     cid, score, how = max(s["judged"], key=lambda m: (m[1], -m[0]))
@@ -273,7 +278,10 @@ def _survey(engine, eid: int, ref: int) -> Survey:
     # uses, tested at least once: its score is its performance so far.
     # With RULE3_NEIGHBOURS = "well-tested", only the linked well-tested neighbours.
     near_ref = set(linked)
-    if RULE3_NEIGHBOURS != "well-tested":
+    if RULE3_NEIGHBOURS == "children":
+        near_ref = {c["cid"] for c in engine.facts_where(Candidate, "parent", ref)
+                    if c["n"] > 0}
+    elif RULE3_NEIGHBOURS != "well-tested":
         within = (engine.known_points().within(me["params"], radius) if math.isfinite(radius)
                   else [(0.0, c["cid"]) for c in engine.candidates()])
         for _, o in within:
@@ -389,7 +397,7 @@ def random_transform_search(space: ParameterSpace, ref: Params, basis: Change | 
             else:
                 d = rng.normal(size=m)
                 if lean is not None:
-                    d = _leant(d, lean.channel, rng)
+                    d = _leant(d, lean.for_channel(slot, k_ch), rng)
                 d /= max(1e-12, float(np.linalg.norm(d)))
                 deltas = channel_step(space, ref.channels[slot], d * magnitude)
                 if against.any_channel(deltas, slot, k_ch):
@@ -603,10 +611,14 @@ class Generation:
         how = ", ".join(f"C{c} {score:.4g} ({state})" for c, score, state in judged[:4])
         more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""
         self.change(ep, ref=inc, step="widest")
-        kind = "well-tested" if RULE3_NEIGHBOURS == "well-tested" else "tested"
+        kind, kinds = {"well-tested": ("well-tested neighbour", "well-tested neighbours"),
+                       "children": ("tested child", "tested children")}.get(
+            RULE3_NEIGHBOURS, ("tested neighbour", "tested neighbours"))
         survey = next((s for s in self.all_facts(Survey) if s["eid"] == eid), None)
         where = f"; {_standing(survey)}" if survey is not None else ""
-        self.note(f"rule 3: none of C{ref}'s {len(judged)} {kind} neighbours reaches the top "
+        who = (f"C{ref}'s only {kind} does not reach" if len(judged) == 1 else
+               f"none of C{ref}'s {len(judged)} {kinds} reaches")
+        self.note(f"rule 3: {who} the top "
                   f"two thirds (score ≥ {cut:.4g}; best C{best[0]} {best[1]:.4g}{where}): "
                   f"{how}{more}; C_ref = incumbent C{inc}",
                   cids=[ref, inc, *(m[0] for m in judged[:4])], episode=eid)
@@ -786,7 +798,8 @@ class Generation:
             tf.move(self.space, me, known.point(c)) for _, c in known.within(me, radius)
             if c != ref
         ] + [f["change"] for f in self.all_facts(Transform)]
-        lean = tf.leaning(self.space, self._outcomes()) if LEAN else None
+        lean = (tf.leaning(self.space, self._outcomes(), per_channel=LEAN == "channel")
+                if LEAN else None)
         found = random_transform_search(self.space, me, basis, existing, known, radius,
                                         self.rng, lean)
         if found is None:

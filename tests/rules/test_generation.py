@@ -148,6 +148,33 @@ def test_rule3_reading_decides_whether_a_barely_tested_neighbour_counts(space, m
     eng.run(steps=3)
     assert ("rule3_fall_back_to_incumbent" in _fired(eng)) is fires
     notes = " ".join(n for f in eng.firings for n in f.notes)
-    assert ("well-tested neighbours reaches" in notes) is fires
+    assert ("only well-tested neighbour does not reach" in notes) is fires
     if not fires:
         assert "neighbour C7 of C5 (2 tests" in notes
+
+
+def test_rule3_children_reading_judges_what_was_made_from_c_ref(space, monkeypatch):
+    # C5 (0.20) is linked to C2 (0.70, top two thirds), which saves it under the radius
+    # reading; under "children" only C5's own children count: C7 (two tests, 0.10).
+    monkeypatch.setitem(_generation_globals(), "RULE3_NEIGHBOURS", "children")
+    eng = _engine(space, POOL, neighbours=[(5, 2)])
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
+    eng.run(steps=2)
+    assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
+    assert "no child of C_ref has been tested" in eng.firings[-1].notes[0]
+    eng = _engine(space, POOL, neighbours=[(5, 2)])
+    candidate_seen(eng, space, 7, "3.2-2.0-5.0/1.0-2.0-5.0", 0.10, var=1.0, n=2,
+                   well_tested=False, parent=5)
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
+    eng.run(steps=2)
+    assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
+    assert eng.one_fact(Episode)["ref"] == 4
+    assert "C5's only tested child does not reach the top two thirds" in eng.firings[-1].notes[0]
+    # a child in the top two thirds keeps C_ref
+    eng = _engine(space, POOL, neighbours=[(5, 6)])
+    candidate_seen(eng, space, 7, "3.2-2.0-5.0/1.0-2.0-5.0", 0.60, var=1.0, n=2,
+                   well_tested=False, parent=5)
+    eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
+    eng.run(steps=2)
+    assert "rule3_fall_back_to_incumbent" not in _fired(eng)
+    assert "neighbour C7 of C5 (2 tests, score 0.6)" in eng.firings[-1].notes[0]

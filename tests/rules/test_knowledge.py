@@ -235,7 +235,7 @@ def test_rule3_falls_back_when_no_neighbour_is_in_the_top_two_thirds(space):
     eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.1, 6, True, True)])
     assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
     assert eng.one_fact(Episode)["ref"] == 1
-    assert "none of C2's 1 tested neighbours" in eng.firings[-1].notes[0]
+    assert "C2's only tested neighbour does not reach" in eng.firings[-1].notes[0]
 
 
 def test_rule3_judges_neighbours_cut_before_they_were_well_tested(space):

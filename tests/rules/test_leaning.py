@@ -51,6 +51,24 @@ def test_leaning_learns_which_way_a_parameter_pays(space):
     assert "from 5 transforms" in lean.text(space)
 
 
+def test_per_channel_leaning_tells_the_finest_channel_from_the_coarser(space):
+    # two-channel moves of sigma: raising the coarse one pays, raising the fine one loses
+    sg = [p.name for p in space.channel].index("sigma")
+    step = [0.0] * len(space.channel)
+    step[sg] = space.channel[sg].scale
+    zero = (0.0,) * len(space.channel)
+    known = [(tf.Change("move", (tuple(step), zero)), 0.02)] * 3 + \
+            [(tf.Change("move", (zero, tuple(step))), -0.02)] * 3
+    lean = tf.leaning(space, known, per_channel=True)
+    assert lean.channel[sg] == pytest.approx(4 / 8)            # pooled: three up, three down
+    finest, coarser = lean.for_channel(1, 2), lean.for_channel(0, 2)
+    assert finest[sg] == pytest.approx((2 * 0.5 + 0) / (2 + 3))   # down pays in the finest
+    assert coarser[sg] == pytest.approx((2 * 0.5 + 3) / (2 + 3))  # up pays in the coarser
+    assert lean.for_channel(0, 3) == lean.channel               # no votes at that place
+    assert tf.leaning(space, known).for_channel(1, 2) == lean.channel
+    assert "finest: " in lean.text(space) and "finest - 1: " in lean.text(space)
+
+
 def test_leaning_ignores_structural_changes_and_zero_gains(space):
     known = [(tf.Change("remove", at=1), 0.05)] + _high_moves(space, [(1, 0.0)])
     lean = tf.leaning(space, known)

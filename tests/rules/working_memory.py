@@ -20,12 +20,14 @@ def bare_engine(cls, space, *, seed: int = 0, radius: float = 1.5, pool: int = 0
 
 
 def candidate_seen(eng, space, cid: int, text: str, score: float, *, var: float,
-                     well_tested: bool = True, n: int = 8):
-    """Assert candidate ``cid`` as if tested ``n`` times with sample mean = score."""
+                     well_tested: bool = True, n: int = 8, parent: int = 0):
+    """Assert candidate ``cid`` as if tested ``n`` times with sample mean = score (made
+    from ``parent`` by rule 7 when given, else a seed)."""
     p = space.parse(text)
-    return eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p), origin="seed",
-                                     n=n, mean=score, m2=(n - 1) * var, var=var,
-                                     well_tested=well_tested))
+    return eng.assert_fact(Candidate(cid=cid, params=p, text=space.format(p),
+                                     origin="rule7_random_transform" if parent else "seed",
+                                     parent=parent, n=n, mean=score, m2=(n - 1) * var,
+                                     var=var, well_tested=well_tested))
 
 
 def turns_drawn(eng, episodes: int) -> list[tuple[str, object]]:
