@@ -520,10 +520,9 @@ class Survey(Checked):
 
     ``members`` holds (cid, score) of the well-tested neighbours of ``ref``
     (rules 2, 4, 5 reason from them); ``judged`` holds (cid, score, state) of
-    every neighbour with a performance estimate: the well-tested members and
-    every candidate not well-tested within the radius of ``ref`` that was
-    tested at least once, alive or cut by a stage (rule 3 judges the
-    neighbourhood by them); ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
+    the neighbourhood rule 3 judges (rules/generation.py RULE3_NEIGHBOURS; by
+    default C_ref's children tested at least once, well-tested or not, alive
+    or cut by a stage); ``ref_mean`` is C_ref's score; ``two_thirds`` the score above which a
     well-tested candidate of the pool is in the top two thirds;
     ``incumbent`` the best well-tested candidate C_inc of the pool;
     ``transforms`` the children of the Transform facts with an end in the

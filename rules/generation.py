@@ -10,11 +10,12 @@ leaving its trace for `teacher why`:
    still in the pool;
 2. if a neighbour of C_ref is better and has the greatest quality disparity
    in the neighbourhood, use it instead;
-3. if no candidate near C_ref has a performance in the top two thirds of the
-   well-tested, use the incumbent C_inc instead: every neighbour with a score
-   counts, well-tested or not, alive or cut by a stage (only C_ref must be
-   worthy of reference); a C_ref with no tested neighbour is kept, and the
-   note says which case held;
+3. if no candidate in the neighbourhood of C_ref has a performance in the top
+   two thirds of the well-tested, use the incumbent C_inc instead.  The
+   neighbourhood rule 3 judges is C_ref's children, the candidates made from
+   it (RULE3_NEIGHBOURS): every one with a score counts, well-tested or not,
+   alive or cut by a stage (only C_ref must be worthy of reference); a C_ref
+   with no tested child is kept, and the note says which case held;
 4. find C_max and T_max, the known transform of the neighbourhood with the
    greatest quality change Delta (Transform facts, paired on common tiles;
    the neighbours' scores when none is known yet);
@@ -85,17 +86,23 @@ BARREN_LIMIT = 3
 # average (thesis 4.4's four samples per candidate: enough for a mean and a variance).
 NEWS_GROWTH = 1.0
 MIN_TESTS_EACH = 4
-# Rule 3's neighbourhood: "tested" (every neighbour with a score, well-tested or not,
-# alive or cut), "well-tested" (only the well-tested neighbours, the ones rules 2 and 4
-# read) or "children" (C_ref's children with a score, well-tested or not, alive or cut:
-# the neighbourhood as explored from C_ref).  Rule 3 seldom holds under the first two:
-# C_ref is drawn from the top third and children are made near the top third, so the
-# top third lies together (in the five acceptance runs of session 6, 192 of the 218
-# turns with C_ref not the incumbent had another top-third candidate within the radius,
-# and the best neighbour stood in the top third in 196 of 202 judged turns); after rule 2
-# the old C_ref, itself top third, is a neighbour of the new one, so rule 3 cannot hold
-# there at all.
-RULE3_NEIGHBOURS = "tested"
+# Rule 3's neighbourhood: "children" (C_ref's children with a score, well-tested or not,
+# alive or cut: the neighbourhood as explored from C_ref, the candidates thesis 5.5's
+# "transforms from the reference candidate to the neighbors" lead to), "tested" (every
+# candidate within the radius with a score, well-tested or not, alive or cut) or
+# "well-tested" (only the linked well-tested neighbours, the ones rules 2 and 4 read).
+# The two radius readings can hardly hold: C_ref is drawn from the top third and its
+# parent and siblings lie within the radius and are top third too (session 8's five
+# acceptance runs: of 162 judged turns the best neighbour stood in the top third in 152;
+# rule 3 fired in 3 turns, in 2 of the 5 runs; 2 of 10 runs with seeds 0-9).  Judging
+# the children, rule 3 holds when what was made from C_ref all fell below the top two
+# thirds.  Measured (session 9, `teacher tune --budget 400 --time work --seed S`, S =
+# 0..9, built-in database): rule 3 fired in 5 of 10 runs (radius reading: 2 of 10) on
+# this machine's work-clock calibration, and in 8 of 10 with TEACHER_WORK_SCALE=1; the
+# selected candidates' estimates paired -0.0002 +- 0.0015.  bench/peers.py at 800
+# subtests, 30 seeds, paired against "tested": 2001 split -0.0004 +- 0.0020, 2005
+# scenes +0.0005 +- 0.0010.
+RULE3_NEIGHBOURS = "children"
 # Channel parameters whose random steps (rule 7) are relative: a step of one scale
 # multiplies the value by LOG_STEP (from at least the parameter's resolution), so small
 # thresholds move in small steps and large ones in large steps.
@@ -167,7 +174,8 @@ def _pass_rule3(s) -> str:
     if s["incumbent"] == s["ref"]:
         return "rule 3: C_ref is the incumbent; C_ref kept"
     cid, score, how = max(s["judged"], key=lambda m: (m[1], -m[0]))
-    return (f"rule 3: neighbour C{cid} of C{s['ref']} ({how}, score {score:.4g}) is in the "
+    who = "child" if RULE3_NEIGHBOURS == "children" else "neighbour"
+    return (f"rule 3: {who} C{cid} of C{s['ref']} ({how}, score {score:.4g}) is in the "
             f"top two thirds (score ≥ {s['two_thirds']:.4g}; {_standing(s)}); C_ref kept")
 
 
@@ -603,10 +611,10 @@ class Generation:
     )
     def rule3_fall_back_to_incumbent(self, ep, eid, ref, judged, cut, inc):
         """Table 5.2 rule 3: no candidate in C_ref's neighbourhood has a performance in the
-        top two thirds of the well-tested: use C_inc.  The neighbourhood is every candidate
-        near C_ref with a performance estimate (well-tested or not, alive or cut by a
-        stage): only C_ref must be worthy of reference, and a good C_ref's bad children are
-        typically cut before they are well-tested."""
+        top two thirds of the well-tested: use C_inc.  The neighbourhood is C_ref's
+        children with a performance estimate (RULE3_NEIGHBOURS; well-tested or not, alive
+        or cut by a stage): only C_ref must be worthy of reference, and a good C_ref's bad
+        children are typically cut before they are well-tested."""
         best = max(judged, key=lambda m: (m[1], -m[0]))
         how = ", ".join(f"C{c} {score:.4g} ({state})" for c, score, state in judged[:4])
         more = f" and {len(judged) - 4} more" if len(judged) > 4 else ""

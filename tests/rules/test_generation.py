@@ -73,8 +73,9 @@ def test_rule2_keeps_c_ref_when_the_widest_neighbour_is_worse(space):
 
 
 def test_rule3_falls_back_to_the_incumbent(space):
-    # C5's only neighbour C6 is below the top two thirds (0.45 is the cut); C4 is best.
+    # C5's only child C6 is below the top two thirds (0.45 is the cut); C4 is best.
     eng = _engine(space, POOL, neighbours=[(5, 6)])
+    eng.change(eng.candidate(6), parent=5)
     eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
     eng.run(steps=2)
     assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
@@ -86,11 +87,12 @@ def test_rule3_falls_back_to_the_incumbent(space):
 
 def test_rule3_does_not_fire_when_a_neighbour_is_in_the_top_two_thirds(space):
     eng = _engine(space, POOL, neighbours=[(1, 2)])
+    eng.change(eng.candidate(2), parent=1)
     eng.assert_fact(Episode(eid=1, step="fallback", ref=1))
     eng.run(steps=3)
     assert "rule3_fall_back_to_incumbent" not in _fired(eng)
     notes = " ".join(n for f in eng.firings for n in f.notes)
-    assert "neighbour C2 of C1" in notes
+    assert "child C2 of C1" in notes
     assert "the best is no. 2 of the 6 well-tested in the pool, the cut no. 4" in notes
 
 
@@ -153,10 +155,10 @@ def test_rule3_reading_decides_whether_a_barely_tested_neighbour_counts(space, m
         assert "neighbour C7 of C5 (2 tests" in notes
 
 
-def test_rule3_children_reading_judges_what_was_made_from_c_ref(space, monkeypatch):
-    # C5 (0.20) is linked to C2 (0.70, top two thirds), which saves it under the radius
-    # reading; under "children" only C5's own children count: C7 (two tests, 0.10).
-    monkeypatch.setitem(_generation_globals(), "RULE3_NEIGHBOURS", "children")
+def test_rule3_judges_what_was_made_from_c_ref(space):
+    # C5 (0.20) is linked to C2 (0.70, top two thirds), which would save it under the
+    # radius readings; the default ("children") judges only C5's own children: C7 (two
+    # tests, 0.10).
     eng = _engine(space, POOL, neighbours=[(5, 2)])
     eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
     eng.run(steps=2)
@@ -177,4 +179,4 @@ def test_rule3_children_reading_judges_what_was_made_from_c_ref(space, monkeypat
     eng.assert_fact(Episode(eid=1, step="fallback", ref=5))
     eng.run(steps=2)
     assert "rule3_fall_back_to_incumbent" not in _fired(eng)
-    assert "neighbour C7 of C5 (2 tests, score 0.6)" in eng.firings[-1].notes[0]
+    assert "child C7 of C5 (2 tests, score 0.6)" in eng.firings[-1].notes[0]

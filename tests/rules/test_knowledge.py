@@ -202,8 +202,8 @@ def test_rule1_draws_only_among_candidates_still_alive(space):
 
 def _rule3(space, neighbours, *, ref_score=0.5):
     """C1 the incumbent (0.9), C4 a well-tested candidate far away (0.6), C2 = C_ref
-    (``ref_score``), and ``neighbours``: (cid, text near C2, score, n, well_tested, alive);
-    the well-tested ones are linked to C2 by Neighbor facts, the others only lie near it."""
+    (``ref_score``), and ``neighbours``: (cid, text near C2, score, n, well_tested, alive),
+    all children of C2; the well-tested ones are linked to C2 by Neighbor facts."""
     eng = _engine(space, [(1, "1.0-2.0-5.0", 0.9, True), (2, "3.4-2.0-5.0", ref_score, True),
                           (4, "0.2-9.0-9.0", 0.6, True)])
     for cid, text, score, n, wt, alive in neighbours:
@@ -227,7 +227,7 @@ def test_rule3_keeps_c_ref_without_tested_neighbours_and_says_so(space):
     eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.0, 0, False, True)])
     assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
     assert eng.one_fact(Episode)["ref"] == 2
-    assert "no candidate near C_ref has been tested" in eng.firings[-1].notes[0]
+    assert "no child of C_ref has been tested" in eng.firings[-1].notes[0]
 
 
 def test_rule3_falls_back_when_no_neighbour_is_in_the_top_two_thirds(space):
@@ -235,7 +235,7 @@ def test_rule3_falls_back_when_no_neighbour_is_in_the_top_two_thirds(space):
     eng = _rule3(space, [(3, "3.6-2.0-5.0", 0.1, 6, True, True)])
     assert _fired(eng) == ["survey_neighbourhood", "rule3_fall_back_to_incumbent"]
     assert eng.one_fact(Episode)["ref"] == 1
-    assert "C2's only tested neighbour does not reach" in eng.firings[-1].notes[0]
+    assert "C2's only tested child does not reach" in eng.firings[-1].notes[0]
 
 
 def test_rule3_judges_neighbours_cut_before_they_were_well_tested(space):
@@ -254,7 +254,7 @@ def test_rule3_keeps_c_ref_when_a_neighbour_not_yet_well_tested_is_good(space):
                          (5, "3.4-2.4-5.0", 0.7, 3, False, True)])
     assert _fired(eng) == ["survey_neighbourhood", "episode_step_passes"]
     assert eng.one_fact(Episode)["ref"] == 2
-    assert "neighbour C5 of C2 (3 tests, score 0.7)" in eng.firings[-1].notes[0]
+    assert "child C5 of C2 (3 tests, score 0.7)" in eng.firings[-1].notes[0]
 
 
 def test_rule3_keeps_the_incumbent(space):
