@@ -42,7 +42,10 @@ CPU/test = the driver process's CPU seconds per test (split by thread at the
 end: the engine's thread, and the runner's threads); core = the share of one
 core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
 from a result's arrival in the driver to the next submission; same = the run
-recorded the same tests as the threads run of that width; plan = the wall time of
+recorded the same tests as the threads run of that width; a second table splits
+a test's time outside its evaluator into hop (submission to arrival less the
+worker's own wall: what Dask's scheduler and the transport cost, against a
+pool's pipe) and hold (arrival to hand-back, waiting for an earlier test); plan = the wall time of
 the plan search at the presample's barrier, every worker idle meanwhile (the
 planning caches are emptied before each run, as in a fresh process).  From
 CPU/test, the driver saturates at about (test time) / (CPU per test) workers: that is printed
@@ -327,6 +330,12 @@ class PlanTimer:
         self.owner._plan_after_presample = self.orig
 
 
+def _quantiles(xs) -> tuple[float, float]:
+    """The median and the 90th percentile of ``xs`` (nan for none)."""
+    xs = sorted(xs) or [float("nan")]
+    return xs[len(xs) // 2], xs[min(len(xs) - 1, int(0.9 * len(xs)))]
+
+
 def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
             why: bool = False) -> dict:
     tuner = Tuner(TuneConfig(budget=tests, seed=seed, width=width), evaluator, store,
@@ -342,7 +351,7 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
     cpu, main = time.process_time() - cpu0, time.thread_time() - main0
     results = store.results(out.run)
     mean_t = statistics.fmean(r.seconds for r in results if not r.failure)
-    gaps = sorted(runner.gaps) or [float("nan")]
+    gap50, gap90 = _quantiles(runner.gaps)
     # The run's wall time up to its last result, as the run's summary records it: the
     # runner's close after it (a pool's shutdown; a local cluster's, seconds long) is
     # not counted, as starting it is not.
@@ -364,7 +373,9 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
                            "gathers", 0),
         "events": getattr(getattr(getattr(runner, "backend", None), "executor", None),
                           "events", 0),
-        "gap50": gaps[len(gaps) // 2], "gap90": gaps[min(len(gaps) - 1, int(0.9 * len(gaps)))],
+        "gap50": gap50, "gap90": gap90,
+        "hops": list(getattr(runner, "hops", ())), "holds": list(getattr(runner, "holds", ())),
+        "mean_test": mean_t,
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
         # the plan search at the presample's barrier, while every worker waits
@@ -485,6 +496,20 @@ def main(argv=None) -> int:
               f"{r['cpu_per_test'] * 1e3:7.2f}ms {r['cpu_per_test'] * r['rate']:5.0%} "
               f"{r['gap50'] * 1e3:6.1f} ({r['gap90'] * 1e3:5.1f})ms "
               f"{r['plan_wall'] * 1e3:4.0f}ms {same:>5}")
+    print()
+    print("a test's time outside its evaluator: hop = submission to arrival, less the wall "
+          "the worker measured (the way out, the queue, the way back); hold = arrival to "
+          "hand-back (waiting for an earlier test, as results go back in test order); "
+          "mean hop as a share of the mean test time")
+    print(f"{'runner':11} {'workers':>7} {'test':>6} {'hop p50 (p90)':>17} {'hold p50 (p90)':>17} "
+          f"{'hop/test':>8}")
+    for name, w, t, r in rows:
+        if not r["hops"]:
+            continue
+        (h50, h90), (k50, k90) = _quantiles(r["hops"]), _quantiles(r["holds"])
+        share = statistics.fmean(r["hops"]) / r["mean_test"]
+        print(f"{name:11} {w:7d} {t * 1e3:4g}ms {h50 * 1e3:7.1f} ({h90 * 1e3:6.1f})ms "
+              f"{k50 * 1e3:7.1f} ({k90 * 1e3:6.1f})ms {share:8.1%}")
     print()
     print("driver saturation: workers = test time / driver CPU per test "
           "(median over the runner's configurations of that test time)")

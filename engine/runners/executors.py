@@ -610,8 +610,15 @@ class ExecutorRunner:
         # Futures done, in the order they came back (their done-callback appends them
         # and wakes the driver): a look at what is back handles just those, in one
         # pass, however many tests are in flight.
-        self._back: deque[cf.Future] = deque()
+        self._back: deque[tuple[cf.Future, float]] = deque()
         self._seq_of: dict[cf.Future, int] = {}
+        # For each test that came back: ``hops``, its seconds in flight outside the
+        # evaluator (from submission to arrival, less the wall the worker measured: the
+        # way out, the queue and the way back), and ``holds``, the seconds it then waited
+        # for an earlier test so that results go back in test order (bench/scaling.py).
+        self.hops: list[float] = []
+        self.holds: list[float] = []
+        self._arrived_at: dict[int, float] = {}
         self._wake = threading.Event()
         # CPU seconds the driver's thread spent in submit() and completed() (waiting
         # excluded): the runner's own share of the driver's cost per test.
@@ -633,13 +640,13 @@ class ExecutorRunner:
             self.gaps.append(now - self._arrivals.popleft())
         self._seq_of[fut] = seq
         fut.add_done_callback(self._arrived)
-        return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
-                         self.backend.generation)
+        return _InFlight(cid, params, image, seq, now, fut, self.backend.generation)
 
     def _arrived(self, future) -> None:
         # In the thread that finished the future (a pool's manager, Dask's event loop).
-        self._arrivals.append(time.perf_counter())
-        self._back.append(future)
+        now = time.perf_counter()
+        self._arrivals.append(now)
+        self._back.append((future, now))
         self._wake.set()
 
     def pending(self) -> int:
@@ -711,14 +718,16 @@ class ExecutorRunner:
         now = time.perf_counter()
         broken = False
         while self._back:
-            fut = self._back.popleft()
+            fut, arrival = self._back.popleft()
             seq = self._seq_of.pop(fut, None)
             f = self._flight.get(seq)
             if f is None or f.future is not fut:
                 continue  # cancelled, timed out or run again: handled already
             del self._flight[seq]
+            self._arrived_at[seq] = arrival
             try:
                 m, wall = f.future.result()
+                self.hops.append(arrival - f.started - wall)
             except cf.BrokenExecutor:
                 broken = broken or f.generation == self.backend.generation
                 m, wall = (Measurement.failed("the worker process died during the test"),
@@ -776,6 +785,10 @@ class ExecutorRunner:
             seqs = sorted(s for s in self._ready if s < first)
         else:
             seqs = sorted(self._ready)
+        if seqs:
+            now = time.perf_counter()
+            arrived = self._arrived_at
+            self.holds.extend(now - arrived.pop(s, now) for s in seqs)
         return [self._ready.pop(s) for s in seqs]
 
 

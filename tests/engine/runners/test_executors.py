@@ -235,3 +235,53 @@ class TestProcessRunner(RunnerConformance):
         r = process_runner(analytic, 2)
         yield r
         r.close()
+
+
+class _HandBackend:
+    """A backend whose tests end when the test says so (``finish(seq)``)."""
+
+    name = "hand"
+    interrupts = False
+    width = 2
+    generation = 0
+
+    def __init__(self):
+        import concurrent.futures as cf
+
+        self.futures: dict[int, cf.Future] = {}
+        self._cf = cf
+
+    def submit(self, params, image, seq, timeout):
+        self.futures[seq] = self._cf.Future()
+        return self.futures[seq]
+
+    def finish(self, seq: int, wall: float = 0.0) -> None:
+        self.futures[seq].set_result((Measurement(quality=0.5, seconds=wall), wall))
+
+    def stop(self, futures) -> bool:
+        return False
+
+    def reset(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_runner_measures_each_result_s_hop_and_its_wait_for_test_order():
+    from engine.runners.executors import ExecutorRunner
+
+    backend = _HandBackend()
+    runner = ExecutorRunner(backend)
+    params = stereo_space().parse("seed5")
+    runner.submit(cid=1, params=params, image="a", seq=1)
+    runner.submit(cid=1, params=params, image="b", seq=2)
+    backend.finish(2)
+    assert runner.completed(wait=False) == []  # seq 2 waits for seq 1
+    time.sleep(0.05)
+    backend.finish(1)
+    back = runner.completed(wait=True)
+    assert [f.seq for f in back] == [1, 2]
+    assert len(runner.hops) == 2 and min(runner.hops) >= 0.0  # the worker's wall was 0
+    # seq 2 came back at least 50 ms before seq 1, and went back with it
+    assert sorted(runner.holds)[-1] >= 0.05
