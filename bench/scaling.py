@@ -35,22 +35,23 @@ of its own).  Each configuration is one
 seeded tuning run of max(min-tests, per-worker x N) tests at width
 ``width-factor x N`` (the rules decide that many tests ahead of their results).
 
-Columns: tests/s (tests over the run's wall time; starting the pool or cluster
-is not counted, nor is closing it: the run's wall ends with its summary, and the
-close that follows is printed per run); ideal = workers / mean test time; eff = tests/s / ideal;
-CPU/test = the driver process's CPU seconds per test (split by thread at the
-end: the engine's thread, and the runner's threads); core = the share of one
-core the driver got (CPU over wall: far below 100% on a loaded machine); gap = median (p90) time
-from a result's arrival in the driver to the next submission; same = the run
-recorded the same tests as the threads run of that width; a second table splits
+Columns: tests/s (tests over the run's wall time; starting the pool or cluster is
+not counted, nor is closing it: the run's wall ends with its summary, and the close
+that follows is printed per run); ideal = workers / mean test time; eff = tests/s /
+ideal; CPU/test = the driver process's CPU seconds per test (split by thread at the
+end: the engine's thread, and the runner's threads); core = the share of one core
+the driver got (CPU over wall: far below 100% on a loaded machine); gap = median
+(p90) time from a result's arrival in the driver to the next submission; same = the
+run recorded the same tests as the threads run of that width; a second table splits
 a test's time outside its evaluator into hop (submission to arrival less the
-worker's own wall: what Dask's scheduler and the transport cost, against a
-pool's pipe) and hold (arrival to hand-back, waiting for an earlier test); plan = the wall time of
-the plan search at the presample's barrier, every worker idle meanwhile (the
-planning caches are emptied before each run, as in a fresh process).  From
-CPU/test, the driver saturates at about (test time) / (CPU per test) workers: that is printed
-per runner and test time.  Not a test: the numbers depend on the machine and
-its other load, which is printed before and after.
+worker's own wall: what Dask's scheduler and the transport cost, against a pool's
+pipe; for Dask also by leg: queued in the driver for its burst, out to the worker's
+start, back from its end) and hold (arrival to hand-back, waiting for an earlier
+test); plan = the wall time of the plan search at the presample's barrier, every
+worker idle meanwhile (the planning caches are emptied before each run, as in a
+fresh process). From CPU/test, the driver saturates at about (test time) / (CPU per
+test) workers: that is printed per runner and test time. Not a test: the numbers
+depend on the machine and its other load, which is printed before and after.
 """
 
 from __future__ import annotations
@@ -376,6 +377,7 @@ def one_run(runner, evaluator, store, tests: int, width: int, seed: int,
         "gap50": gap50, "gap90": gap90,
         "hops": list(getattr(runner, "hops", ())), "holds": list(getattr(runner, "holds", ())),
         "mean_test": mean_t,
+        "legs": getattr(getattr(getattr(runner, "backend", None), "executor", None), "legs", None),
         "record": [(r.seq, r.cid, r.image) for r in results],
         "failures": sum(1 for r in results if r.failure), "selected": out.text,
         # the plan search at the presample's barrier, while every worker waits
@@ -510,6 +512,11 @@ def main(argv=None) -> int:
         share = statistics.fmean(r["hops"]) / r["mean_test"]
         print(f"{name:11} {w:7d} {t * 1e3:4g}ms {h50 * 1e3:7.1f} ({h90 * 1e3:6.1f})ms "
               f"{k50 * 1e3:7.1f} ({k90 * 1e3:6.1f})ms {share:8.1%}")
+        if r["legs"] and r["legs"]["out"]:
+            # Dask's hop by leg: in the driver's burst queue, out to the worker, back
+            print(" " * 26 + "  ".join(
+                f"{leg} {_quantiles(xs)[0] * 1e3:.1f} ({_quantiles(xs)[1] * 1e3:.1f})ms"
+                for leg, xs in r["legs"].items()))
     print()
     print("driver saturation: workers = test time / driver CPU per test "
           "(median over the runner's configurations of that test time)")

@@ -39,12 +39,16 @@ FLUSH_DELAY = 0.010
 
 
 def reported(fn, topic: str, key: str, *args):
-    """On the worker: run ``fn(*args)`` and send its value to the driver as an event."""
+    """On the worker: run ``fn(*args)`` and send its value to the driver as an event,
+    with the wall-clock times the call began and ended (for the driver's ``legs``)."""
+    began = time.time()
     value = fn(*args)
+    ended = time.time()
     try:
         from distributed import get_worker
 
-        get_worker().log_event(topic, {"key": key, "value": pickle.dumps(value)})
+        get_worker().log_event(topic, {"key": key, "value": pickle.dumps(value),
+                                       "began": began, "ended": ended})
     except Exception:  # noqa: BLE001, S110 - the driver gathers the value instead
         pass
     return value
@@ -56,6 +60,8 @@ class _Test:
     args: tuple
     future: cf.Future = field(default_factory=cf.Future)
     dask: Any = None  # the distributed.Future, once sent
+    queued: float = 0.0  # wall-clock times: submitted, and sent in a burst
+    sent: float = 0.0
 
 
 class BurstExecutor:
@@ -74,13 +80,19 @@ class BurstExecutor:
         self.gathers = 0  # gathers made (results whose event did not come first)
         self.events = 0  # results that came as events
         self._by_key: dict[str, _Test] = {}
+        # For each result that came as an event, the seconds of each leg of its trip
+        # (wall clocks of one machine, or of hosts kept in step): "queued", waiting in
+        # this driver for its burst; "out", from the burst's send until the worker
+        # began it (the scheduler, the transport, the worker's own queue); "back", from
+        # its end on the worker until its event reached this client.
+        self.legs: dict[str, list[float]] = {"queued": [], "out": [], "back": []}
         self.topic = f"teacher-results-{uuid.uuid4().hex[:12]}"
         client.subscribe_topic(self.topic, self._event)
 
     def submit(self, *args, key: str) -> cf.Future:
         """Queue one test; it is sent with the others at the next :meth:`flush`, or now
         if the oldest queued test has waited ``delay`` seconds."""
-        test = _Test(key, args)
+        test = _Test(key, args, queued=time.time())
         now = time.perf_counter()
         with self._lock:
             if not self._queued:
@@ -101,6 +113,9 @@ class BurstExecutor:
                 return
             n = len(tests)
             keys = [t.key for t in tests]
+            sent = time.time()
+            for t in tests:
+                t.sent = sent
             futures = self.client.map(reported, [self.fn] * n, [self.topic] * n, keys,
                                       *zip(*(t.args for t in tests)), key=keys, pure=False)
             for t, f in zip(tests, futures):
@@ -121,6 +136,11 @@ class BurstExecutor:
         if t is None or t.future.done():
             return
         self.events += 1
+        if "began" in msg:
+            legs = self.legs
+            legs["queued"].append(t.sent - t.queued)
+            legs["out"].append(msg["began"] - t.sent)
+            legs["back"].append(time.time() - msg["ended"])
         self._set(t, "finished", pickle.loads(msg["value"]))
 
     async def _track(self, t: _Test) -> None:

@@ -148,6 +148,10 @@ def test_tests_sent_in_one_burst_come_back_each_to_its_own_future(cluster):
     # the results came as the workers' events, before the scheduler said the tests were
     # done: nothing was gathered
     assert ex.events == 6 and ex.gathers == 0
+    # each event's trip, by leg: one of each per event, none before its start (one
+    # machine's wall clock)
+    assert {leg: len(xs) for leg, xs in ex.legs.items()} == {"queued": 6, "out": 6, "back": 6}
+    assert min(min(xs) for xs in ex.legs.values()) >= 0.0
 
 
 def _worker_tree(address: str, n: int = 1) -> subprocess.Popen:
