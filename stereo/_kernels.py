@@ -24,23 +24,149 @@ def _mag(dx, dy, at):
 
 
 @njit(cache=True, nogil=True)
-def edgel_points(edges, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, y0s, y1s, x0s,
-                 x1s, n):
+def _magnitudes(rdx, rdy, out):
+    """``out[1 + j] = dx² + dy²`` of one row, as OpenCV's int (wrapping past 2^31)."""
+    for j in range(rdx.size):
+        a = np.int64(rdx[j])
+        b = np.int64(rdy[j])
+        out[j + 1] = np.int32(a * a + b * b)
+
+
+@njit(cache=True, nogil=True)
+def _suppress(rdx, rdy, prv, cur, nxt, low, high, marks, code):
+    """OpenCV's non-maximum suppression of one row, without branches (so it vectorises).
+
+    prv, cur, nxt : squared magnitudes of the rows above, at and below, padded
+        by one zero column on each side
+    Writes ``code`` (0 no edge, 1 weak: above ``low``, 2 strong: above ``high``)
+    and ``marks`` as Canny's map (1 can not be an edge, 0 might be, 2 is).
+    """
+    for j in range(rdx.size):
+        m = cur[j + 1]
+        xs = np.int32(rdx[j])
+        ys = np.int32(rdy[j])
+        x = np.int32(abs(xs))
+        y = np.int32(abs(ys) << 15)
+        # tan(22.5°) and tan(67.5°) in OpenCV's fixed point (15 fraction bits).
+        tg22x = np.int32(x * 13573)
+        tg67x = np.int32(tg22x + (x << 16))
+        along_x = (m > cur[j]) & (m >= cur[j + 2])
+        along_y = (m > prv[j + 1]) & (m >= nxt[j + 1])
+        falling = (m > prv[j]) & (m > nxt[j + 2])
+        rising = (m > prv[j + 2]) & (m > nxt[j])
+        opposite = (xs ^ ys) < 0
+        horizontal = y < tg22x
+        vertical = y > tg67x
+        diagonal = (rising & opposite) | (falling & (opposite ^ True))
+        peak = (horizontal & along_x) | (
+            (horizontal ^ True) & ((vertical & along_y) | ((vertical ^ True) & diagonal)))
+        weak = np.uint8(peak & (m > low))
+        strong = np.uint8(peak & (m > high))
+        code[j] = weak + strong
+        marks[j] = np.uint8(1) - weak + strong + strong
+
+
+@njit(cache=True, nogil=True)
+def edges_of(dx, dy, lows, highs, inner, firsts, lasts, marks, found, stack, edges):
+    """The edges of the canvas: OpenCV's Canny (L2 gradient) on given gradients, exactly.
+
+    dx, dy : int16 gradients (2-D, C order); outside them reads as zero
+    lows, highs : per row, OpenCV's integer thresholds on dx² + dy² (floor of
+        the squared thresholds)
+    inner, firsts, lasts : per row, whether its edges are kept (not a band's
+        first or last row) and the columns whose edges are dropped
+    marks : uint8 work array of at least (rows + 2) * (columns + 2)
+    found, stack : int32 work arrays of at least rows * columns
+    edges : uint8 (2-D, as dx), written 255 on the kept edges, 0 elsewhere
+
+    Non-maximum suppression compares the integer squared magnitudes along the
+    gradient's sector (OpenCV's fixed-point tan 22.5° test); a peak above
+    ``low`` is weak, above ``high`` strong, and a weak peak 8-connected through
+    weak peaks to a strong one is an edge (the hysteresis).  Returns the number
+    of kept edges; their canvas indices are ``found[:n]``, in raster order.
+
+    Identical to ``cv2.Canny`` with one thread (then IPP's Canny) and with several
+    for thresholds up to 2047 intensity/px and |dx|, |dy| up to 27000 (images of
+    0-255 give at most 2040): beyond, those two disagree with each other (OpenCV
+    clips the thresholds, IPP does not; OpenCV's int sector test overflows), and
+    this follows the multi-threaded one.
+    """
+    H, W = dx.shape
+    P = W + 2
+    mk = marks[:(H + 2) * P]
+    mk[:P] = 1
+    mk[(H + 1) * P:] = 1
+    ring = np.zeros((3, P), np.int32)
+    code = np.empty(W, np.uint8)
+    if H > 0:
+        _magnitudes(dx[0], dy[0], ring[1])
+    nc = 0
+    above, at_row, below = 0, 1, 2
+    for i in range(H):
+        nxt = ring[below]
+        if i + 1 < H:
+            _magnitudes(dx[i + 1], dy[i + 1], nxt)
+        else:
+            nxt[:] = 0
+        row = (i + 1) * P + 1
+        _suppress(dx[i], dy[i], ring[above], ring[at_row], nxt, np.int32(lows[i]),
+                  np.int32(highs[i]), mk[row:row + W], code)
+        mk[row - 1] = 1
+        mk[row + W] = 1
+        above, at_row, below = at_row, below, above
+        # The peaks of the row, in order (a store for every pixel, no branch).
+        for j in range(W):
+            found[nc] = row + j
+            nc += code[j] != 0
+    # Hysteresis: grow every strong peak through the weak ones (8-connected).
+    top = 0
+    for q in range(nc):
+        at = found[q]
+        stack[top] = at
+        top += mk[at] == 2
+    while top > 0:
+        top -= 1
+        at = stack[top]
+        for o in (-1, 1, -P - 1, -P, -P + 1, P - 1, P, P + 1):
+            if mk[at + o] == 0:
+                mk[at + o] = 2
+                stack[top] = at + o
+                top += 1
+    fe = edges.ravel()
+    fe[:] = 0
+    k = 0
+    r = 0
+    for q in range(nc):
+        at = found[q]
+        while at >= (r + 2) * P:
+            r += 1
+        c = at - (r + 1) * P - 1
+        if mk[at] == 2 and inner[r] and c != firsts[r] and c != lasts[r]:
+            i = r * W + c
+            fe[i] = 255
+            found[k] = i
+            k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def edgel_points(found, n, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, y0s, y1s,
+                 x0s, x1s):
     """The edgels of every band of the canvas (raster order): what edgels._detect gathers.
 
-    edges, dx, dy, blurred, labels : the canvas arrays (2-D, C order)
+    found, n : the canvas indices of the edges (raster order), ``found[:n]``
+        (what :func:`edges_of` returns)
+    dx, dy, blurred, labels : the canvas arrays (2-D, C order)
     r0s, ws, c0s, chains, reaches : per band, first canvas row, image width,
         first filtered column, whether chains are labelled, side reach (px)
     y0s, y1s, x0s, x1s : per band, the rows [y0, y1) (of the band) and columns
         [x0, x1) whose edges are edgels
-    n : at least the number of edgels (nonzero edges)
 
     Returns x, y, col, y_sub, gx, gy, mag (intensity/px), orientation (degrees),
     chain, sides (n, 2) and the first edgel of each band (bounds, bands + 1).
     """
     nb = r0s.size
-    W = edges.shape[1]
-    fe = edges.ravel()
+    W = dx.shape[1]
     fdx = dx.ravel()
     fdy = dy.ravel()
     fbl = blurred.ravel()
@@ -66,6 +192,7 @@ def edgel_points(edges, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, 
     # numpy divided by 16; times 1/16 is the same, exactly.
     sixteenth = np.float32(0.0625)
     k = 0
+    q = 0
     for b in range(nb):
         bounds[b] = k
         r0 = r0s[b]
@@ -74,10 +201,14 @@ def edgel_points(edges, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, 
         reach = reaches[b]
         for r in range(r0 + y0s[b], r0 + y1s[b]):
             base = r * W
-            for c in range(x0s[b], x1s[b]):
-                at = base + c
-                if fe[at] == 0:
-                    continue
+            start = base + x0s[b]
+            end = base + x1s[b]
+            while q < n and found[q] < start:
+                q += 1
+            while q < n and found[q] < end:
+                at = np.int64(found[q])
+                q += 1
+                c = at - base
                 gx = np.float32(fdx[at])
                 gy = np.float32(fdy[at])
                 mag = np.sqrt(gx * gx + gy * gy)
@@ -727,12 +858,15 @@ def cross_check(cx, cy, ccol, cd, fx, fy, fd, w, stride, reach, cross, sparse):
 def _warm_up() -> None:
     """Call every kernel once on tiny inputs, so that loading (or, on a fresh checkout,
     compiling) them happens at import and not inside the first timed match."""
-    canvas = np.zeros((5, 6), np.uint8)
-    canvas[2, 2] = 255
-    grad = np.ones((5, 6), np.int16)
+    grad = np.zeros((5, 6), np.int16)
+    grad[:, 3] = 40
+    rows = np.ones(5, np.int32)
+    found = np.empty(30, np.int32)
+    n = edges_of(grad, grad * 0, 0 * rows, 100 * rows, rows, 0 * rows, 5 * rows,
+                 np.empty(56, np.uint8), found, np.empty(30, np.int32), np.empty((5, 6), np.uint8))
     one = np.ones(1, np.int64)
-    edgel_points(canvas, grad, grad, np.zeros((5, 6), np.float32), np.zeros((5, 6), np.int32),
-                 0 * one, 6 * one, 0 * one, one, 2 * one, one, 4 * one, one, 5 * one, 1)
+    edgel_points(found, n, grad, grad, np.zeros((5, 6), np.float32), np.zeros((5, 6), np.int32),
+                 0 * one, 6 * one, 0 * one, one, 2 * one, one, 4 * one, one, 5 * one)
     f = np.ones(2, np.float32)
     y = np.zeros(2, np.int32)
     f32 = np.float32

@@ -4,13 +4,15 @@ Per channel the image is blurred with a Gaussian of width sigma, differentiated,
 thinned by non-maximum suppression along the gradient, and thresholded with
 hysteresis between a low and a high gradient magnitude.  Every surviving pixel
 is an *edgel* that keeps what the matcher needs: a sub-pixel position, its x and
-y gradient, and the chain (8-connected contour) it belongs to.  Filtering,
-thinning, hysteresis and chains are OpenCV's; what is gathered per edgel is one
-compiled pass (``stereo._kernels.edgel_points``).
+y gradient, and the chain (8-connected contour) it belongs to.  Filtering and
+chains are OpenCV's; thinning and hysteresis are OpenCV's Canny reproduced
+exactly in a compiled pass (``stereo._kernels.edges_of``) that also lists the
+edges, and what is gathered per edgel is one more (``stereo._kernels.edgel_points``).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -86,8 +88,25 @@ def as_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
-# Gradients are handed to OpenCV's Canny as int16 in units of 1/16 intensity/pixel.
+# Gradients are thinned as int16 in units of 1/16 intensity/pixel.
 _FIXED = 16.0
+
+
+def _canny_thresholds(low: float, high: float) -> tuple[int, int]:
+    """OpenCV's Canny thresholds on dx² + dy² (L2 gradient) for ours in intensity/pixel.
+
+    As ``cv2.Canny(dx, dy, max(low, 1e-3) * 16, high * 16, L2gradient=True)``
+    makes them: swapped if out of order, clipped to 32767, squared if positive,
+    floored.
+    """
+    t = sorted((max(low, 1e-3) * _FIXED, high * _FIXED))
+    out = []
+    for v in t:
+        v = min(32767.0, v)
+        if v > 0:
+            v *= v
+        out.append(math.floor(v))
+    return out[0], out[1]
 
 
 def gradients(image: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,8 +174,9 @@ def detect_edgels(
 
     Notes
     -----
-    Non-maximum suppression and hysteresis are OpenCV's Canny run on our own
-    blurred gradients (L2 magnitude); the sub-pixel position is the peak of a
+    Non-maximum suppression and hysteresis are OpenCV's Canny (L2 magnitude,
+    reproduced exactly by a compiled kernel) on our own blurred gradients; the
+    sub-pixel position is the peak of a
     parabola through the magnitudes along the gradient, moved along the
     contour back to the edgel's row.
     """
@@ -217,19 +237,23 @@ _CANVAS = threading.local()
 
 
 def _canvas(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """blurred, dx, dy, edges, labels, mask arrays of ``shape``, kept per thread and reused.
+    """blurred, dx, dy, edges, labels, mask, marks, found, stack arrays of ``shape``,
+    kept per thread and reused.
 
     Fresh arrays of a tile canvas's size come from the kernel page by page; a
-    match spent about a tenth of its time in those page faults.  dx, dy and
-    edges are zeroed (separator rows and cropped columns must read as zero
-    gradient, and Canny leaves the rows between its runs alone); blurred,
-    labels and mask are overwritten where they are read.
+    match spent about a tenth of its time in those page faults.  dx and dy are
+    zeroed (separator rows and cropped columns must read as zero gradient);
+    the others are overwritten where they are read (marks, found and stack are
+    the edge kernel's work arrays: a map with a one-pixel border, and two
+    lists of pixels).
     """
     got = getattr(_CANVAS, "arrays", None)
     if got is None or got[0].shape != shape:
+        h, w = shape
         got = (np.empty(shape, np.float32), np.empty(shape, np.int16),
                np.empty(shape, np.int16), np.empty(shape, np.uint8), np.empty(shape, np.int32),
-               np.empty(shape, bool))
+               np.empty(shape, bool), np.empty((h + 2) * (w + 2), np.uint8),
+               np.empty(h * w, np.int32), np.empty(h * w, np.int32))
         _CANVAS.arrays = got
     return got
 
@@ -241,8 +265,9 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
     images, so every job's gradients become one band of a single canvas, one zero
     row apart.  Canny reads outside its input as zero gradient and a zero-gradient
     pixel is never an edgel, so each band is thinned, thresholded and labelled
-    exactly as it would be alone; columns keep their image coordinates (a job's
-    cropped-off left part stays zero).  Contours are labelled per band, and only
+    exactly as it would be alone (with its own thresholds: they are per row);
+    columns keep their image coordinates (a job's cropped-off left part stays
+    zero).  Contours are labelled per band, and only
     for jobs that ask for chains (others get chain -1).
     """
     if not jobs:
@@ -255,8 +280,13 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
         row += gray.shape[0] + 1
     width = max(b[0].shape[1] for b in bands)
     shape = (row - 1, width)
-    blurred, dx, dy, edges, labels, mask = _canvas(shape)
-    for gray, sigma, _, _, _, r0, c0, _ in bands:
+    blurred, dx, dy, edges, labels, _, marks, found, stack = _canvas(shape)
+    lows = np.full(shape[0], np.iinfo(np.int32).max, np.int32)
+    highs = lows.copy()
+    inner = np.zeros(shape[0], np.uint8)
+    firsts = np.full(shape[0], -1, np.int32)
+    lasts = firsts.copy()
+    for gray, sigma, low, high, _, r0, c0, _ in bands:
         h, w = gray.shape
         box = (slice(r0, r0 + h), slice(c0, w))
         _filter_into(gray[:, c0:] if c0 else gray, sigma, blurred[box], dx[box], dy[box])
@@ -266,29 +296,21 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
             g[r0:r0 + h, :c0] = 0
             g[r0:r0 + h, w:] = 0
             g[r0 + h:r0 + h + 1] = 0
-    # One Canny per run of bands with equal thresholds (the separators between
-    # runs stay zero).
-    start = 0
-    for k in range(1, len(bands) + 1):
-        if k == len(bands) or bands[k][2:4] != bands[start][2:4]:
-            low, high = bands[start][2:4]
-            rows = slice(bands[start][5], bands[k - 1][5] + bands[k - 1][0].shape[0])
-            cv2.Canny(dx[rows], dy[rows], max(low, 1e-3) * _FIXED, high * _FIXED,
-                      edges=edges[rows], L2gradient=True)
-            edges[rows.stop:rows.stop + 1] = 0  # the separator row after the run
-            start = k
+        lows[r0:r0 + h], highs[r0:r0 + h] = _canny_thresholds(low, high)
+        # A band's outer rows and columns hold no edges (after hysteresis).
+        inner[r0 + 1:r0 + h - 1] = 1
+        firsts[r0:r0 + h] = c0
+        lasts[r0:r0 + h] = w - 1
+    n = kernels().edges_of(dx, dy, lows, highs, inner, firsts, lasts, marks, found, stack, edges)
     for gray, _, _, _, _, r0, c0, chains in bands:
         h, w = gray.shape
-        edges[r0, c0:w] = edges[r0 + h - 1, c0:w] = 0
-        edges[r0:r0 + h, c0] = edges[r0:r0 + h, w - 1] = 0
         if chains:
             # Columns left of c0 hold no edges: label only the filtered part.
             cv2.connectedComponents(edges[r0:r0 + h, c0:w], labels=labels[r0:r0 + h, c0:w],
                                     connectivity=8, ltype=cv2.CV_32S)
-    # Everything per edgel in one compiled pass over the bands, in raster order:
+    # Everything per edgel in one compiled pass over the edges, in raster order:
     # position, sub-pixel fit, gradient, chain and sides (stereo._kernels).  Only
-    # the box's edgels are kept (chains were labelled over the whole context);
-    # the band's outer rows and columns hold none.
+    # the box's edgels are kept (chains were labelled over the whole context).
     params = []
     for gray, sigma, _, _, roi, r0, c0, chains in bands:
         h, w = gray.shape
@@ -297,7 +319,7 @@ def _detect(jobs: Sequence[_Job]) -> list[Edgels]:
                        max(x0, c0 + 1), min(x1, w - 1)))
     params = np.array(params, np.int64).T.copy()
     x, y, xs, y_sub, gx, gy, mag, orientation, chain, sides, bounds = kernels().edgel_points(
-        edges, dx, dy, blurred, labels, *params, cv2.countNonZero(edges))
+        found, n, dx, dy, blurred, labels, *params)
     # Both sides as (left, right) pairs: complex64 for the matcher.
     side_left, side_right = sides[:, 0], sides[:, 1]
     sides = sides.view(np.complex64).reshape(-1)

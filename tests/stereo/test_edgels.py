@@ -85,3 +85,48 @@ def test_one_pass_over_all_channels_finds_what_each_channel_finds_alone():
             _, a = np.unique(got.chain, return_inverse=True)
             _, b = np.unique(alone.chain, return_inverse=True)
             assert (a[:, None] == a[None, :]).sum() == (b[:, None] == b[None, :]).sum()
+
+
+@pytest.mark.parametrize("kind", ["blurred", "small", "steep"])
+def test_the_edge_kernel_is_opencvs_canny_exactly(kind):
+    # Our thinning and hysteresis (stereo._kernels.edges_of) must give OpenCV's Canny
+    # edges (L2 gradient) pixel for pixel, with one OpenCV thread (as the tuner runs
+    # it: then OpenCV uses IPP's Canny) and with several.
+    import cv2
+
+    from stereo.edgels import _canny_thresholds, kernels
+
+    rng = np.random.default_rng(["blurred", "small", "steep"].index(kind))
+    threads = cv2.getNumThreads()
+    edges_seen = 0
+    try:
+        for case in range(12):
+            h, w = (int(v) for v in rng.integers(1, 70, 2))
+            if kind == "blurred":
+                img = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0),
+                                       1.2)
+                dx = cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3, scale=2)
+                dy = cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3, scale=2)
+                low, high = sorted(rng.uniform(0, 8, 2))
+            elif kind == "small":
+                dx, dy = (rng.integers(-40, 41, (h, w)).astype(np.int16) for _ in range(2))
+                low, high = sorted(rng.uniform(0, 3, 2))
+            else:
+                # Far steeper than images of 0-255 give (|dx| <= 2040).
+                dx, dy = (rng.integers(-27000, 27001, (h, w)).astype(np.int16) for _ in range(2))
+                low, high = sorted(rng.uniform(0, 255, 2))
+            lo, hi = _canny_thresholds(low, high)
+            rows = np.ones(h, np.int32)
+            edges = np.empty((h, w), np.uint8)
+            found = np.empty(h * w, np.int32)
+            n = kernels().edges_of(dx, dy, lo * rows, hi * rows, rows, -rows, -rows,
+                                   np.empty((h + 2) * (w + 2), np.uint8), found,
+                                   np.empty(h * w, np.int32), edges)
+            cv2.setNumThreads(1 if case % 2 else 4)
+            want = cv2.Canny(dx, dy, max(low, 1e-3) * 16, high * 16, L2gradient=True)
+            np.testing.assert_array_equal(edges, want)
+            np.testing.assert_array_equal(found[:n], np.flatnonzero(want))
+            edges_seen += n
+    finally:
+        cv2.setNumThreads(threads)
+    assert edges_seen > 0
