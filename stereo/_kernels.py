@@ -23,6 +23,52 @@ def _mag(dx, dy, at):
     return np.sqrt(gx + gy)
 
 
+# glibc 2.36's atan2f (sysdeps/ieee754/flt-32, from fdlibm), for the reduction of
+# |y/x| to atanf's polynomial: per j, how many of 7/16, 11/16, 19/16 and 39/16
+# |y/x| reaches, t -> (P t + Q) / (C t + D) and atan of that breakpoint as hi + lo.
+_ATAN_P = np.array([1.0, 2.0, 1.0, 1.0, 0.0], np.float32)
+_ATAN_Q = np.array([0.0, -1.0, -1.0, -1.5, -1.0], np.float32)
+_ATAN_C = np.array([0.0, 1.0, 1.0, 1.5, 1.0], np.float32)
+_ATAN_D = np.array([1.0, 2.0, 1.0, 1.0, 0.0], np.float32)
+_ATAN_HI = np.array([0.0, 4.6364760399e-01, 7.8539812565e-01, 9.8279368877e-01,
+                     1.5707962513e+00], np.float32)
+_ATAN_LO = np.array([0.0, 5.0121582440e-09, 3.7748947079e-08, 3.4473217170e-08,
+                     7.5497894159e-08], np.float32)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _atan2f(y, x):
+    """``np.arctan2(y, x)`` of float32 y, x whose values are int16 integers, bit for bit.
+
+    The same float32 operations in the same order as glibc's atan2f and atanf (the
+    libm numba calls), with atanf's five argument ranges chosen by table instead of
+    by branches, and the special cases of int16 inputs (y or x zero) by selects.
+    Checked against ``np.arctan2`` on all 2^32 int16 pairs (scratch check, issue 14
+    session 9 note); other inputs (fractions, |y/x| beyond 2^25 or below 2^-29)
+    take branches of glibc this does not have.
+    """
+    f32 = np.float32
+    ax = abs(x)
+    ay = abs(y)
+    t = ay / ax
+    j = (np.int64(t >= f32(0.4375)) + np.int64(t >= f32(0.6875))
+         + np.int64(t >= f32(1.1875)) + np.int64(t >= f32(2.4375)))
+    r = (_ATAN_P[j] * t + _ATAN_Q[j]) / (_ATAN_C[j] * t + _ATAN_D[j])
+    z = r * r
+    w = z * z
+    s1 = z * (f32(3.3333334327e-01) + w * (f32(1.4285714924e-01) + w * (
+        f32(9.0908870101e-02) + w * (f32(6.6610731184e-02) + w * (
+            f32(4.9768779427e-02) + w * f32(1.6285819933e-02))))))
+    s2 = w * (f32(-2.0000000298e-01) + w * (f32(-1.1111110449e-01) + w * (
+        f32(-7.6918758452e-02) + w * (f32(-5.8335702866e-02) + w * f32(-3.6531571299e-02)))))
+    a = _ATAN_HI[j] - ((r * (s1 + s2) - _ATAN_LO[j]) - r)
+    pi = f32(3.1415927410e+00)
+    a = f32(1.5707963705e+00) if ax == 0 else a
+    a = pi - (a - f32(-8.7422776573e-08)) if x < 0 else a
+    a = -a if y < 0 else a
+    return (pi if x < 0 else f32(0.0)) if ay == 0 else a
+
+
 @njit(cache=True, nogil=True)
 def _magnitudes(rdx, rdy, out):
     """``out[1 + j] = dx² + dy²`` of one row, as OpenCV's int (wrapping past 2^31)."""
@@ -245,7 +291,7 @@ def edgel_points(found, n, dx, dy, blurred, labels, r0s, ws, c0s, chains, reache
                 y[k] = yy
                 col[k] = c
                 y_sub[k] = np.float32(np.float64(s) * sy + np.float64(yy))
-                ori[k] = np.arctan2(gy, gx) * deg
+                ori[k] = _atan2f(gy, gx) * deg
                 gxo[k] = gx * sixteenth
                 gyo[k] = gy * sixteenth
                 mago[k] = mag * sixteenth
