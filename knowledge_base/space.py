@@ -227,6 +227,20 @@ class Params:
     def n_channels(self) -> int:
         return len(self.channels)
 
+    def __hash__(self) -> int:
+        # The dataclass's own hash (of its fields' tuple), kept once computed: a point is
+        # hashed whenever a fact holding it is (engine/inference/rete.py), and a tuple
+        # does not keep its hash.  Not pickled (a str's hash differs between processes).
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash((self.channels, self.shared))
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def __getstate__(self):
+        d = self.__dict__
+        return d if "_hash" not in d else {k: v for k, v in d.items() if k != "_hash"}
+
 
 @dataclass(frozen=True)
 class Transform:

@@ -20,6 +20,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from threading import get_ident
 
 from knowledge_base.errors import TeacherError, UsageError
 
@@ -287,13 +288,22 @@ class EventRecord:
 def _json(value) -> str:
     # json.dumps(value, sort_keys=True, default=_jsonable): the C encoder json.dumps
     # uses, called directly (json.JSONEncoder.encode builds it anew at every call, in
-    # Python), with the same arguments, so the text is the same.
-    if _C_ENCODER is None:
+    # Python), with the same arguments, so the text is the same.  One encoder serves
+    # every call in the thread that loaded this module (the driver's): its markers (the
+    # containers being encoded, for the circular check) are empty again after each
+    # encoding, and emptied after one that raised.  Another thread makes its own.
+    if _C_ENCODE is None:
         return _ENCODER.encode(value)
     if isinstance(value, str):
         return _ASCII(value)
-    return "".join(_C_ENCODER({}, _jsonable, _ASCII, None, ": ", ", ", True, False, True)(
-        value, 0))
+    if get_ident() != _OWNER:
+        return "".join(_C_ENCODER({}, _jsonable, _ASCII, None, ": ", ", ", True, False, True)(
+            value, 0))
+    try:
+        return "".join(_C_ENCODE(value, 0))
+    except BaseException:
+        _MARKERS.clear()
+        raise
 
 
 def _json_list(items: list) -> str:
@@ -329,6 +339,10 @@ def _jsonable(value):
 _ENCODER = json.JSONEncoder(sort_keys=True, default=_jsonable)
 _C_ENCODER = json.encoder.c_make_encoder
 _ASCII = json.encoder.encode_basestring_ascii
+_MARKERS: dict = {}
+_OWNER = get_ident()
+_C_ENCODE = (None if _C_ENCODER is None else
+             _C_ENCODER(_MARKERS, _jsonable, _ASCII, None, ": ", ", ", True, False, True))
 
 _INSERT_FIRING = ("INSERT INTO firings (run, fire, tests, rule, cids, episode, facts, bindings, "
                   "note) VALUES (?,?,?,?,?,?,?,?,?)")

@@ -29,7 +29,7 @@ import numpy as np
 from engine.inference import rete
 from engine.inference.agenda import TotalOrderStrategy
 from knowledge_base.errors import TeacherError
-from knowledge_base.expert import KnowledgeEngine, watchers
+from knowledge_base.expert import Fact, KnowledgeEngine, Strategy, watchers
 from knowledge_base.facts import Action, Candidate, Deadline, FactError, Pool, Stage
 from knowledge_base.host import Ledger, Services
 from knowledge_base.space import ParameterSpace, Params, PointSet
@@ -43,13 +43,14 @@ rete.install()
 
 
 _FACTID = operator.itemgetter("__factid__")
+_ACTIVATIONS = watchers.ACTIVATIONS
 
 
 class RuleFailure(TeacherError):
     """A rule's action raised; the run stopped cleanly after it."""
 
 
-@dataclass
+@dataclass(slots=True)
 class Firing:
     fire: int
     rule: str
@@ -99,6 +100,8 @@ def _binding_summary(context: dict) -> dict:
             continue
         if type(v) in _AS_IS:
             out[k] = v
+        elif isinstance(v, Fact):   # what the test below asks of a fact, in one look
+            out[k] = f"f-{dict.get(v, '__factid__')}"
         elif hasattr(v, "__factid__") and isinstance(v, dict):
             out[k] = f"f-{v.get('__factid__')}"
         elif isinstance(v, float):
@@ -217,10 +220,19 @@ class TeacherEngine(KnowledgeEngine):
     def run(self, steps: float = math.inf) -> None:
         """Fire activations until the agenda is empty, halt() or ``steps``."""
         self.running = True
+        strategy = self.strategy
+        # TotalOrderStrategy under experta's update_agenda: its update itself, unless the
+        # ACTIVATIONS watcher is on (experta's path logs), and none with no news (the
+        # agenda is as it was; the fired ones leave its keys at the next update, _sync).
+        own = (type(strategy).update_agenda is Strategy.update_agenda
+               and type(strategy)._update_agenda is TotalOrderStrategy._update_agenda)
         try:
             while steps > 0 and self.running:
                 added, removed = self.get_activations()
-                self.strategy.update_agenda(self.agenda, added, removed)
+                if not own or _ACTIVATIONS.level > 0:
+                    strategy.update_agenda(self.agenda, added, removed)
+                elif added or removed:
+                    strategy._update_agenda(self.agenda, added, removed)
                 activation = self.agenda.get_next()
                 if activation is None:
                     break
@@ -559,11 +571,16 @@ class TeacherEngine(KnowledgeEngine):
         the numbers guidance, stage cuts, generation and selection compare
         (engine/statistics/blocked.py), as the model stands now.  Without a model (working
         memory built by hand in a test): the sample means and variances."""
+        if self.scores is not None:
+            cids = [c["cid"] for c in pool]
+            got = self.scores.known(cids)   # every one scored: no fallback is read
+            if got is not None:
+                return got
         raw_mean = [c["mean"] for c in pool]
         raw_var = [c["var"] if c["n"] >= 2 else float("nan") for c in pool]
         if self.scores is None:
             return np.array(raw_mean, dtype=float), np.array(raw_var, dtype=float)
-        return self.scores.arrays([c["cid"] for c in pool], raw_mean, raw_var)
+        return self.scores.arrays(cids, raw_mean, raw_var)
 
     def alive_arrays(self) -> tuple:
         """(cid, n, mean, var) of the alive candidates in cid order, as numpy arrays: the

@@ -465,7 +465,9 @@ def _index_on(self):
 
 def _join(self, token, side: int):
     context = token.context
-    keyed = _keyed_by_facts(self)
+    keyed = self.__dict__.get("_by_facts")
+    if keyed is None:
+        keyed = _keyed_by_facts(self)
     info = frozenset(token.data) if keyed else _info(token)
     mem, other = ((self.left_memory, self.right_memory) if side == 0
                   else (self.right_memory, self.left_memory))
@@ -1109,6 +1111,18 @@ def _fact_id(fact):
                                                  and k.endswith("__"))])
 
 
+# experta's Fact.__hash__ keeps the hash of the fact's items in ``_hash``, and finds it
+# missing the first time by catching AttributeError (an exception per new fact): the
+# same value, kept in the same place, looked for in the instance's dict.
+
+def _fact_hash(self):
+    d = self.__dict__
+    h = d.get("_hash")
+    if h is None:
+        h = d["_hash"] = hash(frozenset(self.items()))
+    return h
+
+
 def _factlist_declare(self, fact):
     if not isinstance(fact, Fact):
         raise ValueError('The fact must descend the Fact class.')
@@ -1156,6 +1170,7 @@ def install() -> None:
         (Token, "copy", _copy),
         (ReteMatcher, "changes", _matcher_changes),
         (Fact, "__setitem__", _fact_setitem),
+        (Fact, "__hash__", _fact_hash),
         (FactList, "declare", _factlist_declare),
         (FactList, "_get_fact_id", staticmethod(_fact_id)),
     ]

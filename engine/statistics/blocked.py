@@ -352,15 +352,39 @@ class BlockedScores:
             return fallback
         return float(self._mu[i])
 
-    def arrays(self, cids: list[int], fallback_mean, fallback_var) -> tuple[np.ndarray, np.ndarray]:
-        """Scores and residual variances of ``cids`` (fallbacks where untested)."""
+    def known(self, cids) -> tuple[np.ndarray, np.ndarray] | None:
+        """``arrays(cids, ...)`` where every cid is tested and has a finite score (a
+        decision's pool, nearly always), so that no fallback is read: the model's numbers
+        themselves (new arrays); None otherwise."""
         self._refit()
-        mean = np.array(fallback_mean, dtype=float)
-        var = np.array(fallback_var, dtype=float)
         if not isinstance(cids, np.ndarray):
             cids = np.fromiter(cids, dtype=np.int64, count=len(cids))
+        if not len(cids) or cids.dtype != np.int64:
+            return None
+        lookup = self._lookup()
+        if cids.min() < 0 or cids.max() >= len(lookup):
+            return None
+        idx = lookup[cids]
+        if idx.min() < 0:
+            return None
+        mean = self._mu[idx]
+        if not np.isfinite(mean).all():
+            return None
+        return mean, self._resid_var[idx]
+
+    def arrays(self, cids: list[int], fallback_mean, fallback_var) -> tuple[np.ndarray, np.ndarray]:
+        """Scores and residual variances of ``cids`` (fallbacks where untested)."""
+        if not isinstance(cids, np.ndarray):
+            cids = np.fromiter(cids, dtype=np.int64, count=len(cids))
+        if len(cids) == len(fallback_mean) == len(fallback_var):
+            got = self.known(cids)
+            if got is not None:
+                return got
+        self._refit()
         # cid -> model index by one array lookup (-1: untested)
         lookup = self._lookup()
+        mean = np.array(fallback_mean, dtype=float)
+        var = np.array(fallback_var, dtype=float)
         inside = (cids >= 0) & (cids < len(lookup))
         idx = np.where(inside, lookup[np.where(inside, cids, 0)], -1)
         known = idx >= 0

@@ -141,3 +141,12 @@ def test_a_transform_carries_one_candidate_to_another(stereo):
     assert stereo.in_direction(a, t, [b, side]) == [b]
     with pytest.raises(SpaceError):
         stereo.transform(a, stereo.parse("1.0-2.0-5.0"))
+
+
+def test_a_point_hashes_as_its_fields_and_its_kept_hash_is_not_pickled():
+    import pickle
+
+    p = Params(((1.0, 2.5), (3.0, -1.0)), (0.5,))
+    assert hash(p) == hash((p.channels, p.shared)) == hash(p)
+    copy = pickle.loads(pickle.dumps(p))
+    assert copy == p and "_hash" not in vars(copy) and hash(copy) == hash(p)

@@ -79,3 +79,19 @@ def test_missing_directory_is_a_usage_error(tmp_path):
 
     with pytest.raises(UsageError, match="does not exist"):
         Store.open(tmp_path / "nope" / "x.db")
+
+
+def test_json_text_is_json_dumps_and_survives_a_refused_value():
+    import json
+
+    from knowledge_base import store
+
+    value = {"b": [1, 2.5, None], "a": {"x": float("nan"), "y": "é"}, "c": (1, 2)}
+    want = json.dumps(value, sort_keys=True, default=store._jsonable)
+    loop: dict = {}
+    loop["self"] = loop
+    with pytest.raises(ValueError, match="Circular"):
+        store._json(loop)
+    del loop["self"]
+    assert store._json(loop) == "{}"        # the shared encoder forgot the failed one
+    assert store._json(value) == want

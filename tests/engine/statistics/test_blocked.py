@@ -114,3 +114,28 @@ def test_own_reads_and_refits_give_numpy_s_very_numbers():
             want = candidate_variances(model._cand[:k], model._image[:k], model._q[:k],
                                        model._mu, model._beta, model._tests[:len(model._cids)])
             assert np.array_equal(model._resid_var, want, equal_nan=True)
+
+
+def test_a_pool_of_scored_candidates_reads_the_model_and_no_fallback():
+    """arrays() of a pool whose every candidate has a score is the model's numbers, bit
+    for bit, whatever the fallbacks (known() gives them without reading any); a pool
+    with an untested candidate takes its fallback there, and known() says None."""
+    rng = np.random.default_rng(3)
+    images = [f"img{i}" for i in range(6)]
+    model = BlockedScores(images)
+    for step in range(60):
+        c = int(rng.integers(1, 9))
+        model.add(c, images[step % 6], float(rng.normal(0.5, 0.2)))
+    pool = sorted(model._cids)
+    mean, var = model.arrays(pool, [7.0] * len(pool), [8.0] * len(pool))
+    rows = [model._cids[c] for c in pool]
+    assert np.array_equal(mean, model._mu[rows]) and 7.0 not in mean
+    assert np.array_equal(var, model._resid_var[rows], equal_nan=True)
+    got = model.known(np.array(pool))
+    assert got is not None and np.array_equal(got[0], mean)
+    assert np.array_equal(got[1], var, equal_nan=True)
+    with_new = pool + [99]
+    mean, var = model.arrays(with_new, [7.0] * len(with_new), [8.0] * len(with_new))
+    assert mean[-1] == 7.0 and var[-1] == 8.0
+    assert np.array_equal(mean[:-1], model._mu[rows])
+    assert model.known(with_new) is None
