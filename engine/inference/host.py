@@ -80,8 +80,12 @@ def _fact_summary(f) -> dict:
     for k, v in f.items():
         if isinstance(k, str) and k.startswith("__") or k in untraced:
             continue
-        if type(v) in _AS_IS:
+        t = type(v)
+        if t in _AS_IS:
             out[str(k)] = v
+            continue
+        if t is float:   # what the float branch below makes of one, without its tests
+            out[str(k)] = None if not math.isfinite(v) else round(v, 6)
             continue
         if isinstance(v, Params):
             continue
@@ -210,8 +214,10 @@ class TeacherEngine(KnowledgeEngine):
         added, removed = self.facts.changes
         if not added and not removed:
             return [], []  # nothing changed: no conflict-set node has news
-        born = {id(f) for f in added}
-        transient = {id(f) for f in removed if id(f) in born}
+        transient = None
+        if added and removed:
+            born = {id(f) for f in added}
+            transient = {id(f) for f in removed if id(f) in born}
         if transient:
             added = [f for f in added if id(f) not in transient]
             removed = [f for f in removed if id(f) not in transient]

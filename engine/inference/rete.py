@@ -1033,12 +1033,23 @@ def _matcher_changes(self, adding=None, deleting=None):
             csn._listed = False
     # The bus node's add and remove (_bus_add, _bus_remove), a call less per fact.
     root = self.root_node
+    # Each fact class's compiled network from the bus node's table (_alpha_for: built
+    # when a class is first seen, or anew when the bus node has other children).
+    table = root.__dict__.get("_alpha")
+    if table is None or root.__dict__.get("_alpha_n") != len(root.children):
+        table = None
     if deleting is not None:
         for deleted in deleting:
-            _alpha_for(root, type(deleted))(_INVALID, deleted)
+            fn = table.get(type(deleted)) if table is not None else None
+            if fn is None:
+                fn = _alpha_for(root, type(deleted))
+            fn(_INVALID, deleted)
     if adding is not None:
         for added in adding:
-            _alpha_for(root, type(added))(_VALID, added)
+            fn = table.get(type(added)) if table is not None else None
+            if fn is None:
+                fn = _alpha_for(root, type(added))
+            fn(_VALID, added)
     added: list = []
     removed: list = []
     if dirty:
@@ -1130,7 +1141,7 @@ def _factlist_declare(self, fact):
     fact_id = _fact_id(fact)
     if self.duplication or fact_id not in self.reference_counter:
         idx = self.last_index
-        fact.__factid__ = idx
+        dict.__setitem__(fact, "__factid__", idx)   # what the __factid__ setter does
         self[idx] = fact
         self.last_index += 1
         self.added.append(fact)
