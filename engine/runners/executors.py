@@ -575,6 +575,7 @@ class _InFlight:
     started: float
     future: cf.Future
     generation: int
+    submitted: float  # perf_counter before the backend's submit (for hops)
 
 
 class ExecutorRunner:
@@ -640,7 +641,10 @@ class ExecutorRunner:
             self.gaps.append(now - self._arrivals.popleft())
         self._seq_of[fut] = seq
         fut.add_done_callback(self._arrived)
-        return _InFlight(cid, params, image, seq, now, fut, self.backend.generation)
+        # The test's clock (timeouts, a failure's wall) starts once the backend has it
+        # (a pool started for it is not the test's time); its hop counts from ``now``.
+        return _InFlight(cid, params, image, seq, time.perf_counter(), fut,
+                         self.backend.generation, now)
 
     def _arrived(self, future) -> None:
         # In the thread that finished the future (a pool's manager, Dask's event loop).
@@ -727,7 +731,7 @@ class ExecutorRunner:
             self._arrived_at[seq] = arrival
             try:
                 m, wall = f.future.result()
-                self.hops.append(arrival - f.started - wall)
+                self.hops.append(arrival - f.submitted - wall)
             except cf.BrokenExecutor:
                 broken = broken or f.generation == self.backend.generation
                 m, wall = (Measurement.failed("the worker process died during the test"),
