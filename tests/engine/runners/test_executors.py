@@ -7,6 +7,7 @@ wrapper evaluator defined here, so worker processes can import it.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import os
 import signal
 import time
@@ -246,13 +247,10 @@ class _HandBackend:
     generation = 0
 
     def __init__(self):
-        import concurrent.futures as cf
-
         self.futures: dict[int, cf.Future] = {}
-        self._cf = cf
 
     def submit(self, params, image, seq, timeout):
-        self.futures[seq] = self._cf.Future()
+        self.futures[seq] = cf.Future()
         return self.futures[seq]
 
     def finish(self, seq: int, wall: float = 0.0) -> None:
