@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _mag(dx, dy, at):
     gx = np.float32(dx[at])
     gy = np.float32(dy[at])
@@ -36,7 +36,7 @@ _ATAN_LO = np.array([0.0, 5.0121582440e-09, 3.7748947079e-08, 3.4473217170e-08,
                      7.5497894159e-08], np.float32)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _atan2f(y, x):
     """``np.arctan2(y, x)`` of float32 y, x whose values are int16 integers, bit for bit.
 
@@ -195,7 +195,7 @@ def edges_of(dx, dy, lows, highs, inner, firsts, lasts, marks, found, stack, edg
     return k
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def edgel_points(found, n, dx, dy, blurred, labels, r0s, ws, c0s, chains, reaches, y0s, y1s,
                  x0s, x1s):
     """The edgels of every band of the canvas (raster order): what edgels._detect gathers.
@@ -305,7 +305,7 @@ def edgel_points(found, n, dx, dy, blurred, labels, r0s, ws, c0s, chains, reache
 
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _first_true(a, v, p, right):
     """First index of non-decreasing ``a`` with ``a[i] > v`` (``right``) or ``a[i] >= v``,
     searched outwards from ``p`` (cheap when ``p``, the previous answer, is close)."""
@@ -338,7 +338,7 @@ def _first_true(a, v, p, right):
     return lo
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _replay(keys, v, last, prev, right, top, bottom, hints):
     """One query of numpy's ``searchsorted`` (npy_binsearch) in a run of queries.
 
@@ -375,71 +375,23 @@ def _replay(keys, v, last, prev, right, top, bottom, hints):
 
 
 @njit(cache=True, nogil=True)
-def own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides, lori, rori, lmag, rmag, rx,
-                  gradient, orientation, intensity):
-    """The similar pairs of every left edgel with the right edgels in its window on its row.
-
-    What matching._own_row_pairs then matching._similar computed: pairs in order of
-    left edgel, then right edgel; ``keys`` are the right edgels' ``y * stride + x``;
-    ``lsides``/``rsides`` are (n, 2) left and right side intensities; thresholds
-    are float32 (``intensity`` 0 skips the side test).
-
-    Returns left index, right index, disparity, cost (of the similar pairs) and the
-    number of pairs compared.
-    """
+def _similar_pairs(j, k, starts, ends, lx, lsides, rsides, lori, rori, lmag, rmag, rx, gradient,
+                   orientation, intensity, li, ri, dd, cc):
+    """own_row_pairs' pairs of left edgels j, j + 1, ... written from ``k`` on, while
+    they fit; returns the first edgel not done and the new ``k``."""
     n = lx.size
-    cap = 4 * n + 16
-    li = np.empty(cap, np.int64)
-    ri = np.empty(cap, np.int64)
-    dd = np.empty(cap, np.float32)
-    cc = np.empty(cap, np.float32)
-    k = 0
-    total = 0
+    cap = li.size
     f180 = np.float32(180.0)
     f360 = np.float32(360.0)
     sides = intensity > 0
-    # numpy's two searchsorted runs (window starts, window ends), replayed: the
-    # envelopes of the keys, and each run's previous query and answer.
-    nk = keys.size
-    top = np.empty(nk)
-    bottom = np.empty(nk)
-    m = -np.inf
-    for i in range(nk):
-        m = max(m, keys[i])
-        top[i] = m
-    m = np.inf
-    for i in range(nk - 1, -1, -1):
-        m = min(m, keys[i])
-        bottom[i] = m
-    s_hints = np.zeros(2, np.int64)
-    e_hints = np.zeros(2, np.int64)
-    s_last, s = 0.0, nk
-    e_last, e = 0.0, nk
-    for j in range(n):
-        row = np.float64(ly[j]) * stride
-        row += np.float64(lx[j])
-        qs = row - np.float64(hi[j])
-        qe = row - np.float64(lo[j])
-        if j == 0:
-            # The first query of a run searches all keys: [0, len).
-            s_last, e_last = qs, np.inf
-        s = _replay(keys, qs, s_last, s, False, top, bottom, s_hints)
-        e = _replay(keys, qe, e_last, e, True, top, bottom, e_hints)
-        s_last, e_last = qs, qe
+    while j < n:
+        s = starts[j]
+        e = ends[j]
         if e <= s:
+            j += 1
             continue
-        total += e - s
         if k + (e - s) > cap:
-            cap = 2 * cap + (e - s)
-            li2 = np.empty(cap, np.int64)
-            ri2 = np.empty(cap, np.int64)
-            dd2 = np.empty(cap, np.float32)
-            cc2 = np.empty(cap, np.float32)
-            li2[:k] = li[:k]
-            ri2[:k] = ri[:k]
-            dd2[:k] = dd[:k]
-            cc2[:k] = cc[:k]
-            li, ri, dd, cc = li2, ri2, dd2, cc2
+            break
         ls0 = lsides[j, 0]
         ls1 = lsides[j, 1]
         lo_j = lori[j]
@@ -464,6 +416,84 @@ def own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides, lori, rori, lmag
             dd[k] = x - rx[r]
             cc[k] = dmag / gradient + dang / orientation
             k += ok
+        j += 1
+    return j, k
+
+
+@njit(cache=True, nogil=True)
+def own_row_pairs(lx, ly, lo, hi, keys, stride, lsides, rsides, lori, rori, lmag, rmag, rx,
+                  gradient, orientation, intensity):
+    """The similar pairs of every left edgel with the right edgels in its window on its row.
+
+    What matching._own_row_pairs then matching._similar computed: pairs in order of
+    left edgel, then right edgel; ``keys`` are the right edgels' ``y * stride + x``;
+    ``lsides``/``rsides`` are (n, 2) left and right side intensities; thresholds
+    are float32 (``intensity`` 0 skips the side test).
+
+    Returns left index, right index, disparity, cost (of the similar pairs) and the
+    number of pairs compared.
+    """
+    n = lx.size
+    cap = 4 * n + 16
+    li = np.empty(cap, np.int64)
+    ri = np.empty(cap, np.int64)
+    dd = np.empty(cap, np.float32)
+    cc = np.empty(cap, np.float32)
+    k = 0
+    total = 0
+    # numpy's two searchsorted runs (window starts, window ends), replayed: the
+    # envelopes of the keys, and each run's previous query and answer.
+    nk = keys.size
+    top = np.empty(nk)
+    bottom = np.empty(nk)
+    m = -np.inf
+    for i in range(nk):
+        m = max(m, keys[i])
+        top[i] = m
+    m = np.inf
+    for i in range(nk - 1, -1, -1):
+        m = min(m, keys[i])
+        bottom[i] = m
+    s_hints = np.zeros(2, np.int64)
+    e_hints = np.zeros(2, np.int64)
+    s_last, s = 0.0, nk
+    e_last, e = 0.0, nk
+    # The windows first, then the pairs: no array is replaced inside the loops
+    # (numba counts references of a replaced array on every turn).
+    starts = np.empty(n, np.int64)
+    ends = np.empty(n, np.int64)
+    for j in range(n):
+        row = np.float64(ly[j]) * stride
+        row += np.float64(lx[j])
+        qs = row - np.float64(hi[j])
+        qe = row - np.float64(lo[j])
+        if j == 0:
+            # The first query of a run searches all keys: [0, len).
+            s_last, e_last = qs, np.inf
+        s = _replay(keys, qs, s_last, s, False, top, bottom, s_hints)
+        e = _replay(keys, qe, e_last, e, True, top, bottom, e_hints)
+        s_last, e_last = qs, qe
+        starts[j] = s
+        ends[j] = e
+        if e > s:
+            total += e - s
+    j = 0
+    while True:
+        j, k = _similar_pairs(j, k, starts, ends, lx, lsides, rsides, lori, rori, lmag, rmag,
+                              rx, gradient, orientation, intensity, li, ri, dd, cc)
+        if j == n:
+            break
+        # Out of room for edgel j's pairs: grow (rare).
+        cap = 2 * cap + (ends[j] - starts[j])
+        li2 = np.empty(cap, np.int64)
+        ri2 = np.empty(cap, np.int64)
+        dd2 = np.empty(cap, np.float32)
+        cc2 = np.empty(cap, np.float32)
+        li2[:k] = li[:k]
+        ri2[:k] = ri[:k]
+        dd2[:k] = dd[:k]
+        cc2[:k] = cc[:k]
+        li, ri, dd, cc = li2, ri2, dd2, cc2
     return li[:k], ri[:k], dd[:k], cc[:k], total
 
 
@@ -487,32 +517,42 @@ def decide(li, ri, d, cost, chain, ly, ry, nr, same, continuity):
     bottom = np.full(n, np.inf, np.float32)
     r_top = np.full(nr, -np.inf, np.float32)
     r_bottom = np.full(nr, np.inf, np.float32)
-    for p in range(li.size):
+    # The pairs of a left edgel come one after another (own_row_pairs' order): over
+    # each run of them its state is kept in registers, with the same comparisons
+    # in the same order (no disparity is NaN: max and min are the comparisons they
+    # replace).
+    m = li.size
+    p = 0
+    while p < m:
         o = li[p]
-        r = ri[p]
-        v = d[p]
         b = best[o]
-        if b < 0 or cost[p] < cost[b]:
-            best[o] = p
-        if v > top[o]:
-            top[o] = v
-        if v < bottom[o]:
-            bottom[o] = v
-        if v > r_top[r]:
-            r_top[r] = v
-        if v < r_bottom[r]:
-            r_bottom[r] = v
+        cb = cost[b] if b >= 0 else np.float32(0.0)
+        t = top[o]
+        u = bottom[o]
+        while p < m and li[p] == o:
+            v = d[p]
+            c = cost[p]
+            r = ri[p]
+            take = (b < 0) | (c < cb)
+            b = p if take else b
+            cb = c if take else cb
+            t = max(t, v)
+            u = min(u, v)
+            r_top[r] = max(r_top[r], v)
+            r_bottom[r] = min(r_bottom[r], v)
+            p += 1
+        best[o] = b
+        top[o] = t
+        bottom[o] = u
     for o in range(n):
         b = best[o]
         if b < 0:
             continue
         pr = ri[b]
         partner[o] = pr
-        if top[o] - bottom[o] <= same and not (r_top[pr] - r_bottom[pr] > same):
-            disp[o] = d[b]
-            status[o] = 1
-        else:
-            status[o] = 2
+        ok = (top[o] - bottom[o] <= same) & (r_top[pr] - r_bottom[pr] <= same)
+        disp[o] = d[b] if ok else disp[o]
+        status[o] = np.int8(2 - np.int8(ok))
     resolved = 0
     if continuity:
         resolved = _continuity(li, ri, d, cost, chain, disp, status, partner, same)
@@ -568,17 +608,14 @@ def _select(a, lo, hi, k):
 @njit(cache=True, nogil=True)
 def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
     n = chain.size
+    # (An edgel is ambiguous only if it has pairs.)  Without branches on the
+    # status here and below: half the edgels are matched, in no order.
     namb = 0
-    for p in range(li.size):
-        if status[li[p]] == 2:
-            namb += 1
-    if namb == 0:
-        return 0
     nm = 0
     for o in range(n):
-        if status[o] == 1:
-            nm += 1
-    if nm == 0:
+        namb += status[o] == 2
+        nm += status[o] == 1
+    if namb == 0 or nm == 0:
         return 0
     # Median disparity (the upper of two middles) of each chain's matched edgels,
     # for the chains holding an ambiguous edgel (no other is asked): the matched
@@ -590,39 +627,55 @@ def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
     wanted = np.zeros(nc, np.bool_)
     first = np.zeros(nc + 1, np.int64)
     for o in range(n):
-        if status[o] == 1:
-            first[chain[o] - cmin + 1] += 1
-        elif status[o] == 2:
-            wanted[chain[o] - cmin] = True
+        c = chain[o] - cmin
+        first[c + 1] += status[o] == 1
+        wanted[c] |= status[o] == 2
     for c in range(nc):
         first[c + 1] += first[c]
     fill = first[:nc].copy()
-    md = np.empty(nm, np.float32)
+    # One spare slot past the matched ones takes the others' (unread) writes.
+    md = np.empty(nm + 1, np.float32)
     for o in range(n):
-        if status[o] == 1:
-            c = chain[o] - cmin
-            md[fill[c]] = disp[o]
-            fill[c] += 1
+        c = chain[o] - cmin
+        m = status[o] == 1
+        md[fill[c] if m else nm] = disp[o]
+        fill[c] += m
     for c in range(nc):
         a, b = first[c], first[c + 1]
         if b > a and wanted[c]:
             table[c] = _select(md, a, b, (b - a) // 2)
     # Per ambiguous edgel, among its pairs whose disparity agrees with the chain's
-    # median: the first cheapest, and the spread of their disparities.
+    # median: the first cheapest, and the spread of their disparities (each run
+    # of an edgel's pairs in registers, the comparisons as one after another).
     best = np.full(n, -1, np.int64)
     top = np.full(n, -np.inf, np.float32)
     bottom = np.full(n, np.inf, np.float32)
-    for p in range(li.size):
+    npairs = li.size
+    p = 0
+    while p < npairs:
         o = li[p]
-        if status[o] == 2 and abs(table[chain[o] - cmin] - d[p]) <= same:
+        q = p
+        while q < npairs and li[q] == o:
+            q += 1
+        if status[o] == 2:
+            median = table[chain[o] - cmin]
             b = best[o]
-            if b < 0 or cost[p] < cost[b]:
-                best[o] = p
-            v = d[p]
-            if v > top[o]:
-                top[o] = v
-            if v < bottom[o]:
-                bottom[o] = v
+            cb = cost[b] if b >= 0 else np.float32(0.0)
+            t = top[o]
+            u = bottom[o]
+            for k in range(p, q):
+                v = d[k]
+                c = cost[k]
+                agree = abs(median - v) <= same
+                take = agree & ((b < 0) | (c < cb))
+                b = k if take else b
+                cb = c if take else cb
+                t = max(t, v) if agree else t
+                u = min(u, v) if agree else u
+            best[o] = b
+            top[o] = t
+            bottom[o] = u
+        p = q
     good = 0
     for o in range(n):
         b = best[o]
@@ -636,39 +689,45 @@ def _continuity(li, ri, d, cost, chain, disp, status, partner, same):
 
 @njit(cache=True, nogil=True)
 def _one_to_one(ly, ry, disp, status, partner):
-    """A right edgel claimed by two left edgels of one row goes to neither."""
+    """A right edgel claimed by two left edgels of one row goes to neither.
+
+    Without branches on the status (half the edgels are matched, in no order):
+    an edgel not matched counts into a spare last slot and changes nothing.
+    """
     n = status.size
     nm = 0
-    low = 0
-    high = 0
+    big = np.int64(1) << 40
+    low = big
+    high = -big
+    most = 0
     for o in range(n):
-        if status[o] == 1:
-            row = ly[o] - ry[partner[o]]
-            if nm == 0:
-                low = high = row
-            else:
-                low = min(low, row)
-                high = max(high, row)
-            nm += 1
+        m = status[o] == 1
+        pr = max(partner[o], 0)
+        row = np.int64(ly[o]) - np.int64(ry[pr])
+        low = min(low, row if m else big)
+        high = max(high, row if m else -big)
+        most = max(most, pr if m else 0)
+        nm += m
     if nm < 2:
         return
     span = high - low + 1
-    top = 0
+    spare = (most + 1) * span
+    count = np.zeros(spare + 1, np.int64)
     for o in range(n):
-        if status[o] == 1:
-            top = max(top, partner[o] * span + ly[o] - ry[partner[o]] - low)
-    count = np.zeros(top + 1, np.int64)
+        m = status[o] == 1
+        pr = max(partner[o], 0)
+        at = pr * span + np.int64(ly[o]) - np.int64(ry[pr]) - low
+        count[at if m else spare] += 1
     for o in range(n):
-        if status[o] == 1:
-            count[partner[o] * span + ly[o] - ry[partner[o]] - low] += 1
-    for o in range(n):
-        if status[o] == 1 and count[partner[o] * span + ly[o] - ry[partner[o]] - low] > 1:
-            status[o] = 2
-            disp[o] = np.nan
+        m = status[o] == 1
+        pr = max(partner[o], 0)
+        at = pr * span + np.int64(ly[o]) - np.int64(ry[pr]) - low
+        twice = m & (count[at if m else spare] > 1)
+        status[o] = np.int8(2) if twice else status[o]
+        disp[o] = np.float32(np.nan) if twice else disp[o]
 
 
-
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _vote(keys, kd, c, q, reach, inf):
     """The disparity of match ``c`` if it lies within ``reach`` of ``q``, else +inf."""
     return kd[c] if abs(keys[c] - q) <= reach else inf
