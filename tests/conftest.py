@@ -46,3 +46,36 @@ def pytest_sessionstart(session):
         import stereo
 
         stereo.prepare()
+
+
+# The slowest test files, slowest first (seconds a file took in a whole-suite run on
+# 4a1fe61 under load 11-16: 333, 267, 164, 155, 146, 86, 55, 49).  xdist hands out
+# files in collection order (`--no-loadscope-reorder` in pyproject.toml), so these
+# start first and the rest fill in behind them; by xdist's own order (most tests
+# first) the README file, two tests and the second-longest, started last and ran
+# alone for its last two minutes.
+SLOW_FIRST = (
+    "tests/system/test_bad_input.py",
+    "tests/system/test_readme.py",
+    "tests/engine/runners/test_dask.py",
+    "tests/system/test_crash_resume.py",
+    "tests/system/test_storage_faults.py",
+    "tests/system/test_fuzz_input.py",
+    "tests/system/test_cli_evaluate.py",
+    "tests/system/test_processes.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest files first, then the others with the most tests first (xdist's order)."""
+    per_file: dict[str, int] = {}
+    for item in items:
+        per_file[item.nodeid.split("::")[0]] = per_file.get(item.nodeid.split("::")[0], 0) + 1
+
+    def key(pair):
+        k, item = pair
+        f = item.nodeid.split("::")[0]
+        slow = SLOW_FIRST.index(f) if f in SLOW_FIRST else len(SLOW_FIRST)
+        return (slow, -per_file[f], f, k)
+
+    items[:] = [item for _, item in sorted(enumerate(items), key=key)]
