@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import math
 
-from scipy import special
+from knowledge_base.lazy import LazyModule
+
+# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+special = LazyModule("scipy.special")
 
 
 def mean_confidence(n: int, mean: float, var: float, delta_rel: float) -> float:

@@ -35,9 +35,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
 
+from knowledge_base.lazy import LazyModule
 from knowledge_base.space import ParameterSpace, Params, SpaceError
+
+# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+special = LazyModule("scipy.special")
 
 KINDS = ("move", "add", "remove", "split", "merge", "sweep")
 # Kinds that keep the channel count and move values only.

@@ -9,6 +9,9 @@ imports itself through a cycle, and argparse lives only in ``engine/cli/``.
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -220,3 +223,17 @@ def test_readme_layout_names_every_room_and_only_rooms_that_exist():
              if p.is_dir() and (p / "__init__.py").exists()}
     assert listed == rooms
     assert set(ENGINE_ARROWS) - {"face"} == rooms
+
+
+def test_a_command_that_computes_no_statistics_does_not_import_scipy():
+    """scipy.special alone is ~0.3 s of CPU at start-up (knowledge_base/lazy.py): `teacher
+    rules`, a bad option or a missing store must answer without paying it."""
+    code = ("import runpy, sys\n"
+            "sys.argv = ['teacher', 'tune', '--budget', 'x']\n"
+            "try:\n    runpy.run_module('engine.cli', run_name='__main__')\n"
+            "except SystemExit:\n    pass\n"
+            "import engine.run.tuning, engine.inference.loader, engine.cli.tune\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout + res.stderr

@@ -21,7 +21,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import special
+
+from knowledge_base.lazy import LazyModule
+
+# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+special = LazyModule("scipy.special")
 
 ROUNDS = 6
 

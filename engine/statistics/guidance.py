@@ -40,9 +40,12 @@ from functools import lru_cache
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy import special
 
 from knowledge_base.errors import UsageError
+from knowledge_base.lazy import LazyModule
+
+# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+special = LazyModule("scipy.special")
 
 __all__ = [
     "STRATEGIES",
