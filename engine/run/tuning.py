@@ -439,6 +439,14 @@ class Tuner:
             finished = self.runner.completed(wait=True, timeout=wait)
             self.waiting += time.perf_counter() - t_wait
             if not finished and not self.runner.pending():
+                if deadline_s is not None and self.elapsed() >= deadline_s:
+                    # Past the deadline with nothing to select from: every test issued was
+                    # still running (workers starting, a slow first test) and was stopped.
+                    n = eng.tests_issued
+                    raise TeacherError(
+                        f"--deadline {deadline_s:g}s: no test finished before the deadline "
+                        f"({n} test{'' if n == 1 else 's'} stopped at it; the workers' start "
+                        f"counts too); give a longer --deadline, or --budget N to count tests")
                 raise TeacherError(
                     "the rules reached no decision with budget left (no test pending, no rule "
                     "active); check the rule files given with --rules"

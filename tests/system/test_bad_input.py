@@ -276,6 +276,9 @@ CASES = [
     *[(f"evaluator-{name}-width-{w}", U % (name, w, name, w), 1, ["all", "tests failed"])
       for name in ("exits", "fails", "infinite", "negative") for w in (0, 2)],
     ("evaluator-dies-width-2", U % ("dies", 2, "dies", 2), 1, ["tests failed", "died"]),
+    # a deadline that passes before any test is back (here a first test takes 3 s)
+    ("deadline-before-any-result", "tune --algorithm sleep:3s --deadline 1s --time wall "
+     "--workers 1 --quiet --store {root}/deadline.db", 1, ["--deadline 1s", "no test finished"]),
 ]
 
 
