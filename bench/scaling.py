@@ -2,7 +2,7 @@
 
     nice /work/venv/bin/python bench/scaling.py [--workers 1,2,4,8,16,32,64]
         [--times 50ms,500ms] [--runners inline,threads,processes,dask[,dask-inproc]]
-        [--per-worker 6] [--min-tests 60] [--spread 0] [--width-factor 1] [--seed 0]
+        [--per-worker 6] [--min-tests 60] [--spread 0] [--width-factor F] [--seed 0]
 
 Every test is the sleeping evaluator (engine/algorithms/sleeping.py): it sleeps the
 chosen time (``--spread``: relative spread, deterministic per candidate and
@@ -32,8 +32,10 @@ workers' profiler and slows the monitors that cost CPU when idle),
 fetched on its own, engine/runners/dask_batch.py's baseline), ``dask-sub``
 (optional: Dask's SubprocessCluster, scheduler and N workers each in a process
 of its own).  Each configuration is one
-seeded tuning run of max(min-tests, per-worker x N) tests at width
-``width-factor x N`` (the rules decide that many tests ahead of their results).
+seeded tuning run of max(min-tests, per-worker x N) tests at the width
+``teacher tune`` would give it (N, or 2N on Dask with at least 8 tests a slot:
+engine/run/tuning.py's default_width), or ``width-factor x N`` when given (the
+rules decide that many tests ahead of their results).
 
 Columns: tests/s (tests over the run's wall time; starting the pool or cluster is
 not counted, nor is closing it: the run's wall ends with its summary, and the close
@@ -71,7 +73,7 @@ sys.path.insert(0, str(ROOT))
 from engine.algorithms.registry import stereo_space  # noqa: E402
 from engine.algorithms.sleeping import SleepingEvaluator  # noqa: E402
 from engine.cli.options import parse_duration  # noqa: E402
-from engine.run.tuning import TuneConfig, Tuner  # noqa: E402
+from engine.run.tuning import TuneConfig, Tuner, default_width  # noqa: E402
 from engine.runners.executors import (  # noqa: E402
     ExecutorRunner,
     InlineRunner,
@@ -396,8 +398,9 @@ def main(argv=None) -> int:
     ap.add_argument("--min-tests", type=int, default=60, help="fewest tests in a run")
     ap.add_argument("--spread", type=float, default=0.0,
                     help="relative spread of a test's time (0.2 = 20%%)")
-    ap.add_argument("--width-factor", type=float, default=1.0,
-                    help="width = factor x workers (tests decided ahead of results)")
+    ap.add_argument("--width-factor", type=float, default=None,
+                    help="width = factor x workers (tests decided ahead of results); default: "
+                         "what `teacher tune` would use (engine/run/tuning.py default_width)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--why", action="store_true",
                     help="print where the workers' idle time went, by what the driver did")
@@ -411,9 +414,11 @@ def main(argv=None) -> int:
 
     executors.DASK_CONNECT_TIMEOUT = 60.0
 
+    width_text = ("as teacher tune gives it" if args.width_factor is None
+                  else f"{args.width_factor:g} x workers")
     print(f"scaling: sleeping tests (spread {args.spread:.0%}), analytic quality, seed "
           f"{args.seed}; a run = max({args.min_tests}, {args.per_worker} x workers) tests at "
-          f"width {args.width_factor:g} x workers; {os.cpu_count()} cores; load average "
+          f"width {width_text}; {os.cpu_count()} cores; load average "
           f"before {os.getloadavg()[0]:.2f}; one run per configuration")
     rows: list[tuple[str, int, float, dict]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -464,10 +469,13 @@ def main(argv=None) -> int:
                             runner = dask_runner(ev, cluster.scheduler_address,
                                                  burst=name != "dask-inproc")
                         tests = max(args.min_tests, args.per_worker * w)
-                        width = max(1, round(args.width_factor * w))
+                        width = (default_width(runner.width, getattr(runner, "ahead", 1), tests)
+                                 if args.width_factor is None
+                                 else max(1, round(args.width_factor * w)))
                         r = one_run(runner, ev, store, tests, width, args.seed, args.why)
                         rows.append((name, w, t, r))
-                        print(f"  {name} {w} workers {t * 1e3:g} ms: {r['rate']:.1f} tests/s, "
+                        print(f"  {name} {w} workers {t * 1e3:g} ms, width {width}: "
+                              f"{r['rate']:.1f} tests/s, "
                               f"eff {r['rate'] / r['ideal']:.2f}, CPU/test "
                               f"{r['cpu_per_test'] * 1e3:.2f} ms (engine thread "
                               f"{r['main_per_test'] * 1e3:.2f}, of which runner "

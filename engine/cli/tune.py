@@ -136,7 +136,8 @@ def register(sub) -> None:
                    help="a test longer than this (e.g. 2min) is recorded as failed")
     p.add_argument("--width", type=int, default=None, metavar="K",
                    help="tests decided ahead of their results (default: the number of "
-                        "workers); the same --seed and --width give the same tests whatever "
+                        "workers; with --dask twice that, when --budget is at least 16 tests "
+                        "a worker); the same --seed and --width give the same tests whatever "
                         "runs them, e.g. --workers 0 --width 2 repeats a 2-worker run")
     p.add_argument("--resume", nargs="?", type=int, const=-1, default=None, metavar="RUN",
                    help="go on with an unfinished run of the store (default: the latest one); "

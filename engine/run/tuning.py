@@ -56,6 +56,22 @@ MAX_RADIUS = 1e3
 MAX_DELTA = 1e3
 MAX_STAGES = 100
 MAX_WIDTH = 10**4
+# A runner that asks for ``ahead`` tests per worker (Dask) gets them only with at least this
+# many tests of budget per test decided ahead: bench/width.py (30 seeds) found width 64 no
+# worse than width 32 at 512 and 800 tests (8 and 12 a slot), but at 200 tests (3 a slot)
+# every width from 16 up lost 0.3-1.9% against width 1.
+AHEAD_MIN_TESTS = 8
+
+
+def default_width(workers: int, ahead: int, budget: int | None) -> int:
+    """Tests decided ahead of their results when --width is not given: one per worker, or
+    ``ahead`` per worker for a runner that asks (its round trip would idle the workers)
+    when the budget in tests is at least AHEAD_MIN_TESTS per slot.  A deadline in seconds
+    gets one per worker: how many tests it holds is not known at the start."""
+    wide = workers * max(ahead, 1)
+    if ahead > 1 and budget is not None and budget >= AHEAD_MIN_TESTS * wide:
+        return min(wide, MAX_WIDTH)
+    return workers
 
 
 @dataclass(frozen=True)
@@ -325,7 +341,9 @@ class Tuner:
             self._reopen(self.resume)
         else:
             if cfg.width is None:
-                cfg = replace(cfg, width=cfg.workers)
+                cfg = replace(cfg, width=default_width(cfg.workers,
+                                                       int(getattr(self.runner, "ahead", 1)),
+                                                       cfg.budget))
             self.config = cfg
             self.journal = Journal.new_run(self.store, seed=cfg.seed, algorithm=self.algorithm,
                                            config=asdict(cfg))

@@ -1,6 +1,7 @@
 """Test runners: where subtests run, behind one small interface.
 
-A runner has ``width`` (tests it can run at once), ``submit(cid=, params=,
+A runner has ``width`` (tests it can run at once), ``ahead`` (how many tests per slot the
+rules should decide by default when the budget allows, engine/run/tuning.py), ``submit(cid=, params=,
 image=, seq=)``, ``completed(wait=, timeout=None)`` -> list of
 :class:`Finished`, ``pending()`` (tests submitted and not yet handed back),
 ``cancel(reason)`` -> the tests in flight as failed :class:`Finished`,
@@ -459,6 +460,11 @@ class DaskBackend:
                 f"--dask {target}: the scheduler at {self.address} has had no worker for "
                 f"{worker_grace:g} s; start some with `dask worker {self.address}`") from None
         self.width = max(1, sum(self.client.nthreads().values()))
+        # Two tests decided per worker thread by default (where the budget allows): a
+        # test's round trip through the scheduler (~27 ms at 32 workers, bench/scaling.py)
+        # otherwise leaves each worker idle between its tests; a second one waits in the
+        # worker's queue instead.
+        self.ahead = 2
         self.tag = uuid.uuid4().hex[:8]
         self._submitted = 0
         self.plugin = EvaluatorInstaller(self.ref.key, blob, _install, self.tag)
@@ -590,6 +596,7 @@ class ExecutorRunner:
             raise UsageError("--test-timeout must be a positive duration such as 30s")
         self.backend = backend
         self.width = backend.width
+        self.ahead = getattr(backend, "ahead", 1)
         self.timeout = timeout
         # Where the worker interrupts a test itself, the driver waits longer before it
         # stops the worker (a call stuck in C code ignores the alarm); the clock starts

@@ -292,6 +292,15 @@ def test_same_seed_and_width_give_the_same_tests_whatever_runs_them(space, tmp_p
     assert outcomes[0][0] and outcomes[0] == outcomes[1] == outcomes[2]
 
 
+def test_the_default_width_is_a_test_a_worker_or_ahead_a_worker_with_budget_enough():
+    from engine.run.tuning import AHEAD_MIN_TESTS, default_width
+
+    assert default_width(8, 1, 10_000) == 8  # a pool: one a worker, whatever the budget
+    assert default_width(32, 2, AHEAD_MIN_TESTS * 64) == 64  # Dask, 8 tests a slot
+    assert default_width(32, 2, AHEAD_MIN_TESTS * 64 - 1) == 32  # fewer: one a worker
+    assert default_width(32, 2, None) == 32  # a deadline in seconds: one a worker
+
+
 def test_a_signal_whose_exception_was_swallowed_still_ends_the_run(analytic, store):
     # The CLI's SIGTERM/SIGHUP handler records the signal before raising; if the code it
     # landed in swallowed the exception, the loop raises it again before its next step.

@@ -102,6 +102,7 @@ def test_a_tuning_run_on_the_cluster_matches_an_inline_and_a_pool_run(space, sto
     _, pool = _tune(ev, store, process_runner(ev, 2))
     runner = dask_runner(ev, cluster[0].scheduler_address)
     assert runner.width == WORKERS
+    assert runner.ahead == 2  # two tests a worker by default, where the budget allows
     _, dask = _tune(ev, store, runner, width=2)
     record = [(r.seq, r.cid, r.image) for r in store.results(inline.run)]
     assert [(r.seq, r.cid, r.image) for r in store.results(pool.run)] == record
