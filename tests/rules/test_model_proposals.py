@@ -1,5 +1,5 @@
 """The opt-in model-proposal rule (docs/examples/rules/model_proposals.py) and its density
-helpers, on working memory built for each case."""
+(knowledge_base/parzen.py), on working memory built for each case."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 
 from engine.inference.loader import engine_class
 from knowledge_base.facts import Episode
+from knowledge_base.parzen import Parzen, model_proposal, nearest, split_good
 from tests.rules.working_memory import bare_engine, candidate_seen
 
 RULE_FILE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rules" / "model_proposals.py"
@@ -17,7 +18,6 @@ _spec = importlib.util.spec_from_file_location("example_model_proposals", RULE_F
 mp = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(mp)
 EVERY, MIN_SCORED, UNEXPLORED_SHARE = mp.EVERY, mp.MIN_SCORED, mp.UNEXPLORED_SHARE
-Parzen, model_proposal, nearest, split_good = mp.Parzen, mp.model_proposal, mp.nearest, mp.split_good
 
 CLS, _ = engine_class([RULE_FILE])
 RADIUS = 1.5
