@@ -182,10 +182,6 @@ class TimedLedger(Ledger):
 # Rule files or folders given with --teacher-rules, composed into every TEACHER contender.
 TEACHER_RULES: list[str] = []
 
-
-# The opt-in model rule of arm teacher-model.
-MODEL_RULE = ROOT / "docs" / "examples" / "rules" / "model_proposals.py"
-
 # Table 5.2's rules 2-6, left out (with the domain rules and the turns) for "rule 7 alone".
 RULES_2_TO_6 = ("rule2_prefer_better_neighbour", "rule3_fall_back_to_incumbent",
                 "rule4_widest_neighbour", "rule5_basis_transform", "rule6_follow_basis")
@@ -541,13 +537,14 @@ def run_crace(problem: Problem, ledger: Ledger, seed: int) -> str:
 CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None),
     "teacher-rr": lambda pb, lg, s: run_teacher(pb, lg, s, strategy="round-robin"),
-    # ablations: Table 5.2 without the domain rules; rule 7 alone (rules 1 and 7, no domain
-    # rules, no turns); everything but the yield meta-rule (rules/turns.py)
+    # ablations: Table 5.2 without the domain rules and the model rule; rule 7 alone
+    # (rules 1 and 7, no domain rules, no model rule, no turns); everything but the yield
+    # meta-rule (rules/turns.py; the model rule then takes every other episode)
     "teacher-t52": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
-                                                 rules_off=("domain",)),
-    "teacher-rule7": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
-                                                   rules_off=("domain", "turns"),
-                                                   without=RULES_2_TO_6),
+                                                 rules_off=("domain", "model_proposals")),
+    "teacher-rule7": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, rules_off=("domain", "turns", "model_proposals"),
+        without=RULES_2_TO_6),
     "teacher-noturns": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("turns",)),
     # variants of this session (issue 12), each one change against the default
@@ -575,38 +572,48 @@ CONTENDERS: dict[str, Callable[[Problem, Ledger, int], str]] = {
     "teacher-noprune": lambda pb, lg, s: run_teacher(pb, lg, s, strategy=None,
                                                      rules_off=("prune",)),
     # session 8: rule 7's directions lean the way the run's known transforms say each
-    # parameter pays; sweeps (one parameter moved alike in every channel); both
+    # parameter pays; sweeps (one parameter moved alike in every channel); both.  Default
+    # since session 10 (with the model rule), so these arms say what they were measured
+    # as: variants of the session 9 default (no model rule, LEAN False, SWEEP_SHARE 0).
     "teacher-lean": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, knobs={"generation.LEAN": True}),
+        pb, lg, s, strategy=None, rules_off=("model_proposals",),
+        knobs={"generation.LEAN": True, "generation.SWEEP_SHARE": 0.0}),
     "teacher-sweep": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, knobs={"generation.SWEEP_SHARE": 0.2}),
+        pb, lg, s, strategy=None, rules_off=("model_proposals",),
+        knobs={"generation.LEAN": False, "generation.SWEEP_SHARE": 0.2}),
     "teacher-leansweep": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, knobs={"generation.LEAN": True,
-                                         "generation.SWEEP_SHARE": 0.2}),
+        pb, lg, s, strategy=None, rules_off=("model_proposals",)),
     # session 8: turns go to the rules whose children stand in the top third, not to the
     # ones whose children beat their parent
     "teacher-top": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.MEASURE": "top"}),
     # session 8: the lean learnt from every child with two tiles in common with its parent
+    # (with sweeps, without the model rule, as measured)
     "teacher-leansweep-ch": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, knobs={"generation.LEAN": "children",
-                                         "generation.SWEEP_SHARE": 0.2}),
-    # session 9: the opt-in model rule (a Parzen model, docs/examples/rules) competing for
-    # turns by its measured yield (rules/turns.py), as a user's rule file would
+        pb, lg, s, strategy=None, rules_off=("model_proposals",),
+        knobs={"generation.LEAN": "children"}),
+    # session 9: the model rule (rules/model_proposals.py, a Parzen model; then a user's
+    # rule file) competing for turns by its yield, without rule 7's lean and sweeps
     "teacher-model": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, rules=(MODEL_RULE,)),
-    # session 9: rule 3 judges C_ref's tested children (the candidates made from it), not
-    # every tested candidate within the radius
+        pb, lg, s, strategy=None,
+        knobs={"generation.LEAN": False, "generation.SWEEP_SHARE": 0.0}),
+    # session 9: rule 3 judges C_ref's tested children (the default since ecfe8da);
+    # teacher-r3radius: every tested candidate within the radius, as before
     "teacher-r3ch": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"generation.RULE3_NEIGHBOURS": "children"}),
-    # session 9: the model rule with rule 7's lean and sweeps (teacher-leansweep's knobs)
-    "teacher-model-leansweep": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, rules=(MODEL_RULE,),
-        knobs={"generation.LEAN": True, "generation.SWEEP_SHARE": 0.2}),
+    "teacher-r3radius": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, knobs={"generation.RULE3_NEIGHBOURS": "tested"}),
     # session 9: leansweep with the lean learnt per channel place (finest, next, ...)
+    # (without the model rule, as measured)
     "teacher-leansweep-pc": lambda pb, lg, s: run_teacher(
-        pb, lg, s, strategy=None, knobs={"generation.LEAN": "channel",
-                                         "generation.SWEEP_SHARE": 0.2}),
+        pb, lg, s, strategy=None, rules_off=("model_proposals",),
+        knobs={"generation.LEAN": "channel"}),
+    # session 10: the default of session 9 (ecfe8da..4a1fe61): no model rule, rule 7
+    # symmetric and without sweeps (teacher-leansweep is today's default without the
+    # model rule, teacher-model today's default without the lean and the sweeps)
+    "teacher-s9": lambda pb, lg, s: run_teacher(
+        pb, lg, s, strategy=None, rules_off=("model_proposals",),
+        knobs={"generation.LEAN": False, "generation.SWEEP_SHARE": 0.0}),
     "teacher-pooled": lambda pb, lg, s: run_teacher(
         pb, lg, s, strategy=None, knobs={"turns.PRIOR": "pooled"}),
     "teacher-grow-pooled": lambda pb, lg, s: run_teacher(
@@ -738,7 +745,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--answers", type=Path, default=None, help="write every answer here (TSV)")
     ap.add_argument("--teacher-rules", action="append", default=[], metavar="PATH",
                     help="also load this rule file or folder into the TEACHER contenders "
-                         "(as teacher tune --rules), e.g. docs/examples/rules/model_proposals.py")
+                         "(as teacher tune --rules), e.g. docs/examples/rules/sharp_finest.py")
     ap.add_argument("--pair", nargs="+", type=Path, default=None, metavar="TSV",
                     help="run nothing: pair the answers of earlier --answers files by "
                          "(budget, seed) against --against and print the paired tables "

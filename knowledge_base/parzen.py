@@ -7,7 +7,7 @@ and g(x) over the rest -- the channel count as a smoothed categorical, the
 channel values in normalised coordinates (value / Parameter.scale), each
 density mixed with a uniform prior over the space -- draw a few dozen points
 from l, and keep the one with the greatest ratio l(x)/g(x) that lies in
-unexplored space.  docs/examples/rules/model_proposals.py proposes with it.
+unexplored space.  rules/model_proposals.py proposes with it.
 """
 
 from __future__ import annotations

@@ -28,8 +28,8 @@ RANK: dict[str, int] = {
     "judge_cut_child": 87,
     "record_transform": 86,
     "link_neighbourhood": 85,
-    # step "select": whose turn (rules/turns.py), the opt-in model rule
-    # (docs/examples/rules/model_proposals.py), the start; rule 1 is 80 (rules/generation.py)
+    # step "select": whose turn (rules/turns.py), the model rule (rules/model_proposals.py),
+    # the start; rule 1 is 80 (rules/generation.py)
     "allot_generation_turn": 84,
     # re-tuning a candidate that lost a channel takes the episode before rule 1 does
     # (rules/prune.py)

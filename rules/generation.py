@@ -127,15 +127,22 @@ REVERSE_STRUCTURAL = True
 # at 800: -0.0015 +- 0.0031 (2001, 20), -0.0004 +- 0.0027 (2005, 20).  Pooled over the
 # 170 pairs, +0.0006 +- 0.0012.  Each alone, and LEAN "children", was within +-0.0025 of
 # the default at 800 (10 seeds).  One cell of eight pays beyond its interval and the pool
-# does not, so both stay off.
+# does not, so alone they stayed off.  With the model rule (rules/model_proposals.py) they
+# paid (session 9, arm teacher-model-leansweep, rule 3's radius reading: pooled over the
+# same eight cells, 170 pairs, +0.0016 +- 0.0010 against that default, +0.0035 +- 0.0012
+# against optuna-sha), so since session 10 all three are the default; remeasured with rule
+# 3's children reading (2001 split and 2005 scenes at 800 subtests, 30 seeds each, paired
+# against the session 9 default): 2001 +0.0017 +- 0.0027 (better in 16), 2005 +0.0024 +-
+# 0.0025 (18), pooled +0.0020 +- 0.0018 over the 60 pairs; against optuna-sha +0.0012 +-
+# 0.0022 and +0.0031 +- 0.0024.  bench/peers.py arm teacher-s9 is the default before.
 # LEAN "channel": as True, and each channel leans by its own place counted from the
 # finest (knowledge_base/transforms.py Leaning.by_place), centred on the pooled lean.
-LEAN: bool | str = False
+LEAN: bool | str = True
 LEAN_COMMON = 2
 # A try of rule 7 is, with this probability, a sweep: one channel parameter moved by the
 # same step in every channel (every channel's thresholds lowered together, say), a
 # transform of its own kind that rules 5 and 6 can follow from a C_ref of any channel count.
-SWEEP_SHARE = 0.0
+SWEEP_SHARE = 0.2
 
 
 def news_room(size: int, n: int, tests: int, spent: int) -> bool:

@@ -1,25 +1,17 @@
-"""The opt-in model-proposal rule (docs/examples/rules/model_proposals.py) and its density
+"""The model-proposal rule (rules/model_proposals.py, built in) and its density
 (knowledge_base/parzen.py), on working memory built for each case."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 
 from engine.inference.loader import engine_class
 from knowledge_base.facts import Episode
 from knowledge_base.parzen import Parzen, model_proposal, nearest, split_good
+from rules.model_proposals import EVERY, MIN_SCORED, UNEXPLORED_SHARE
 from tests.rules.working_memory import bare_engine, candidate_seen
 
-RULE_FILE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "rules" / "model_proposals.py"
-_spec = importlib.util.spec_from_file_location("example_model_proposals", RULE_FILE)
-mp = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(mp)
-EVERY, MIN_SCORED, UNEXPLORED_SHARE = mp.EVERY, mp.MIN_SCORED, mp.UNEXPLORED_SHARE
-
-CLS, _ = engine_class([RULE_FILE])
+CLS, _ = engine_class()
 RADIUS = 1.5
 
 # Twelve tested candidates: the good ones have one channel with low, equal thresholds.
@@ -137,8 +129,10 @@ def test_rule_leaves_other_turns_to_table_5_2(space):
     assert _fired(eng) == ["rule1_select_reference"]
 
 
-def test_rule_is_not_built_in():
-    assert "model_propose_from_good_density" not in {r.name for r in engine_class()[1]}
+def test_rule_is_built_in_and_rules_off_leaves_it_out():
+    assert "model_propose_from_good_density" in {r.name for r in engine_class()[1]}
+    left = {r.name for r in engine_class((), ["model_proposals"])[1]}
+    assert "model_propose_from_good_density" not in left and "rule1_select_reference" in left
 
 
 def test_rule_waits_for_enough_candidate_seens(space):

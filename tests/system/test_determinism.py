@@ -18,11 +18,12 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-# rules/prune.py left out: with its turns the channel-time rule below gets no turn in
-# 80 tests on seeds 0-19 (tests/rules/test_prune.py and the analytic fresh-process test
-# in tests/engine/run/test_tuning.py cover the prune rules).
+# rules/prune.py and rules/model_proposals.py left out: with their turns the channel-time
+# rule below gets no turn in 80 tests on seeds 0-19 (0-6 with the model rule).
+# tests/rules/test_prune.py and tests/rules/test_model_proposals.py cover those rules, and
+# the analytic fresh-process test in tests/engine/run/test_tuning.py runs every built-in file.
 ARGS = ["tune", "--budget", "80", "--seed", "0", "--time", "work", "--quiet",
-        "--rules-off", "prune"]
+        "--rules-off", "prune", "--rules-off", "model_proposals"]
 WIDTHS = [["--workers", "2"], ["--workers", "0", "--width", "2"], ["--workers", "2"],
           ["--workers", "0", "--width", "2"], ["--workers", "2"]]
 

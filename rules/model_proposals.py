@@ -23,10 +23,10 @@ proposes; when the model has too little to go on or every draw lands on
 explored ground it says so and leaves the episode to rule 1 as if it had
 never looked.
 
-Opt-in, not a built-in rule: measured with bench/peers.py (10 seeds, budgets
-200/400/800) it did not beat Table 5.2 alone by more than the seed-to-seed
-noise.  Load it with ``teacher tune --rules docs/examples/rules/model_proposals.py``
-(or ``bench/peers.py --teacher-rules`` the same path).
+Built in since session 10, with rule 7's lean and sweeps (rules/generation.py's
+LEAN and SWEEP_SHARE): see the measurement at EVERY below.  ``teacher tune
+--rules-off model_proposals`` leaves this file out (bench/peers.py arm
+teacher-leansweep).
 """
 
 from __future__ import annotations
@@ -38,8 +38,14 @@ from knowledge_base.facts import Episode, Policy, Proposal
 from knowledge_base.parzen import model_proposal, nearest, split_good
 from knowledge_base.ranks import rank
 
-# The rule takes every EVERY-th generation episode (the others stay Table 5.2's),
-# once this many candidates have been tested.
+# Without turns (--rules-off turns) the rule takes every EVERY-th generation episode
+# (the others stay Table 5.2's), once this many candidates have been tested.
+# Measured before it was built in (session 9, bench/peers.py, --time work, paired over
+# seeds at 800 subtests): alone, by turns, against the default of then, 2001 split
+# -0.0001 +- 0.0027, 2005 scenes +0.0019 +- 0.0024 (30 seeds); with rule 7's lean and
+# sweeps, over eight cells (two splits; 400 and 800 subtests; t0 10 ms and q 300/s;
+# e_max 2.5 px), 170 pairs, +0.0016 +- 0.0010 against the default and +0.0035 +- 0.0012
+# against optuna-sha.  Each proposal costs about 10 ms of CPU (48 draws, two densities).
 EVERY = 2
 MIN_SCORED = 10
 # A point is unexplored when no candidate lies within this share of the radius
