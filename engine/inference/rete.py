@@ -46,6 +46,7 @@ from knowledge_base.expert import rete_abstract as abstract
 from knowledge_base.expert import rete_check as check
 from knowledge_base.expert import rete_mixins as mixins
 from knowledge_base.expert import rete_nodes as nodes
+from knowledge_base.facts import Checked
 from knowledge_base.space import Params
 
 Token = rete_token.Token
@@ -261,8 +262,11 @@ def _inline_kind(child, fact_type):
 
 def _compile_alpha(children, fact_type):
     consts: dict[str, object] = {"_T": _tuple_new, "_Token": Token, "_MISSING": _MISSING,
-                                 "_SELF_EQUAL": _SELF_EQUAL_ALPHA}
-    lines = ["def alpha(tag, fact):", "    data = {fact}"]
+                                 "_SELF_EQUAL": _SELF_EQUAL_ALPHA, "_F": frozenset}
+    # The token's facts as a frozenset: each node that keeps tokens keys them by
+    # frozenset(token.data), which is the same object then, and a join's union of two
+    # frozensets is one too (experta: a set, copied at every node).
+    lines = ["def alpha(tag, fact):", "    data = _F((fact,))"]
     fields: dict = {}      # field -> local variable holding fact[field] (or _MISSING)
     counter = [0]
 
@@ -283,26 +287,39 @@ def _compile_alpha(children, fact_type):
 
     body: list[str] = []
 
-    def emit(kids, env: list, pad: str) -> None:
+    # A token made in a block serves every node below it in that block that takes the
+    # same context (the same keys bound to the same values, in the same order): no node
+    # changes a token once made.  ``scope`` maps such a context to its token's variable;
+    # a nested block sees its parent's tokens, not the other way round.  A block that
+    # hands its own token to a node makes it first, so that the blocks nested before
+    # that node take it too.
+    def emit(kids, env: list, pad: str, scope: dict) -> None:
         token = None
+        if tuple(env) not in scope and any(_inline_kind(c, fact_type) is None for c in kids):
+            token = scope[tuple(env)] = fresh("t")
+            ctx = ", ".join(f"{const(k)}: {v}" for k, v in env)
+            body.append(f"{pad}{token} = _T(_Token, (tag, data, {{{ctx}}}))")
         for child in kids:
             kind = _inline_kind(child, fact_type)
             if kind is None:
                 if token is None:
-                    token = fresh("t")
-                    ctx = ", ".join(f"{const(k)}: {v}" for k, v in env)
-                    body.append(f"{pad}{token} = _T(_Token, (tag, data, {{{ctx}}}))")
+                    sig = tuple(env)
+                    token = scope.get(sig)
+                    if token is None:
+                        token = scope[sig] = fresh("t")
+                        ctx = ", ".join(f"{const(k)}: {v}" for k, v in env)
+                        body.append(f"{pad}{token} = _T(_Token, (tag, data, {{{ctx}}}))")
                 body.append(f"{pad}{const(child.callback)}({token})")
                 continue
             node = child.node
             m = node.matcher
             if kind == "type":
                 if m.fact_type is fact_type:
-                    emit(node.children, env, pad)
+                    emit(node.children, env, pad, scope)
                 # else: never passes (the bus hands a fact to its own class's test only)
                 continue
             if kind == "capture":
-                bind_value(m.bind, "fact", node, env, pad, same=fact_equal)
+                bind_value(m.bind, "fact", node, env, pad, scope, same=fact_equal)
                 continue
             var = field_var(m.what)
             exp = m.expected
@@ -317,9 +334,9 @@ def _compile_alpha(children, fact_type):
             body.append(f"{pad}if {cond}:")
             mark = len(body)
             if bind is None:
-                emit(node.children, env, pad + "    ")
+                emit(node.children, env, pad + "    ", dict(scope))
             else:
-                bind_value(bind, var, node, env, pad + "    ")
+                bind_value(bind, var, node, env, pad + "    ", dict(scope))
             if len(body) == mark:
                 body.append(f"{pad}    pass")
 
@@ -327,7 +344,8 @@ def _compile_alpha(children, fact_type):
     # values as equal), unless its class says otherwise.
     fact_equal = fact_type.__eq__ is Fact.__eq__ and fact_type.__ne__ is dict.__ne__
 
-    def bind_value(key, value: str, node, env: list, pad: str, same: bool = False) -> None:
+    def bind_value(key, value: str, node, env: list, pad: str, scope: dict,
+                   same: bool = False) -> None:
         # experta: refused if context.get(key, value) != value; else the context gains
         # key = value (in its place if it was bound already).
         keys = [k for k, _ in env]
@@ -344,12 +362,21 @@ def _compile_alpha(children, fact_type):
             body.append(f"{pad}if {test}:")
             inner = pad + "    "
         mark = len(body)
-        emit(node.children, new_env, inner)
+        emit(node.children, new_env, inner, scope if test is None else dict(scope))
         if len(body) == mark and test is not None:
             body.append(f"{inner}pass")
 
-    emit(children, [], "    ")
+    emit(children, [], "    ", {})
+    # A field a Checked fact leaves out reads as its default (Checked.__missing__, a
+    # Python call per read): here the default itself, where the class has one.
+    defaults = (fact_type._defaults if getattr(fact_type, "__missing__", None) is (
+        Checked.__missing__) else {})
     for what, var in fields.items():
+        if isinstance(what, str) and what in defaults:
+            key = const(what)
+            lines.append(f"    {var} = fact[{key}] if {key} in fact else "
+                         f"{const(defaults[what])}")
+            continue
         lines += ["    try:", f"        {var} = fact[{const(what)}]",
                   "    except (IndexError, KeyError, TypeError):", f"        {var} = _MISSING"]
     lines += body
@@ -778,7 +805,7 @@ def _not_right(self, token):
             newcount = left_memory[left]
             if (newcount == 0 and inc == -1) or (newcount == 1 and inc == 1):
                 facts = left if keyed else left.data
-                newtoken = _token(_VALID if inc == -1 else _INVALID, set(facts), left_context)
+                newtoken = _token(_VALID if inc == -1 else _INVALID, facts, left_context)
                 for child in self.children:
                     child.callback(newtoken)
 
