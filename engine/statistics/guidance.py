@@ -176,7 +176,9 @@ def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
     table = _t_table()
     width = table.shape[1]
     # in place where it can be: the same operations in the same order, fewer temporaries
-    pos = np.clip(z, -_T_Z, _T_Z)
+    # (np.clip's values, which are max then min for floats, without its Python wrappers)
+    pos = np.maximum(z, -_T_Z)
+    np.minimum(pos, _T_Z, out=pos)
     pos += _T_Z
     pos *= 1.0 / _T_STEP
     col = pos.astype(np.int64)
@@ -229,6 +231,15 @@ def _standard_errors(n: np.ndarray, var: np.ndarray) -> np.ndarray:
     return np.sqrt(s2 / np.maximum(n, 1))
 
 
+@lru_cache(maxsize=1)
+def _steps() -> np.ndarray:
+    """The grid's points in spans from its low end: a few points further down, so mass
+    far below the leaders is not lumped at the edge, then _GRID from 0 to 1."""
+    steps = np.concatenate([-np.array(_GRID_BELOW), np.linspace(0.0, 1.0, _GRID)])
+    steps.flags.writeable = False
+    return steps
+
+
 def _grid(mean: np.ndarray, se: np.ndarray, live: np.ndarray) -> np.ndarray:
     """Quadrature points (..., G) spanning where the best population mean can lie."""
     lo = np.where(live, mean - _GRID_WIDTH * se, -np.inf).max(axis=-1)
@@ -236,9 +247,7 @@ def _grid(mean: np.ndarray, se: np.ndarray, live: np.ndarray) -> np.ndarray:
     lo = np.where(np.isfinite(lo), lo, 0.0)   # no candidate tested: any grid will do
     hi = np.where(np.isfinite(hi), hi, 1.0)
     hi = np.maximum(hi, lo + 1e-12 * (1 + np.abs(lo)))
-    # a few points further down, so mass far below the leaders is not lumped at the edge
-    steps = np.concatenate([-np.array(_GRID_BELOW), np.linspace(0.0, 1.0, _GRID)])
-    return lo[..., None] + (hi - lo)[..., None] * steps
+    return lo[..., None] + (hi - lo)[..., None] * _steps()
 
 
 def _cdf_on_grid(grid, mean, se, dof):
@@ -250,7 +259,7 @@ def _cdf_on_grid(grid, mean, se, dof):
 def _grid_weights(cdf: np.ndarray) -> np.ndarray:
     """Mass of each candidate at each grid point: c.d.f. differences split between
     neighbouring points, the tails lumped at the ends (rows sum to 1)."""
-    cell = np.diff(cdf, axis=-1)
+    cell = cdf[..., 1:] - cdf[..., :-1]   # np.diff(cdf, axis=-1), without its wrapper
     cell *= 0.5
     w = np.empty_like(cdf)
     w[..., :-1] = cell
