@@ -163,17 +163,38 @@ _T_STEP = 0.02       # linear interpolation error < 2e-5
 _T_DOF_MAX = 120     # dof above this use the normal c.d.f. (difference < 1e-3)
 
 
-@lru_cache(maxsize=1)
-def _t_table() -> np.ndarray:
-    z = np.arange(-_T_Z, _T_Z + _T_STEP / 2, _T_STEP)
-    dof = np.arange(1, _T_DOF_MAX + 1, dtype=float)[:, None]
-    table = np.vstack([special.stdtr(dof, z[None, :]), special.ndtr(z)[None, :]])
-    return np.ascontiguousarray(table)
+# The table's rows are dof 1 ... _T_DOF_MAX, then the normal c.d.f.  A row is filled
+# when a look-up first needs it or one below it: the whole table is about 360,000 stdtr
+# values (~0.1 s of CPU, a run's largest fixed cost: 0.5 ms a test of a 200-test run),
+# and a run's candidates seldom have more than 60 tests.  Each value is stdtr's (or
+# ndtr's) of the same dof and z as the whole table's, so the look-ups do not change.
+_T_ROWS: list = []   # [table, rows filled from the first]
+
+
+def _t_table(rows: int = _T_DOF_MAX + 1) -> np.ndarray:
+    """The look-up table (_T_DOF_MAX + 1 rows by the z points), its first ``rows`` rows
+    filled."""
+    if not _T_ROWS:
+        z = np.arange(-_T_Z, _T_Z + _T_STEP / 2, _T_STEP)
+        _T_ROWS[:] = [np.empty((_T_DOF_MAX + 1, len(z))), 0, z]
+    table, filled, z = _T_ROWS
+    if rows > filled:
+        t_rows = min(rows, _T_DOF_MAX)
+        if filled < t_rows:
+            dof = np.arange(filled + 1, t_rows + 1, dtype=float)[:, None]
+            table[filled:t_rows] = special.stdtr(dof, z[None, :])
+        if rows > _T_DOF_MAX:
+            table[_T_DOF_MAX] = special.ndtr(z)
+        _T_ROWS[1] = rows
+    return table
 
 
 def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
     """F_t(dof, z) for arrays broadcast together (dof >= 1; float dof are floored)."""
-    table = _t_table()
+    row = np.minimum(np.asarray(dof, dtype=np.int64), _T_DOF_MAX + 1) - 1
+    table = _T_ROWS[0] if _T_ROWS else None
+    if table is None or (row.size and row.max() >= _T_ROWS[1]):
+        table = _t_table(int(row.max()) + 1 if row.size else 0)
     width = table.shape[1]
     # in place where it can be: the same operations in the same order, fewer temporaries
     # (np.clip's values, which are max then min for floats, without its Python wrappers)
@@ -185,7 +206,6 @@ def _t_cdf(z: np.ndarray, dof: np.ndarray) -> np.ndarray:
     np.minimum(col, width - 2, out=col)
     frac = pos
     frac -= col
-    row = np.minimum(np.asarray(dof, dtype=np.int64), _T_DOF_MAX + 1) - 1
     flat = table.ravel()
     base = col
     base += row * width

@@ -266,3 +266,21 @@ def test_posterior_goodness_does_not_crown_a_lucky_newcomer():
     # with equal test counts it is the highest sample mean
     assert posterior_goodness(np.array([9, 9, 9]), mean[:3], var[:3]) == 0
     assert posterior_goodness(np.array([9, 9, 9]), mean[[2, 1, 0]], var[:3]) == 2
+
+
+def test_the_t_table_fills_its_rows_as_look_ups_need_them():
+    """_t_cdf's table is filled up to the highest dof asked for (guidance.py): a look-up
+    gives the same value before and after more rows are filled, and matches scipy's
+    c.d.f. to the table's interpolation error (the normal one above dof 120)."""
+    from scipy import special
+
+    from engine.statistics import guidance
+
+    z = np.array([[-2.5, -0.3, 0.0, 0.7, 3.1]] * 2)
+    dof = np.array([[3], [12]])
+    first = guidance._t_cdf(z, dof)
+    wide = guidance._t_cdf(z, np.array([[200], [200]]))
+    assert guidance._T_ROWS[1] == guidance._T_DOF_MAX + 1
+    assert np.array_equal(guidance._t_cdf(z, dof), first)
+    assert np.allclose(first, special.stdtr(dof, z), atol=2e-5)
+    assert np.allclose(wide, special.ndtr(z), atol=2e-5)
