@@ -27,6 +27,7 @@ compares a run with and without the fast paths.
 from __future__ import annotations
 
 import keyword
+import sys
 from collections.abc import Mapping
 
 from knowledge_base.expert import (
@@ -48,6 +49,9 @@ from knowledge_base.expert import rete_mixins as mixins
 from knowledge_base.expert import rete_nodes as nodes
 from knowledge_base.facts import Checked
 from knowledge_base.space import Params
+
+_UTILS = sys.modules[nodes.__name__.rsplit(".", 1)[0] + ".utils"]
+_RETE = sys.modules[ReteMatcher.__module__]
 
 Token = rete_token.Token
 TokenInfo = rete_token.TokenInfo
@@ -1179,6 +1183,103 @@ def _factlist_declare(self, fact):
     return None
 
 
+# ------------------------------------------------------------ wiring rules
+#
+# experta wires each rule's beta network with a singledispatch function made anew per
+# rule: eight registrations, each clearing its dispatch cache, and a method resolution
+# order composed at each first dispatch on a type (about 20 ms of a run's 60 ms of
+# network building, a fixed cost of every run).  The same wiring with the type's
+# handler found once per class: the first of the class's MRO that experta registers
+# (none is an ABC, so that is singledispatch's choice).
+
+_WIRE_KINDS: dict = {}
+
+
+def _wire_kind(cls) -> str:
+    kind = _WIRE_KINDS.get(cls)
+    if kind is None:
+        u = _UTILS
+        order = ((u.TEST, "test"), (u.FORALL, "forall"), (u.EXISTS, "exists"),
+                 (u.Rule, "and"), (u.AND, "and"), (u.OR, "or"), (u.Fact, "fact"),
+                 (u.NOT, "not"))
+        registered = dict(order)
+        kind = next((registered[c] for c in cls.__mro__ if c in registered), "")
+        _WIRE_KINDS[cls] = kind
+    return kind
+
+
+def _wire_rule(rule, alpha_terminals, lhs=None):
+    """experta's rete.utils.wire_rule, node for node and child for child."""
+    u = _UTILS
+    if lhs is None:
+        lhs = rule
+
+    def wire(elem):
+        kind = _wire_kind(type(elem))
+        if kind == "test":
+            return u.WhereNode(u.WhereCheck(elem[0]))
+        if kind == "forall":
+            leader = elem[0]
+            followers = elem[1:]
+            initial_fact_node = wire(u.InitialFact())
+            leader_node = wire(leader)
+            followers_node = wire(u.AND(*followers))
+            not_node_1 = u.NotNode(u.SameContextCheck())
+            not_node_2 = u.NotNode(u.SameContextCheck())
+            followers_node.add_child(not_node_1, not_node_1.activate_right)
+            leader_node.add_child(not_node_1, not_node_1.activate_left)
+            not_node_1.add_child(not_node_2, not_node_2.activate_right)
+            initial_fact_node.add_child(not_node_2, not_node_2.activate_left)
+            return not_node_2
+        if kind == "exists":
+            condition_node = wire(elem[0])
+            initial_fact_node = wire(u.InitialFact())
+            not_node_1 = u.NotNode(u.SameContextCheck())
+            not_node_2 = u.NotNode(u.SameContextCheck())
+            condition_node.add_child(not_node_1, not_node_1.activate_right)
+            initial_fact_node.add_child(not_node_1, not_node_1.activate_left)
+            initial_fact_node.add_child(not_node_2, not_node_2.activate_left)
+            not_node_1.add_child(not_node_2, not_node_2.activate_right)
+            return not_node_2
+        if kind == "and":
+            if len(elem) == 1:
+                if isinstance(elem[0], u.Fact):
+                    return alpha_terminals[elem[0]]
+                return wire(elem[0])
+            current_node = None
+            for f, s in zip(elem, elem[1:]):
+                if isinstance(s, u.TEST):
+                    if current_node is None:
+                        current_node = wire(f)
+                    new_node = wire(s)
+                    current_node.add_child(new_node, new_node.activate)
+                    current_node = new_node
+                else:
+                    node_cls = u.NotNode if isinstance(s, u.NOT) else u.OrdinaryMatchNode
+                    if current_node is None:
+                        current_node = node_cls(u.SameContextCheck())
+                        left_branch = wire(f)
+                        right_branch = wire(s)
+                    else:
+                        left_branch = current_node
+                        right_branch = wire(s)
+                        current_node = node_cls(u.SameContextCheck())
+                    left_branch.add_child(current_node, current_node.activate_left)
+                    right_branch.add_child(current_node, current_node.activate_right)
+            return current_node
+        if kind == "or":
+            raise SyntaxError("You can't use an OR clause inside FORALL or EXISTS")
+        if kind == "fact":
+            return alpha_terminals[elem]
+        if kind == "not":
+            return alpha_terminals[elem[0]]
+        raise TypeError(f"Unknown type {type(elem)}")
+
+    last_node = wire(lhs)
+    conflict_set_node = u.ConflictSetNode(rule)
+    last_node.add_child(conflict_set_node, conflict_set_node.activate)
+
+
 def install() -> None:
     """Put the fast paths in place (idempotent); refuse an experta they were not written for."""
     if _installed:
@@ -1215,6 +1316,8 @@ def install() -> None:
     for cls, name, fn in patches:
         _installed[f"{cls.__name__}.{name}"] = cls.__dict__.get(name)
         setattr(cls, name, fn)
+    _installed["wire_rule"] = _RETE.wire_rule
+    _RETE.wire_rule = _wire_rule
     global _FREEZE_DICT
     _FREEZE_DICT = freeze.registry[dict]
     freeze.register(dict, _freeze_mapping)
@@ -1226,6 +1329,9 @@ def uninstall() -> None:
     if _FREEZE_DICT is not None:
         freeze.register(dict, _FREEZE_DICT)
         freeze.register(frozendict, _FREEZE_DICT)
+    wire = _installed.pop("wire_rule", None)
+    if wire is not None:
+        _RETE.wire_rule = wire
     for key, fn in list(_installed.items()):
         cls_name, name = key.split(".", 1)
         cls = {c.__name__: c for c in (abstract.OneInputNode, abstract.TwoInputNode,
