@@ -134,7 +134,10 @@ REVERSE_STRUCTURAL = True
 # 3's children reading (2001 split and 2005 scenes at 800 subtests, 30 seeds each, paired
 # against the session 9 default): 2001 +0.0017 +- 0.0027 (better in 16), 2005 +0.0024 +-
 # 0.0025 (18), pooled +0.0020 +- 0.0018 over the 60 pairs; against optuna-sha +0.0012 +-
-# 0.0022 and +0.0031 +- 0.0024.  bench/peers.py arm teacher-s9 is the default before.
+# 0.0022 and +0.0031 +- 0.0024.  Over all eight cells (session 10, 20-30 seeds each): 170
+# pairs +0.0017 +- 0.0012 against the default before (worst cell 2005 e_max -0.0012 +-
+# 0.0030), 210 pairs +0.0040 +- 0.0011 against optuna-sha (ahead in every cell).
+# bench/peers.py arm teacher-s9 is the default before.
 # LEAN "channel": as True, and each channel leans by its own place counted from the
 # finest (knowledge_base/transforms.py Leaning.by_place), centred on the pooled lean.
 LEAN: bool | str = True
