@@ -14,7 +14,7 @@ import math
 
 from knowledge_base.lazy import LazyModule
 
-# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+# Imported at first use: scipy.special costs ~0.3 s of CPU at start-up (knowledge_base/lazy.py).
 special = LazyModule("scipy.special")
 
 

@@ -1,9 +1,10 @@
 """A module imported on its first use, not at start-up.
 
-``scipy.special`` costs about 0.4 s of CPU to import (scipy 1.17 pulls in its array-API
-layer, numpy.f2py and numpy.ma), more than numpy and OpenCV together.  Every ``teacher``
-command paid it at start-up, including those that stop at a bad option or only read a
-store, and so did every worker process.  ``special = LazyModule("scipy.special")`` gives a
+``scipy.special`` costs about 0.3 s of CPU to import beyond numpy (scipy 1.17 pulls in
+its array-API layer, numpy.f2py and numpy.ma): 0.43 s for ``import numpy, scipy.special``
+against 0.16 s for numpy alone.  Every ``teacher`` command paid it at start-up, including
+those that stop at a bad option or only read a store (0.72 s of CPU for such a command
+with it, 0.58 s without).  ``special = LazyModule("scipy.special")`` gives a
 name that is used exactly like the module; the import happens at the first attribute
 read, and each attribute, once read, is a plain attribute of the stand-in.
 """

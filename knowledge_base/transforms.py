@@ -39,7 +39,7 @@ import numpy as np
 from knowledge_base.lazy import LazyModule
 from knowledge_base.space import ParameterSpace, Params, SpaceError
 
-# Imported at first use: scipy.special alone costs ~0.4 s of CPU at start-up.
+# Imported at first use: scipy.special costs ~0.3 s of CPU at start-up (knowledge_base/lazy.py).
 special = LazyModule("scipy.special")
 
 KINDS = ("move", "add", "remove", "split", "merge", "sweep")
