@@ -70,7 +70,8 @@ def pytest_collection_modifyitems(config, items):
     """Longest files first, then the others with the most tests first (xdist's order)."""
     per_file: dict[str, int] = {}
     for item in items:
-        per_file[item.nodeid.split("::")[0]] = per_file.get(item.nodeid.split("::")[0], 0) + 1
+        f = item.nodeid.split("::")[0]
+        per_file[f] = per_file.get(f, 0) + 1
 
     def key(pair):
         k, item = pair

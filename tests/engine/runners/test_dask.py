@@ -111,6 +111,17 @@ def test_a_tuning_run_on_the_cluster_matches_an_inline_and_a_pool_run(space, sto
     _check_results_table(store, dask.run, BUDGET)
 
 
+def test_a_budget_of_16_tests_a_worker_gets_two_in_flight_a_worker_by_default(space, store,
+                                                                            cluster):
+    ev = SleepingEvaluator(space, 0.005)
+    runner = dask_runner(ev, cluster[0].scheduler_address)
+    _, short = _tune(ev, store, runner, budget=16 * WORKERS - 1)
+    runner = dask_runner(ev, cluster[0].scheduler_address)
+    _, long = _tune(ev, store, runner, budget=16 * WORKERS)
+    assert store.run(short.run).config["width"] == WORKERS
+    assert store.run(long.run).config["width"] == 2 * WORKERS
+
+
 def test_a_worker_killed_mid_test_is_rerun_or_recorded_and_the_run_finishes(
         space, store, cluster):
     _, client = cluster
